@@ -1,0 +1,1 @@
+"""Bundled checkpoints (safetensors), found by `ascsw.checkpoint.bundled(name)`."""

@@ -1,0 +1,58 @@
+"""ascsw-data: generate the synthetic cross-view sets (top-down training, oblique test sequences)."""
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+from typing import List, Optional
+
+from ascsw.cli._common import parse_hw, run_cli
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="ascsw-data", description=__doc__)
+    sub = p.add_subparsers(dest="kind", required=True)
+    td = sub.add_parser("topdown", help="manipulator-view training images with masks")
+    td.add_argument("-o", "--out", required=True, type=Path)
+    td.add_argument("-n", "--count", type=int, default=2000)
+    td.add_argument("--size", type=int, default=256, help="square image side in pixels")
+    ob = sub.add_parser("oblique", help="mobile-robot test sequences with masks, depth, intrinsics, poses")
+    ob.add_argument("-o", "--out", required=True, type=Path)
+    ob.add_argument("--sequences", type=int, default=4)
+    ob.add_argument("--frames", type=int, default=150)
+    ob.add_argument("--resolution", default="480x640", help="HEIGHTxWIDTH (default 480x640, the D455's)")
+    for s in (td, ob):
+        s.add_argument("--seed", type=int, default=2026)
+        s.add_argument("--force", action="store_true", help="replace an existing output folder")
+        s.add_argument("-q", "--quiet", action="store_true")
+    return p
+
+
+def body(argv: Optional[List[str]]) -> int:
+    from ascsw.data.io import write_oblique, write_topdown
+    from ascsw.errors import AscswError
+    from ascsw.fsutil import atomic_dir
+    from ascsw.progress import progress_bar
+
+    args = build_parser().parse_args(argv)
+    if args.kind == "topdown":
+        if args.count < 1 or args.size < 32:
+            raise AscswError("--count must be >= 1 and --size >= 32")
+        with atomic_dir(args.out, args.force) as tmp, progress_bar(args.count, "top-down images", args.quiet) as bar:
+            write_topdown(tmp, args.count, args.seed, args.size, progress=bar.update)
+    else:
+        h, w = parse_hw(args.resolution, "--resolution")
+        if args.sequences < 1 or args.frames < 1:
+            raise AscswError("--sequences and --frames must be >= 1")
+        total = args.sequences * args.frames
+        with atomic_dir(args.out, args.force) as tmp, progress_bar(total, "oblique frames", args.quiet) as bar:
+            write_oblique(tmp, args.sequences, args.frames, args.seed, width=w, height=h, progress=bar.update)
+    print(f"wrote {args.out}")
+    return 0
+
+
+def main(argv: Optional[List[str]] = None) -> int:
+    return run_cli("ascsw-data", body, argv)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

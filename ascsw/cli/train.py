@@ -1,0 +1,52 @@
+"""ascsw-train: train a registered model on an image/mask folder (resumable; progress shows loss and val IoU)."""
+from __future__ import annotations
+
+import argparse
+from typing import List, Optional
+
+from ascsw.cli._common import parse_hw, run_cli
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="ascsw-train", description=__doc__)
+    p.add_argument("data", help="folder with images/ and masks/ (e.g. from `ascsw-data topdown`)")
+    p.add_argument("-m", "--model", default="ascnet", help="registered model name (see `ascsw-info --list`)")
+    p.add_argument("-o", "--out", required=True, help="checkpoint to write (.safetensors)")
+    p.add_argument("--steps", type=int, default=2000)
+    p.add_argument("--batch", type=int, default=8)
+    p.add_argument("--lr", type=float, default=1e-3, help="peak Adam learning rate (one-cycle schedule)")
+    p.add_argument("--input-size", default="224x224")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--threads", type=int, default=2)
+    p.add_argument("--val-every", type=int, default=200)
+    p.add_argument("--backbone-weights", help="torchvision mobilenet_v2 state_dict file to start from")
+    p.add_argument("--half", action="store_true", help="store the checkpoint's weights in fp16")
+    p.add_argument("--force", action="store_true", help="replace an existing checkpoint")
+    p.add_argument("-q", "--quiet", action="store_true")
+    return p
+
+
+def body(argv: Optional[List[str]]) -> int:
+    from ascsw.fsutil import check_writable
+    from ascsw.models import default_options
+    from ascsw.training.loop import TrainOptions, train
+
+    args = build_parser().parse_args(argv)
+    default_options(args.model)  # unknown names fail here, before any work
+    check_writable(args.out, args.force)
+    opts = TrainOptions(model=args.model, data=args.data, out=args.out, steps=args.steps, batch=args.batch,
+                        lr=args.lr, size=parse_hw(args.input_size, "--input-size"), seed=args.seed,
+                        threads=args.threads, val_every=args.val_every, backbone_weights=args.backbone_weights,
+                        half=args.half)
+    prov = train(opts, progress=not args.quiet)
+    print(f"wrote {args.out} after {prov['steps']} steps in {prov['train_time_s']:.0f} s; "
+          f"final validation cable IoU {prov['history'][-1]['val_iou']:.3f}")
+    return 0
+
+
+def main(argv: Optional[List[str]] = None) -> int:
+    return run_cli("ascsw-train", body, argv)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

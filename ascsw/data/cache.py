@@ -1,0 +1,28 @@
+"""The default synthetic sets, generated once (deterministically) into a cache folder and reused."""
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+from ascsw.fsutil import atomic_dir
+
+DEFAULT_SEED = 2026
+DEFAULT_SEQUENCES, DEFAULT_FRAMES = 4, 150
+
+
+def cache_root() -> Path:
+    return Path(os.environ.get("ASCSW_CACHE", Path.home() / ".cache" / "ascsw"))
+
+
+def default_oblique(sequences: int = DEFAULT_SEQUENCES, frames: int = DEFAULT_FRAMES, seed: int = DEFAULT_SEED,
+                    quiet: bool = False) -> Path:
+    """Folder of the default oblique test sequences, rendering them on first use (about a minute)."""
+    from ascsw.data.io import write_oblique
+    from ascsw.progress import progress_bar
+
+    path = cache_root() / f"oblique-s{seed}-{sequences}x{frames}"
+    if not (path / "dataset.json").is_file():
+        with progress_bar(sequences * frames, "render oblique test sequences", disable=quiet) as bar, \
+                atomic_dir(path, force=True) as tmp:
+            write_oblique(tmp, sequences, frames, seed, progress=bar.update)
+    return path

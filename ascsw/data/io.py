@@ -1,0 +1,132 @@
+"""Plain-file layouts (PNG + JSON sidecars) that a user's own data can mimic.
+
+Top-down set:  DIR/images/NNNNNN.png (RGB), DIR/masks/NNNNNN.png (0/255), DIR/dataset.json
+Oblique set:   DIR/seq_NNN/{rgb,mask,depth}/NNNNNN.png, DIR/seq_NNN/sequence.json (intrinsics, depth scale,
+               fps, per-frame stamp and pose); depth is uint16 millimetres, 0 = invalid.
+A user's labelled sequence needs only rgb/ and mask/ (or images/ and masks/); depth/ and sequence.json
+are optional.
+"""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Callable, Dict, Iterator, List, Optional, Tuple
+
+import cv2
+import numpy as np
+
+from ascsw.errors import AscswError
+
+IMAGE_DIRS, MASK_DIRS = ("images", "rgb"), ("masks", "mask")
+IMAGE_EXTS = (".png", ".jpg", ".jpeg", ".bmp")
+
+
+def write_png(path: Path, array: np.ndarray, rgb: bool = False) -> None:
+    img = cv2.cvtColor(array, cv2.COLOR_RGB2BGR) if rgb else array
+    if not cv2.imwrite(str(path), img):
+        raise AscswError(f"cannot write {path}")
+
+
+def read_rgb(path: Path | str) -> np.ndarray:
+    img = cv2.imread(str(path), cv2.IMREAD_COLOR)
+    if img is None:
+        raise AscswError(f"cannot read image {path}: missing, unreadable or not an image")
+    return cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
+
+
+def read_mask(path: Path | str) -> np.ndarray:
+    m = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
+    if m is None:
+        raise AscswError(f"cannot read mask {path}")
+    return m > 127
+
+
+def find_pairs(root: Path | str) -> List[Tuple[Path, Path]]:
+    """(image, mask) pairs matched by file stem, from images/+masks/ or rgb/+mask/."""
+    root = Path(root)
+    img_dir = next((root / d for d in IMAGE_DIRS if (root / d).is_dir()), None)
+    mask_dir = next((root / d for d in MASK_DIRS if (root / d).is_dir()), None)
+    if img_dir is None or mask_dir is None:
+        raise AscswError(f"{root} is not an image/mask folder: expected subfolders images/ and masks/ "
+                         "(or rgb/ and mask/) holding files with matching names")
+    masks = {p.stem: p for p in mask_dir.iterdir() if p.suffix.lower() in IMAGE_EXTS}
+    pairs = [(p, masks[p.stem]) for p in sorted(img_dir.iterdir())
+             if p.suffix.lower() in IMAGE_EXTS and p.stem in masks]
+    if not pairs:
+        raise AscswError(f"{root}: no image in {img_dir.name}/ has a mask of the same name in {mask_dir.name}/")
+    return pairs
+
+
+def write_topdown(out: Path, count: int, seed: int, size: int = 256,
+                  progress: Optional[Callable[[int], None]] = None) -> None:
+    from ascsw.data.topdown import topdown_sample
+
+    (out / "images").mkdir(parents=True)
+    (out / "masks").mkdir()
+    for i in range(count):
+        rgb, mask = topdown_sample(seed, i, size)
+        write_png(out / "images" / f"{i:06d}.png", rgb, rgb=True)
+        write_png(out / "masks" / f"{i:06d}.png", mask)
+        if progress:
+            progress(1)
+    (out / "dataset.json").write_text(json.dumps(
+        {"kind": "topdown", "view": "manipulator", "seed": seed, "count": count, "size": size,
+         "generator": "ascsw.data.topdown.topdown_sample"}, indent=2))
+
+
+def write_oblique(out: Path, sequences: int, frames: int, seed: int, width: int = 640, height: int = 480,
+                  progress: Optional[Callable[[int], None]] = None) -> None:
+    from ascsw.data.oblique import render_sequence
+
+    for s in range(sequences):
+        seq = out / f"seq_{s:03d}"
+        for sub in ("rgb", "mask", "depth"):
+            (seq / sub).mkdir(parents=True)
+        records = []
+        for f in render_sequence(seed, s, frames=frames, width=width, height=height):
+            name = f"{f.index:06d}.png"
+            write_png(seq / "rgb" / name, f.rgb, rgb=True)
+            write_png(seq / "mask" / name, f.mask)
+            write_png(seq / "depth" / name, f.depth)
+            records.append({"file": name, "stamp": f.stamp, "pose": f.pose})
+            if progress:
+                progress(1)
+        info = dict(render_sequence.last_info)
+        (seq / "sequence.json").write_text(json.dumps(
+            {"kind": "oblique", "view": "mobile_robot", "seed": seed, "index": s, "depth_scale": 0.001,
+             "depth_encoding": "16UC1", "colour_encoding": "rgb8", **info, "frames": records}, indent=1))
+    (out / "dataset.json").write_text(json.dumps(
+        {"kind": "oblique", "seed": seed, "sequences": sequences, "frames": frames,
+         "width": width, "height": height}, indent=2))
+
+
+class Sequence:
+    """A labelled sequence folder in temporal order: rgb/, mask/, optional depth/ and sequence.json."""
+
+    def __init__(self, root: Path | str):
+        self.root = Path(root)
+        self.pairs = find_pairs(self.root)
+        meta = self.root / "sequence.json"
+        self.info: Dict[str, object] = json.loads(meta.read_text()) if meta.is_file() else {}
+
+    def __len__(self) -> int:
+        return len(self.pairs)
+
+    def frames(self) -> Iterator[Tuple[np.ndarray, np.ndarray, Optional[np.ndarray]]]:
+        for img, mask in self.pairs:
+            depth_path = self.root / "depth" / img.name
+            depth = cv2.imread(str(depth_path), cv2.IMREAD_UNCHANGED) if depth_path.is_file() else None
+            yield read_rgb(img), read_mask(mask), depth
+
+
+def find_sequences(root: Path | str) -> List[Sequence]:
+    """One folder of frames, or a folder of such sequence folders."""
+    root = Path(root)
+    if not root.is_dir():
+        raise AscswError(f"data folder {root} does not exist")
+    if any((root / d).is_dir() for d in IMAGE_DIRS):
+        return [Sequence(root)]
+    seqs = [Sequence(p) for p in sorted(root.iterdir()) if p.is_dir() and any((p / d).is_dir() for d in IMAGE_DIRS)]
+    if not seqs:
+        raise AscswError(f"{root} holds no labelled sequence (folders with rgb/ and mask/)")
+    return seqs

@@ -1,0 +1,42 @@
+"""What a model variant needs besides its weights: input size, normalisation, classes, output meaning.
+
+Plain data (no torch), shared by checkpoints, export metadata and the runtime, so that a model carries the
+preprocessing it was trained with instead of every consumer guessing it.
+"""
+from __future__ import annotations
+
+import dataclasses
+from typing import Any, Dict, Tuple
+
+IMAGENET_MEAN = (0.485, 0.456, 0.406)
+IMAGENET_STD = (0.229, 0.224, 0.225)
+
+
+@dataclasses.dataclass
+class ModelConfig:
+    architecture: str
+    options: Dict[str, Any] = dataclasses.field(default_factory=dict)
+    input_size: Tuple[int, int] = (224, 224)  # (height, width) the network was trained at
+    mean: Tuple[float, float, float] = IMAGENET_MEAN  # on [0, 1] pixel values, in colour_order
+    std: Tuple[float, float, float] = IMAGENET_STD
+    colour_order: str = "rgb"
+    resize: str = "stretch"  # the whole frame is resized to input_size (bilinear), aspect ratio not kept
+    classes: Tuple[str, ...] = ("background", "cable")
+    output: str = "logits"  # 2 channels: softmax logits; 1 channel: sigmoid logit
+    cable_channel: int = 1
+    threshold: float = 0.5  # on the cable probability
+
+    def to_dict(self) -> Dict[str, Any]:
+        d = dataclasses.asdict(self)
+        for key in ("input_size", "mean", "std", "classes"):
+            d[key] = list(d[key])
+        return d
+
+    @classmethod
+    def from_dict(cls, d: Dict[str, Any]) -> "ModelConfig":
+        known = {f.name for f in dataclasses.fields(cls)}
+        kw = {k: v for k, v in d.items() if k in known}
+        for key in ("input_size", "mean", "std", "classes"):
+            if key in kw:
+                kw[key] = tuple(kw[key])
+        return cls(**kw)

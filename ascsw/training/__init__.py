@@ -1,0 +1,1 @@
+"""Training on an image/mask folder (needs the [export] extra: torch)."""

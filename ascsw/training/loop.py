@@ -1,0 +1,152 @@
+"""Adam training with augmentation, validation IoU, progress bar, resumable state, provenance.
+
+Sized for 2 CPU cores: the loop keeps one batch in flight, validates on a small held-out split, and writes a
+resumable state (model, optimizer, step, RNG) every ``save_every`` steps with torch.save of plain tensors,
+which ``torch.load(weights_only=True)`` reads back without unpickling code.
+"""
+from __future__ import annotations
+
+import dataclasses
+import json
+import time
+from pathlib import Path
+from typing import Dict, List, Optional
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+from ascsw.data.io import find_pairs, read_mask, read_rgb
+from ascsw.errors import AscswError
+from ascsw.training.augment import augment
+
+
+@dataclasses.dataclass
+class TrainOptions:
+    model: str = "ascnet"
+    data: str = ""
+    out: str = "checkpoint.safetensors"
+    steps: int = 2000
+    batch: int = 8
+    lr: float = 1e-3
+    size: tuple = (224, 224)
+    seed: int = 0
+    val_fraction: float = 0.05
+    val_every: int = 200
+    save_every: int = 100
+    threads: int = 2
+    state: str = ""  # resumable state file; defaults to OUT + ".state.pt"
+    backbone_weights: Optional[str] = None
+    half: bool = False
+
+
+def normalise(img: np.ndarray, mean, std) -> np.ndarray:
+    return ((img - np.asarray(mean, np.float32)) / np.asarray(std, np.float32)).transpose(2, 0, 1)
+
+
+def cable_loss(logits: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+    """Cross-entropy plus soft Dice on the cable class: thin cables are a few % of pixels."""
+    if logits.shape[1] == 1:
+        prob = torch.sigmoid(logits[:, 0])
+        ce = F.binary_cross_entropy_with_logits(logits[:, 0], target.float())
+    else:
+        prob = torch.softmax(logits, 1)[:, 1]
+        ce = F.cross_entropy(logits, target.long())
+    t = target.float()
+    dice = 1 - (2 * (prob * t).sum() + 1) / (prob.sum() + t.sum() + 1)
+    return ce + dice
+
+
+def iou(pred: np.ndarray, gt: np.ndarray) -> float:
+    union = np.logical_or(pred, gt).sum()
+    return float(np.logical_and(pred, gt).sum() / union) if union else 1.0
+
+
+def train(opts: TrainOptions, progress: bool = True) -> Dict[str, object]:
+    from ascsw import checkpoint
+    from ascsw.models import create_model
+    from ascsw.progress import progress_bar
+
+    torch.set_num_threads(opts.threads)
+    torch.manual_seed(opts.seed)
+    pairs = find_pairs(opts.data)
+    if len(pairs) < 2:
+        raise AscswError(f"{opts.data}: need at least 2 image/mask pairs to train and validate, found {len(pairs)}")
+    n_val = max(1, int(len(pairs) * opts.val_fraction))
+    val, train_pairs = pairs[:n_val], pairs[n_val:]
+    model = create_model(opts.model, backbone_weights=opts.backbone_weights)
+    cfg = model.config
+    optim = torch.optim.Adam(model.parameters(), lr=opts.lr)
+    sched = torch.optim.lr_scheduler.OneCycleLR(optim, max_lr=opts.lr, total_steps=opts.steps, pct_start=0.05)
+    state_path = Path(opts.state or f"{opts.out}.state.pt")
+    step, elapsed, history = 0, 0.0, []
+    rng = np.random.default_rng(opts.seed)
+    if state_path.is_file():
+        state = torch.load(str(state_path), map_location="cpu", weights_only=True)
+        if state.get("model_name") != opts.model or int(state.get("steps", -1)) != opts.steps:
+            raise AscswError(f"{state_path} is the state of another run ({state.get('model_name')}, "
+                             f"{state.get('steps')} steps); delete it or pass --state to start afresh")
+        model.load_state_dict(state["model"])
+        optim.load_state_dict(state["optim"])
+        sched.load_state_dict(state["sched"])
+        step, elapsed, history = int(state["step"]), float(state["elapsed"]), list(json.loads(state["history"]))
+        rng = np.random.default_rng([opts.seed, step])
+    dataset_meta = Path(opts.data) / "dataset.json"
+    data_info = json.loads(dataset_meta.read_text()) if dataset_meta.is_file() else {}
+    images = [read_rgb(p) for p, _ in train_pairs]
+    masks = [read_mask(m) for _, m in train_pairs]
+    val_iou = history[-1]["val_iou"] if history else float("nan")
+    t_start = time.time() - elapsed
+    with progress_bar(opts.steps, f"train {opts.model}", disable=not progress) as bar:
+        bar.update(step)
+        while step < opts.steps:
+            model.train()
+            idx = rng.integers(0, len(images), opts.batch)
+            batch = [augment(rng, images[i], masks[i], opts.size) for i in idx]
+            x = torch.from_numpy(np.stack([normalise(b[0], cfg.mean, cfg.std) for b in batch]))
+            y = torch.from_numpy(np.stack([b[1] for b in batch]))
+            loss = cable_loss(model(x), y)
+            loss_value = loss.item()
+            optim.zero_grad(set_to_none=True)
+            loss.backward()
+            optim.step()
+            sched.step()
+            step += 1
+            if step % opts.val_every == 0 or step == opts.steps:
+                val_iou = validate(model, val, cfg, opts.size)
+                history.append({"step": step, "loss": loss_value, "val_iou": val_iou})
+            bar.set_postfix_str(f"loss {loss_value:.3f} val IoU {val_iou:.3f}")
+            bar.update(1)
+            if step % opts.save_every == 0 and step < opts.steps:
+                torch.save({"model_name": opts.model, "steps": opts.steps, "step": step,
+                            "elapsed": time.time() - t_start, "history": json.dumps(history),
+                            "model": model.state_dict(), "optim": optim.state_dict(), "sched": sched.state_dict()},
+                           str(state_path))
+    provenance = {
+        "data": str(opts.data), "data_info": data_info, "seed": opts.seed, "steps": opts.steps,
+        "batch": opts.batch, "lr": opts.lr, "optimizer": "Adam + one-cycle", "input_size": list(opts.size),
+        "train_time_s": round(time.time() - t_start, 1), "threads": opts.threads, "torch": torch.__version__,
+        "backbone_weights": opts.backbone_weights, "history": history,
+    }
+    model.eval()
+    checkpoint.save(model, opts.out, half=opts.half, input_size=tuple(opts.size), provenance=provenance,
+                    metrics={"val_cable_iou": val_iou})
+    state_path.unlink(missing_ok=True)
+    return provenance
+
+
+@torch.no_grad()
+def validate(model, pairs: List, cfg, size) -> float:
+    import cv2
+
+    model.eval()
+    inter = union = 0
+    for img_path, mask_path in pairs:
+        img = cv2.resize(read_rgb(img_path), (size[1], size[0]), interpolation=cv2.INTER_LINEAR)
+        gt = cv2.resize(read_mask(mask_path).astype(np.uint8), (size[1], size[0]), interpolation=cv2.INTER_NEAREST) > 0
+        x = torch.from_numpy(normalise(img.astype(np.float32) / 255, cfg.mean, cfg.std))[None]
+        logits = model(x)
+        pred = (logits[0, 1] > logits[0, 0]).numpy() if logits.shape[1] == 2 else (logits[0, 0] > 0).numpy()
+        inter += np.logical_and(pred, gt).sum()
+        union += np.logical_or(pred, gt).sum()
+    return float(inter / union) if union else 1.0
