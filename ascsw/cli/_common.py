@@ -14,6 +14,8 @@ def run_cli(prog: str, body: Callable[[Optional[List[str]]], int], argv: Optiona
     except AscswError as exc:
         print(f"{prog}: error: {exc}", file=sys.stderr)
         return 1
+    except BrokenPipeError:  # output piped into `head` and the like
+        return 0
     except KeyboardInterrupt:
         print(f"{prog}: interrupted; nothing was written", file=sys.stderr)
         return 130

@@ -59,7 +59,7 @@ class SegmentationModel(nn.Module):
         self.num_classes = num_classes
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        if x.dim() != 4 or x.shape[1] != 3:
+        if not torch.jit.is_tracing() and (x.dim() != 4 or x.shape[1] != 3):
             raise ValueError(f"expected a batch of RGB images shaped (N, 3, H, W), got {tuple(x.shape)}; "
                              "add a batch dimension with x[None] or convert grey images to 3 channels")
         low, high = self.backbone(x)

@@ -1,0 +1,42 @@
+"""Shared fixtures: tiny generated models and data, so the suite stays fast on 2 cores."""
+from __future__ import annotations
+
+import os
+
+import pytest
+
+os.environ.setdefault("OMP_NUM_THREADS", "2")
+
+TINY = dict(width_mult=0.25, head_channels=32)
+
+
+def torch_or_skip():
+    return pytest.importorskip("torch", reason="needs the [export] extra (torch)")
+
+
+@pytest.fixture
+def tiny_model():
+    torch_or_skip()
+    import torch
+
+    from ascsw.models import create_model
+
+    torch.manual_seed(0)
+    model = create_model("ascnet", **TINY)
+    # non-trivial BN statistics, so folding and parity tests see real numbers
+    for m in model.modules():
+        if isinstance(m, torch.nn.BatchNorm2d):
+            m.running_mean.uniform_(-0.2, 0.2)
+            m.running_var.uniform_(0.5, 1.5)
+            m.weight.data.uniform_(0.5, 1.5)
+            m.bias.data.uniform_(-0.2, 0.2)
+    return model.eval()
+
+
+@pytest.fixture
+def tiny_checkpoint(tmp_path, tiny_model):
+    from ascsw import checkpoint
+
+    path = tmp_path / "tiny.safetensors"
+    checkpoint.save(tiny_model, path, provenance={"data": "none", "seed": 0, "steps": 0})
+    return path

@@ -1,0 +1,89 @@
+import json
+
+import numpy as np
+import pytest
+
+from ascsw.data.io import find_pairs, find_sequences, read_mask
+from ascsw.data.oblique import render_sequence
+from ascsw.data.topdown import topdown_sample
+from ascsw.cli import data as data_cli
+
+
+def test_topdown_is_deterministic_and_masks_are_binary():
+    a, b = topdown_sample(7, 3, 128), topdown_sample(7, 3, 128)
+    assert np.array_equal(a[0], b[0]) and np.array_equal(a[1], b[1])
+    assert not np.array_equal(a[0], topdown_sample(8, 3, 128)[0])
+    assert set(np.unique(a[1])) <= {0, 255}
+
+
+def test_topdown_cable_pixels_carry_the_cable_colour():
+    # a black floor with a white cable would separate trivially; instead check that masked pixels differ
+    # from the floor right next to them on average (the mask sits on the drawn cable, not beside it)
+    rgb, mask = next((s for s in (topdown_sample(1, i, 128) for i in range(20)) if s[1].any()))
+    import cv2
+
+    ring = cv2.dilate(mask, np.ones((5, 5), np.uint8)) & ~mask
+    inside, around = rgb[mask > 0].mean(0), rgb[ring > 0].mean(0)
+    assert np.abs(inside - around).max() > 10
+
+
+def test_oblique_sequence_is_deterministic():
+    a = list(render_sequence(3, 0, frames=3, width=160, height=120))
+    b = list(render_sequence(3, 0, frames=3, width=160, height=120))
+    for fa, fb in zip(a, b):
+        assert np.array_equal(fa.rgb, fb.rgb) and np.array_equal(fa.mask, fb.mask)
+        assert np.array_equal(fa.depth, fb.depth)
+
+
+def test_depth_is_geometrically_consistent_with_the_floor_and_wall():
+    """Back-projected valid pixels lie on the floor plane (z = 0) or on the wall (x = wall_x)."""
+    frames = list(render_sequence(5, 1, frames=2, width=320, height=240, depth_noise=False))
+    info = render_sequence.last_info
+    k = info["intrinsics"]
+    for f in frames:
+        v, u = np.nonzero(f.depth)
+        z = f.depth[v, u] / 1000.0
+        pts = np.stack([(u - k["cx"]) / k["fx"] * z, (v - k["cy"]) / k["fy"] * z, z], 1)
+        world = pts @ np.asarray(f.pose["rotation"]).T + np.asarray(f.pose["position"])
+        on_floor = np.abs(world[:, 2]) < 0.004
+        on_wall = np.abs(world[:, 0] - info["scene"]["wall_x"]) < 0.004 + 0.0005 * z
+        assert (on_floor | on_wall).mean() > 0.999
+        assert on_floor.mean() > 0.3
+        assert 0.2 <= f.pose["height_m"] <= 0.5 and 19 <= f.pose["pitch_deg"] <= 61
+
+
+def test_depth_noise_grows_with_distance():
+    noisy = list(render_sequence(5, 1, frames=1, width=320, height=240))[0].depth.astype(float)
+    clean = list(render_sequence(5, 1, frames=1, width=320, height=240, depth_noise=False))[0].depth.astype(float)
+    valid = (noisy > 0) & (clean > 0)
+    err = (noisy - clean)[valid]
+    z = clean[valid] / 1000
+    lo, hi = np.quantile(z, [0.25, 0.75])
+    near, far = np.abs(err[z < lo]).mean(), np.abs(err[z > hi]).mean()
+    assert hi > 1.3 * lo and far > 1.3 * near
+    assert (noisy == 0).mean() > 0.005  # invalid pixels exist
+
+
+def test_cables_persist_and_some_distractors_flicker():
+    frames = list(render_sequence(11, 0, frames=30, width=160, height=120))
+    info = render_sequence.last_info
+    assert all(f.mask.any() for f in frames)
+    kinds = {d["kind"] for d in info["scene"]["distractors"]}
+    assert {"baseboard", "flickering_shadow", "seams_and_grout"} <= kinds
+    assert any(d["frames_on"] < d["period"] for d in info["scene"]["distractors"] if d["kind"] == "flickering_shadow")
+
+
+def test_cli_writes_plain_files_and_refuses_to_overwrite(tmp_path, capsys):
+    out = tmp_path / "ob"
+    assert data_cli.main(["oblique", "-o", str(out), "--sequences", "1", "--frames", "3",
+                          "--resolution", "120x160", "-q"]) == 0
+    seq = find_sequences(out)[0]
+    assert len(seq) == 3 and seq.info["intrinsics"]["width"] == 160
+    meta = json.loads((out / "seq_000" / "sequence.json").read_text())
+    assert meta["depth_scale"] == 0.001 and len(meta["frames"]) == 3
+    assert data_cli.main(["oblique", "-o", str(out), "--sequences", "1", "--frames", "1", "-q"]) == 1
+    assert "--force" in capsys.readouterr().err
+    td = tmp_path / "td"
+    assert data_cli.main(["topdown", "-o", str(td), "-n", "4", "--size", "64", "-q"]) == 0
+    pairs = find_pairs(td)
+    assert len(pairs) == 4 and read_mask(pairs[0][1]).shape == (64, 64)

@@ -1,0 +1,49 @@
+import pytest
+
+torch = pytest.importorskip("torch")
+
+from ascsw import checkpoint  # noqa: E402
+from ascsw.cli import train as train_cli  # noqa: E402
+from ascsw.data.io import write_topdown  # noqa: E402
+from ascsw.training.loop import TrainOptions, train  # noqa: E402
+
+
+@pytest.fixture
+def tiny_data(tmp_path):
+    write_topdown(tmp_path / "td", 12, seed=1, size=64)
+    return tmp_path / "td"
+
+
+def test_train_writes_a_checkpoint_with_provenance_and_resumes(tiny_data, tmp_path, monkeypatch):
+    out = tmp_path / "m.safetensors"
+    opts = TrainOptions(model="ascnet", data=str(tiny_data), out=str(out), steps=4, batch=2, size=(64, 64),
+                        val_every=4, save_every=2, threads=1)
+    import ascsw.models.registry as reg
+    import ascsw.training.loop as loop
+
+    real = reg.create_model
+    monkeypatch.setattr(reg, "create_model", lambda name, **kw: real(name, width_mult=0.25, head_channels=16, **kw))
+    real_validate = loop.validate
+
+    def interrupted(*a, **k):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(loop, "validate", interrupted)  # the run dies at step 4, after saving state at step 2
+    with pytest.raises(KeyboardInterrupt):
+        train(opts, progress=False)
+    state = out.with_name(out.name + ".state.pt")
+    assert not out.exists() and torch.load(str(state), weights_only=True)["step"] == 2
+    monkeypatch.setattr(loop, "validate", real_validate)
+    prov = train(opts, progress=False)
+    assert prov["steps"] == 4 and [h["step"] for h in prov["history"]] == [4]
+    assert not state.exists()
+    model = checkpoint.load(out)
+    assert model.metadata["provenance"]["data_info"]["seed"] == 1
+    assert model.config.input_size == (64, 64)
+
+
+def test_cli_rejects_unknown_model_before_work(tiny_data, tmp_path, capsys):
+    assert train_cli.main([str(tiny_data), "-m", "ascnett", "-o", str(tmp_path / "x.safetensors")]) == 1
+    assert "available" in capsys.readouterr().err
+    assert train_cli.main([str(tmp_path), "-o", str(tmp_path / "x.safetensors")]) == 1
+    assert "images/ and masks/" in capsys.readouterr().err
