@@ -6,8 +6,7 @@ from typing import Dict
 
 import numpy as np
 
-# optical axes expressed in the robot's (X forward, Y left, Z up) frame, as columns
-OPTICAL_TO_BODY = np.array([[0, 0, 1], [-1, 0, 0], [0, -1, 0]], np.float64)
+from ascsw.runtime.geometry import OPTICAL_TO_BODY, optical_to_base_rotation  # noqa: F401  (one definition)
 
 
 @dataclasses.dataclass
@@ -30,10 +29,7 @@ class Intrinsics:
 
 def rotation(yaw: float, pitch_down: float) -> np.ndarray:
     """Camera-optical -> world rotation for a camera yawed by ``yaw`` and pitched down by ``pitch_down`` (rad)."""
-    cp, sp, cy, sy = np.cos(pitch_down), np.sin(pitch_down), np.cos(yaw), np.sin(yaw)
-    r_pitch = np.array([[cp, 0, sp], [0, 1, 0], [-sp, 0, cp]])
-    r_yaw = np.array([[cy, -sy, 0], [sy, cy, 0], [0, 0, 1]])
-    return r_yaw @ r_pitch @ OPTICAL_TO_BODY
+    return optical_to_base_rotation(yaw, pitch_down)
 
 
 def pixel_rays(k: Intrinsics) -> np.ndarray:

@@ -196,9 +196,9 @@ def _render(scene: Scene, rays: np.ndarray, r: np.ndarray, c: np.ndarray, i: int
 def _depth_to_mm(depth_m: np.ndarray, rng: Optional[np.random.Generator], min_m: float = 0.25,
                  max_m: float = 10.0) -> np.ndarray:
     """RealSense-like depth: sigma = 2 mm * Z^2 (Z in m), speckle dropouts, 0 outside [min_m, max_m]."""
-    z = depth_m.copy()
+    z = np.where(np.isfinite(depth_m), depth_m, 0.0)
     if rng is not None:
-        z = z + rng.normal(0, 1, z.shape) * 0.002 * z ** 2
+        z = z + rng.normal(0, 1, z.shape) * 0.002 * np.minimum(z, max_m) ** 2
         z[rng.random(z.shape) < 0.01] = 0
-    z[~np.isfinite(z) | (z < min_m) | (z > max_m)] = 0
+    z[(z < min_m) | (z > max_m)] = 0
     return np.round(z * 1000).astype(np.uint16)

@@ -1,0 +1,119 @@
+"""ascsw-export: checkpoint -> ONNX / TorchScript / torch.export, fp16, int8; parity-verified bundle.
+
+With no checkpoint it exports the bundled `ascnet`; with no profile, the `host` profile.
+`ascsw-export --verify BUNDLE` re-checks a bundle's hashes and parity (exit 1 on any failure).
+"""
+from __future__ import annotations
+
+import argparse
+import shlex
+import sys
+from typing import List, Optional
+
+from ascsw.cli._common import parse_hw, run_cli
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="ascsw-export", description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("checkpoint", nargs="?", help="checkpoint file or bundled name (default: bundled ascnet)")
+    p.add_argument("-o", "--out", help="bundle folder to write")
+    p.add_argument("--verify", metavar="BUNDLE", help="verify an existing bundle instead of exporting")
+    p.add_argument("--profile", default="host", help="device profile (host, orin-nano, orin-nano-4gb, tx1) or .toml")
+    p.add_argument("--formats", nargs="+", help="onnx, torchscript, torch_export (default: the profile's)")
+    p.add_argument("--precision", nargs="+", help="fp32, fp16, int8 (comma or space separated; default: the profile's)")
+    p.add_argument("--opset", type=int, help="ONNX opset (default: the profile's highest, 18 with the new exporter)")
+    p.add_argument("--input-size", help="HEIGHTxWIDTH network input (default: the checkpoint's)")
+    p.add_argument("--dynamic-batch", action="store_true", help="export a dynamic batch dimension")
+    p.add_argument("--calib", help="calibration frames: image folder, ROS bag, or 'synthetic' (default)")
+    p.add_argument("--calib-method", default="minmax", help="minmax, entropy or percentile")
+    p.add_argument("--calib-frames", type=int, default=64)
+    p.add_argument("--keep-fp32", nargs="+", default=[], metavar="NODE", help="nodes to leave in fp32 in the int8 graph")
+    p.add_argument("--parity-data", help="frames for parity: image folder (with masks/ for IoU) or 'synthetic'")
+    p.add_argument("--parity-frames", type=int, default=16)
+    p.add_argument("--tol", nargs="+", default=[], metavar="PRECISION.MEASURE=VALUE",
+                   help="override a parity tolerance, e.g. int8.mask_iou_min=0.9")
+    p.add_argument("--archive", action="store_true", help="also write DIR.tar.gz")
+    p.add_argument("--force", action="store_true", help="replace an existing output")
+    p.add_argument("-q", "--quiet", action="store_true")
+    return p
+
+
+def _overrides(items: List[str]) -> dict:
+    from ascsw.errors import AscswError
+    from ascsw.export.parity import DEFAULT_TOLERANCES
+
+    out = {}
+    for item in items:
+        key, _, value = item.partition("=")
+        precision, _, measure = key.partition(".")
+        if precision not in DEFAULT_TOLERANCES or measure not in DEFAULT_TOLERANCES[precision] or not value:
+            valid = ", ".join(f"{p}.{m}" for p, t in DEFAULT_TOLERANCES.items() for m in t)
+            raise AscswError(f"--tol {item!r}: write PRECISION.MEASURE=VALUE with one of {valid}")
+        try:
+            out[key] = float(value)
+        except ValueError:
+            raise AscswError(f"--tol {item!r}: {value!r} is not a number") from None
+    return out
+
+
+def body(argv: Optional[List[str]]) -> int:
+    from ascsw.errors import AscswError
+
+    args = build_parser().parse_args(argv)
+    if args.verify:
+        return verify_main(args.verify)
+    try:
+        import torch  # noqa: F401
+    except ImportError:
+        raise AscswError("exporting needs the [export] extra: pip install 'ascsw[export]' "
+                         "(`--verify` of ONNX artifacts works without it)") from None
+    from ascsw.export.build import build
+    from ascsw.export.options import ExportOptions
+
+    if not args.out:
+        raise AscswError("-o/--out DIR is required: the bundle folder to write")
+    opts = ExportOptions(
+        checkpoint=args.checkpoint, out=args.out, profile=args.profile, formats=args.formats,
+        precisions=args.precision, opset=args.opset,
+        input_size=parse_hw(args.input_size, "--input-size") if args.input_size else None,
+        dynamic_batch=args.dynamic_batch, calib=args.calib, calib_method=args.calib_method,
+        calib_frames=args.calib_frames, keep_fp32=args.keep_fp32, parity_data=args.parity_data,
+        parity_frames=args.parity_frames, archive=args.archive, force=args.force, quiet=args.quiet,
+        command=" ".join(shlex.quote(a) for a in ["ascsw-export"] + list(sys.argv[1:] if argv is None else argv)))
+    opts.tolerance_overrides = _overrides(args.tol)
+    manifest = build(opts)
+    print(f"wrote {args.out} (profile {manifest['profile']}, {manifest['timings_s']['total']:.0f} s)")
+    for a in manifest["artifacts"]:
+        p = a["parity"]
+        extra = f", cable IoU {p['cable_iou']:.3f} (drop {p['cable_iou_drop']:+.3f})" if "cable_iou" in p else ""
+        print(f"  {a['file']:18s} {a['format']:12s} {a['precision']:5s} mask agreement {100 * p['mask_agreement']:.2f}%, "
+              f"mask IoU {p['mask_iou']:.4f}{extra}: {'pass' if p['passed'] else 'FAIL'}")
+    if not manifest["parity"]["passed"]:
+        for f in manifest["parity"]["failures"]:
+            print(f"parity failure: {f}", file=sys.stderr)
+        return 1
+    return 0
+
+
+def verify_main(path: str) -> int:
+    from ascsw.export.verify import verify
+
+    ok, messages, results, note = verify(path)
+    print(f"verify {path}: reference {note}")
+    for r in results:
+        m = r["measures"]
+        print(f"  {r['file']:18s} {r['precision']:5s} logits max abs {m['logits_max_abs']:.3g}, mask agreement "
+              f"{100 * m['mask_agreement']:.3f}%, mask IoU {m['mask_iou']:.4f}: {'pass' if r['passed'] else 'FAIL'}")
+    for msg in messages:
+        print(f"  {msg}", file=sys.stderr if not ok else sys.stdout)
+    print("verify: " + ("passed" if ok else "FAILED"))
+    return 0 if ok else 1
+
+
+def main(argv: Optional[List[str]] = None) -> int:
+    return run_cli("ascsw-export", body, argv)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

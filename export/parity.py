@@ -1,0 +1,144 @@
+"""Parity: every artifact against the PyTorch reference, judged by measures that fit segmentation.
+
+Two comparisons per artifact, on the same frames (at least 16, realistic: synthetic oblique frames by
+default, or the user's images):
+
+* model parity: the artifact and the reference run on the *same* preprocessed tensor; logits max / mean
+  absolute error. A changed weight shows here.
+* pipeline parity: the artifact runs on frames preprocessed by the runtime from the artifact's *own*
+  embedded metadata, as on the robot; preprocessing difference, mask pixel agreement and mask IoU against
+  the reference's mask at camera resolution, and cable IoU / mIoU against ground truth where labels exist.
+  A wrong mean/std or colour order shows here.
+
+Runners (anything with ``metadata`` and ``infer(x) -> logits``) are kept apart from the comparator, which
+sees only arrays.
+"""
+from __future__ import annotations
+
+import copy
+import dataclasses
+from typing import Any, Dict, List, Optional, Sequence
+
+import numpy as np
+
+from ascsw.runtime.preprocess import Preprocessor, cable_score, mask_from_score, score_threshold
+
+# Documented defaults (README "Parity"); override with --tol PRECISION.MEASURE=VALUE.
+DEFAULT_TOLERANCES: Dict[str, Dict[str, float]] = {
+    "fp32": {"preprocess_max_abs": 0.02, "logits_max_abs": 1e-2, "mask_agreement_min": 0.999},
+    "fp16": {"preprocess_max_abs": 0.02, "logits_max_abs": 0.25, "mask_agreement_min": 0.995},
+    "int8": {"preprocess_max_abs": 0.02, "mask_iou_min": 0.95, "cable_iou_drop_max": 0.01},
+}
+
+
+@dataclasses.dataclass
+class ParityFrames:
+    rgb: List[np.ndarray]  # uint8 RGB camera frames
+    gt: Optional[List[np.ndarray]]  # bool masks at camera resolution, or None
+    source: str
+
+
+@dataclasses.dataclass
+class Reference:
+    x: np.ndarray  # (N, 3, h, w) reference-preprocessed inputs
+    logits: np.ndarray  # (N, C, h, w)
+    metadata: Dict[str, Any]
+
+
+def iou(pred: np.ndarray, gt: np.ndarray) -> float:
+    union = np.logical_or(pred, gt).sum()
+    return float(np.logical_and(pred, gt).sum() / union) if union else 1.0
+
+
+def masks_from_logits(logits: np.ndarray, meta: Dict[str, Any], out_hw) -> List[np.ndarray]:
+    t = score_threshold(meta.get("threshold", 0.5))
+    ch = int(meta.get("cable_channel", 1))
+    return [mask_from_score(cable_score(l[None], ch), out_hw, t) > 0 for l in logits]
+
+
+def gt_scores(masks: List[np.ndarray], gt: List[np.ndarray]) -> Dict[str, float]:
+    """Dataset-level cable IoU and 2-class mIoU (pixels summed over frames)."""
+    pred, true = np.stack(masks), np.stack(gt)
+    cable = iou(pred, true)
+    background = iou(~pred, ~true)
+    return {"cable_iou": cable, "miou": (cable + background) / 2}
+
+
+def tolerances(overrides: Optional[Dict[str, float]] = None) -> Dict[str, Dict[str, float]]:
+    tol = copy.deepcopy(DEFAULT_TOLERANCES)
+    for key, value in (overrides or {}).items():
+        precision, measure = key.split(".", 1)
+        tol[precision][measure] = float(value)
+    return tol
+
+
+def compare(artifact: Dict[str, Any], runner, frames: ParityFrames, ref: Reference,
+            tol: Dict[str, float]) -> Dict[str, Any]:
+    """Measures and verdicts for one artifact."""
+    pre = Preprocessor.from_metadata(runner.metadata)
+    hw = frames.rgb[0].shape[:2]
+    x_own = np.concatenate([pre(f) for f in frames.rgb])
+    y_same = np.concatenate([runner.infer(ref.x[i:i + 1]) for i in range(len(ref.x))]).astype(np.float32)
+    y_own = np.concatenate([runner.infer(x_own[i:i + 1]) for i in range(len(x_own))]).astype(np.float32)
+    ref_masks = masks_from_logits(ref.logits, ref.metadata, hw)
+    own_masks = masks_from_logits(y_own, runner.metadata, hw)
+    err = np.abs(y_same - ref.logits) if y_same.shape == ref.logits.shape else np.array([np.inf])
+    measures: Dict[str, Any] = {
+        "frames": len(frames.rgb),
+        "preprocess_max_abs": float(np.abs(x_own - ref.x).max()) if x_own.shape == ref.x.shape else float("inf"),
+        "logits_max_abs": float(err.max()),
+        "logits_mean_abs": float(err.mean()),
+        "mask_agreement": float(np.mean([np.mean(a == b) for a, b in zip(own_masks, ref_masks)])),
+        "mask_iou": iou(np.stack(own_masks), np.stack(ref_masks)),
+    }
+    if frames.gt is not None:
+        ours, theirs = gt_scores(own_masks, frames.gt), gt_scores(ref_masks, frames.gt)
+        measures.update({"cable_iou": ours["cable_iou"], "miou": ours["miou"],
+                         "reference_cable_iou": theirs["cable_iou"], "reference_miou": theirs["miou"],
+                         "cable_iou_drop": theirs["cable_iou"] - ours["cable_iou"]})
+    checks = []
+    for name, limit in tol.items():
+        if name.endswith("_min"):
+            measure, ok = name[:-4], None
+            if measure in measures:
+                ok = measures[measure] >= limit
+                checks.append({"measure": measure, "rule": f">= {limit}", "value": measures[measure],
+                               "passed": ok, "by": limit - measures[measure]})
+        else:
+            measure = name[:-4] if name.endswith("_max") else name
+            if measure in measures:
+                ok = measures[measure] <= limit
+                checks.append({"measure": measure, "rule": f"<= {limit}", "value": measures[measure],
+                               "passed": ok, "by": measures[measure] - limit})
+    return {"file": artifact["file"], "format": artifact["format"], "precision": artifact["precision"],
+            "measures": measures, "checks": checks, "passed": all(c["passed"] for c in checks)}
+
+
+def failures(results: Sequence[Dict[str, Any]]) -> List[str]:
+    out = []
+    for r in results:
+        for c in r["checks"]:
+            if not c["passed"]:
+                out.append(f"{r['file']} ({r['precision']}): {c['measure']} = {c['value']:.6g}, "
+                           f"needs {c['rule']} (off by {abs(c['by']):.3g})")
+    return out
+
+
+def markdown(results: Sequence[Dict[str, Any]], frames: ParityFrames) -> str:
+    lines = [f"# Parity report\n", f"Frames: {len(frames.rgb)} ({frames.source}); reference: PyTorch fp32 eager.\n",
+             "| artifact | precision | logits max abs | logits mean abs | preprocess max abs | mask agreement | "
+             "mask IoU vs ref | cable IoU (ref) | mIoU (ref) | verdict |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
+    for r in results:
+        m = r["measures"]
+        gt = (f"{m['cable_iou']:.4f} ({m['reference_cable_iou']:.4f})", f"{m['miou']:.4f} ({m['reference_miou']:.4f})") \
+            if "cable_iou" in m else ("-", "-")
+        lines.append(f"| {r['file']} | {r['precision']} | {m['logits_max_abs']:.3g} | {m['logits_mean_abs']:.3g} | "
+                     f"{m['preprocess_max_abs']:.3g} | {100 * m['mask_agreement']:.3f}% | {m['mask_iou']:.4f} | "
+                     f"{gt[0]} | {gt[1]} | {'pass' if r['passed'] else 'FAIL'} |")
+    lines.append("\nTolerances (per precision): " + "; ".join(
+        f"{p}: " + ", ".join(f"{k} {v}" for k, v in t.items()) for p, t in DEFAULT_TOLERANCES.items()))
+    bad = failures(results)
+    if bad:
+        lines += ["\n## Failures\n"] + [f"- {b}" for b in bad]
+    return "\n".join(lines) + "\n"

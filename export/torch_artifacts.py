@@ -1,0 +1,47 @@
+"""TorchScript (traced, frozen) and torch.export (.pt2) artifacts, each carrying the runtime metadata.
+
+TorchScript is deprecated by PyTorch in favour of torch.export; both are written so that users on either
+side of that change have a file that loads with the same output.
+"""
+from __future__ import annotations
+
+import json
+import warnings
+from pathlib import Path
+from typing import Any, Dict, Tuple
+
+import torch
+
+META_FILE = "ascsw.json"
+
+
+def save_torchscript(model, path: Path, input_size: Tuple[int, int], meta: Dict[str, Any]) -> Dict[str, Any]:
+    x = torch.zeros(1, 3, *input_size)
+    with warnings.catch_warnings(), torch.no_grad():
+        warnings.simplefilter("ignore")
+        traced = torch.jit.trace(model.eval(), (x,), check_trace=False)
+        frozen = torch.jit.freeze(traced)
+        # optimize_for_inference rewrites for the local CPU (MKLDNN layouts): not for a file that travels
+        torch.jit.save(frozen, str(path), _extra_files={META_FILE: json.dumps(meta)})
+    return {"exporter": "torch.jit.trace + freeze", "optimize_for_inference": False}
+
+
+def load_torchscript(path: Path):
+    extra = {META_FILE: ""}
+    module = torch.jit.load(str(path), map_location="cpu", _extra_files=extra)
+    return module, json.loads(extra[META_FILE])
+
+
+def save_torch_export(model, path: Path, input_size: Tuple[int, int], meta: Dict[str, Any]) -> Dict[str, Any]:
+    x = torch.zeros(1, 3, *input_size)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        program = torch.export.export(model.eval(), (x,))
+        torch.export.save(program, str(path), extra_files={META_FILE: json.dumps(meta)})
+    return {"exporter": "torch.export.export"}
+
+
+def load_torch_export(path: Path):
+    extra = {META_FILE: ""}
+    program = torch.export.load(str(path), extra_files=extra)
+    return program.module(), json.loads(extra[META_FILE])

@@ -1,0 +1,124 @@
+"""The Sliding Window (SW) filter, exactly as ../shared/design/SW.md specifies it.
+
+Per frame: morphology with an all-ones (kh, kw) kernel; 8- or 4-connected components; ids inherited from the
+previous frame's nearest unused centroid (components by decreasing area, ties in row-major scan order;
+nearest ties by the smaller id; strictly closer than ``match_distance``); a window of the last ``window``
+frames' id sets; a component is kept when n - K <= c(id) <= n, n being the largest count in the window.
+
+Vectorised: OpenCV labels the components and gives areas and centroids in one pass; the only Python loop
+runs over components (tens per frame), never over pixels. Memory is bounded by ``window`` sets.
+"""
+from __future__ import annotations
+
+from collections import Counter, deque
+from typing import Deque, FrozenSet, Optional, Tuple
+
+import cv2
+import numpy as np
+
+from ascsw.errors import AscswError
+
+MORPHS = ("erode", "dilate", "close")
+
+
+class SlidingWindowFilter:
+    def __init__(self, kernel: Tuple[int, int] = (1, 1), window: int = 55, tolerance: int = 10,
+                 match_distance: Optional[float] = None, morph: str = "erode", connectivity: int = 8):
+        kh, kw = (int(kernel[0]), int(kernel[1]))
+        if kh < 1 or kw < 1:
+            raise AscswError(f"kernel {kernel} must have positive sides (rows, columns)")
+        if morph not in MORPHS:
+            raise AscswError(f"morph {morph!r} is not one of {', '.join(MORPHS)}")
+        if connectivity not in (4, 8):
+            raise AscswError(f"connectivity must be 4 or 8, got {connectivity}")
+        if window < 1 or tolerance < 0:
+            raise AscswError("window must be >= 1 and tolerance >= 0")
+        self.kernel = (kh, kw)
+        self.window, self.tolerance, self.morph, self.connectivity = int(window), int(tolerance), morph, connectivity
+        self.match_distance = match_distance
+        self._element = np.ones((kh, kw), np.uint8)
+        self.reset()
+
+    def reset(self) -> None:
+        """Back to the initial state (use between sequences)."""
+        self._prev_ids = np.zeros(0, np.int64)
+        self._prev_centroids = np.zeros((0, 2), np.float64)
+        self._queue: Deque[FrozenSet[int]] = deque()
+        self._counts: Counter = Counter()
+        self._next_id = 0
+        self._shape: Optional[Tuple[int, int]] = None
+
+    def _morph(self, m: np.ndarray) -> np.ndarray:
+        if self.kernel == (1, 1):
+            return m
+        if self.morph == "erode":
+            return cv2.erode(m, self._element)
+        if self.morph == "dilate":
+            return cv2.dilate(m, self._element)
+        return cv2.morphologyEx(m, cv2.MORPH_CLOSE, self._element)
+
+    def update(self, mask: np.ndarray) -> np.ndarray:
+        """Filter one frame's binary mask (nonzero = cable); same shape and dtype back."""
+        if mask.ndim != 2:
+            raise AscswError(f"SW expects a 2-D mask, got shape {mask.shape}")
+        if self._shape is not None and mask.shape != self._shape:
+            raise AscswError(f"mask shape {mask.shape} differs from the previous frame's {self._shape}; "
+                             "call reset() between sequences of different sizes")
+        self._shape = mask.shape
+        binary = mask.view(np.uint8) if mask.dtype == np.bool_ else (mask != 0).view(np.uint8)
+        eroded = self._morph(binary)
+        n_labels, labels, stats, centroids = cv2.connectedComponentsWithStats(
+            eroded, connectivity=self.connectivity, ltype=cv2.CV_32S)
+        n = n_labels - 1
+        ids = self._assign(labels, stats[1:], centroids[1:], n, mask.shape)
+        self._push(frozenset(ids.tolist()))
+        counts = np.fromiter((self._counts[i] for i in ids.tolist()), np.int64, n)
+        top = max(self._counts.values()) if self._counts else 0
+        keep = (counts >= top - self.tolerance) & (counts <= top)
+        self._prev_ids, self._prev_centroids = ids, centroids[1:].astype(np.float64)
+        on = 1 if mask.dtype == np.bool_ else (255 if mask.dtype == np.uint8 else 1)
+        if n == 0 or keep.all():
+            out = eroded if on == 1 else eroded * np.uint8(on)
+        else:
+            lut = np.zeros(n_labels, np.uint8)
+            lut[1:][keep] = on
+            out = lut[labels]
+        return out.astype(mask.dtype, copy=False)
+
+    def _assign(self, labels: np.ndarray, stats: np.ndarray, centroids: np.ndarray, n: int,
+                shape: Tuple[int, int]) -> np.ndarray:
+        ids = np.empty(n, np.int64)
+        if n == 0:
+            return ids
+        # row-major scan position of each component's first pixel: its top row, leftmost pixel there
+        top, left, width = stats[:, cv2.CC_STAT_TOP], stats[:, cv2.CC_STAT_LEFT], stats[:, cv2.CC_STAT_WIDTH]
+        first_x = np.array([left[k] + int(np.argmax(labels[top[k], left[k]:left[k] + width[k]] == k + 1))
+                            for k in range(n)])
+        order = np.lexsort((first_x, top, -stats[:, cv2.CC_STAT_AREA]))
+        limit = self.match_distance if self.match_distance is not None else 0.05 * float(np.hypot(*shape))
+        if len(self._prev_ids):
+            by_id = np.argsort(self._prev_ids, kind="stable")  # columns in id order: argmin ties -> smaller id
+            prev_ids, prev_c = self._prev_ids[by_id], self._prev_centroids[by_id]
+            diff = centroids[:, None, :] - prev_c[None, :, :]
+            dist = np.sqrt(diff[..., 0] ** 2 + diff[..., 1] ** 2)
+            taken = np.zeros(len(prev_ids), bool)
+        for k in order:
+            if len(self._prev_ids) and not taken.all():
+                row = np.where(taken, np.inf, dist[k])
+                j = int(np.argmin(row))
+                if row[j] < limit:
+                    ids[k] = prev_ids[j]
+                    taken[j] = True
+                    continue
+            ids[k] = self._next_id
+            self._next_id += 1
+        return ids
+
+    def _push(self, ids: FrozenSet[int]) -> None:
+        self._queue.append(ids)
+        self._counts.update(ids)
+        while len(self._queue) > self.window:
+            for i in self._queue.popleft():
+                self._counts[i] -= 1
+                if self._counts[i] == 0:
+                    del self._counts[i]

@@ -1,0 +1,75 @@
+"""Pre- and post-processing exactly as a bundle's metadata says (resize policy, colour order, mean/std).
+
+The export's parity check runs artifacts through this same code with each artifact's own embedded metadata,
+so a wrong mean/std or colour order in an artifact shows up as a parity failure, not on the robot.
+"""
+from __future__ import annotations
+
+import math
+from typing import Any, Dict, Sequence, Tuple
+
+import cv2
+import numpy as np
+
+from ascsw.errors import AscswError
+
+RESIZE_POLICIES = ("stretch",)
+
+
+class Preprocessor:
+    """RGB uint8 camera frame (H, W, 3) -> float32 (1, 3, h, w) network input."""
+
+    def __init__(self, input_size: Sequence[int], mean: Sequence[float], std: Sequence[float],
+                 colour_order: str = "rgb", resize: str = "stretch"):
+        if resize not in RESIZE_POLICIES:
+            raise AscswError(f"resize policy {resize!r} is not supported; supported: {', '.join(RESIZE_POLICIES)}")
+        if colour_order not in ("rgb", "bgr"):
+            raise AscswError(f"colour order {colour_order!r} must be 'rgb' or 'bgr'")
+        self.size = (int(input_size[0]), int(input_size[1]))
+        self.swap = colour_order == "bgr"
+        mean_, std_ = np.asarray(mean, np.float32), np.asarray(std, np.float32)
+        # x = (p / 255 - mean) / std = p * scale + bias, one fused multiply-add per pixel
+        self.scale = (1.0 / (255.0 * std_)).reshape(3, 1, 1)
+        self.bias = (-mean_ / std_).reshape(3, 1, 1)
+        self._out = np.empty((1, 3) + self.size, np.float32)
+
+    @classmethod
+    def from_metadata(cls, meta: Dict[str, Any]) -> "Preprocessor":
+        return cls(meta["input_size"], meta["mean"], meta["std"], meta.get("colour_order", "rgb"),
+                   meta.get("resize", "stretch"))
+
+    def __call__(self, rgb: np.ndarray) -> np.ndarray:
+        if rgb.ndim != 3 or rgb.shape[2] != 3 or rgb.dtype != np.uint8:
+            raise AscswError(f"expected an RGB uint8 image (H, W, 3), got {rgb.dtype} {rgb.shape}; convert "
+                             "mono8 with cv2.cvtColor(img, cv2.COLOR_GRAY2RGB)")
+        h, w = self.size
+        img = rgb if rgb.shape[:2] == (h, w) else cv2.resize(rgb, (w, h), interpolation=cv2.INTER_LINEAR)
+        if self.swap:
+            img = img[..., ::-1]
+        chw = img.transpose(2, 0, 1)
+        np.multiply(chw, self.scale, out=self._out[0], casting="unsafe")
+        self._out[0] += self.bias
+        return self._out.copy()
+
+
+def cable_score(logits: np.ndarray, cable_channel: int) -> np.ndarray:
+    """(h, w) score whose sign against ``score_threshold`` decides cable: a logit difference or logit."""
+    lg = logits[0]
+    if lg.shape[0] == 1:
+        return lg[0]
+    others = np.delete(lg, cable_channel, axis=0)
+    return lg[cable_channel] - (others[0] if others.shape[0] == 1 else np.log(np.exp(others).sum(0)))
+
+
+def score_threshold(threshold: float) -> float:
+    """Probability threshold -> score threshold: p > t <=> logit difference > log(t / (1 - t))."""
+    t = min(max(float(threshold), 1e-6), 1 - 1e-6)
+    return math.log(t / (1 - t))
+
+
+def mask_from_score(score: np.ndarray, out_hw: Tuple[int, int], threshold_score: float) -> np.ndarray:
+    """Resize the score bilinearly to the camera resolution, then threshold: uint8 {0, 255}."""
+    h, w = out_hw
+    s = score if score.shape == (h, w) else cv2.resize(score.astype(np.float32), (w, h),
+                                                       interpolation=cv2.INTER_LINEAR)
+    return np.where(s > threshold_score, 255, 0).astype(np.uint8)

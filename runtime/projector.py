@@ -1,0 +1,149 @@
+"""DepthProjector: cable-mask pixels + aligned depth -> obstacle points for the costmap.
+
+Pinhole back-projection of the mask's valid pixels (x = (u - cx) z / fx, y = (v - cy) z / fy) in the
+camera's optical frame (x right, y down, z forward), or in the base frame given a 4x4 extrinsic (or height
+and pitch); an optional voxel grid keeps one centroid per voxel; an optional constant z turns the points
+into a marking layer for nav2 (DEVICES.md: a 5-10 mm cable cannot be found by height, so mark its pixels).
+Work is proportional to the number of mask pixels, not the frame size.
+"""
+from __future__ import annotations
+
+import dataclasses
+from typing import Any, Optional, Sequence, Tuple
+
+import cv2
+import numpy as np
+
+from ascsw.errors import AscswError
+from ascsw.runtime.geometry import extrinsic_from_height_pitch
+
+
+@dataclasses.dataclass
+class PointCloud2Data:
+    """The fields of a sensor_msgs/PointCloud2 holding float32 x, y, z (point_step 12)."""
+
+    frame_id: str
+    stamp: float
+    width: int
+    data: bytes
+    height: int = 1
+    point_step: int = 12
+    fields: Tuple[Tuple[str, int, int, int], ...] = (("x", 0, 7, 1), ("y", 4, 7, 1), ("z", 8, 7, 1))  # FLOAT32=7
+    is_bigendian: bool = False
+    is_dense: bool = True
+
+    @property
+    def row_step(self) -> int:
+        return self.point_step * self.width
+
+
+def to_pointcloud2(points: np.ndarray, frame_id: str = "camera_color_optical_frame", stamp: float = 0.0) -> PointCloud2Data:
+    pts = np.ascontiguousarray(points, dtype="<f4").reshape(-1, 3)
+    return PointCloud2Data(frame_id=frame_id, stamp=stamp, width=len(pts), data=pts.tobytes())
+
+
+def from_pointcloud2_bytes(data: bytes) -> np.ndarray:
+    return np.frombuffer(data, dtype="<f4").reshape(-1, 3)
+
+
+class DepthProjector:
+    def __init__(self, fx: float, fy: float, cx: float, cy: float, depth_scale: float = 0.001,
+                 z_range: Tuple[float, float] = (0.1, 10.0), voxel_size: float = 0.02,
+                 extrinsic: Optional[np.ndarray] = None, height: Optional[float] = None,
+                 pitch_deg: Optional[float] = None, constant_z: Optional[float] = None,
+                 resize_mask: str = "nearest"):
+        if fx <= 0 or fy <= 0:
+            raise AscswError(f"focal lengths must be positive, got fx={fx}, fy={fy}")
+        if resize_mask not in ("nearest", "refuse"):
+            raise AscswError("resize_mask must be 'nearest' or 'refuse'")
+        if extrinsic is None and height is not None:
+            extrinsic = extrinsic_from_height_pitch(height, pitch_deg or 0.0)
+        if extrinsic is not None:
+            extrinsic = np.asarray(extrinsic, np.float64)
+            if extrinsic.shape != (4, 4):
+                raise AscswError(f"extrinsic must be a 4x4 matrix, got shape {extrinsic.shape}")
+        if constant_z is not None and extrinsic is None:
+            raise AscswError("constant_z is a height in the base frame: give an extrinsic (or height and pitch)")
+        self.fx, self.fy, self.cx, self.cy = float(fx), float(fy), float(cx), float(cy)
+        self.depth_scale, self.z_range, self.voxel_size = float(depth_scale), tuple(map(float, z_range)), float(voxel_size)
+        self.extrinsic, self.constant_z, self.resize_mask = extrinsic, constant_z, resize_mask
+        self._rays: Optional[Tuple[Tuple[int, int], np.ndarray, np.ndarray]] = None
+
+    @classmethod
+    def from_camera_info(cls, info: Any, **kwargs: Any) -> "DepthProjector":
+        """From a sensor_msgs/CameraInfo (ROS 1 `K` or ROS 2 `k`), as a message object or a dict."""
+        def get(name: str):
+            if isinstance(info, dict):
+                return info.get(name)
+            return getattr(info, name, None)
+
+        k = get("k") if get("k") is not None else get("K")
+        if k is None or len(k) != 9:
+            raise AscswError("camera_info has no 3x3 intrinsic matrix K (9 values)")
+        k = [float(v) for v in k]
+        return cls(fx=k[0], fy=k[4], cx=k[2], cy=k[5], **kwargs)
+
+    def _ray_tables(self, shape: Tuple[int, int]):
+        if self._rays is None or self._rays[0] != shape:
+            h, w = shape
+            self._rays = (shape, ((np.arange(w) - self.cx) / self.fx).astype(np.float32),
+                          ((np.arange(h) - self.cy) / self.fy).astype(np.float32))
+        return self._rays[1], self._rays[2]
+
+    def project(self, mask: np.ndarray, depth: np.ndarray) -> np.ndarray:
+        """(N, 3) float32 points of the valid mask pixels (voxel centroids when voxel_size > 0)."""
+        if depth.ndim != 2:
+            raise AscswError(f"depth must be a 2-D image, got shape {depth.shape}")
+        if mask.shape != depth.shape:
+            if self.resize_mask == "refuse":
+                raise AscswError(f"mask {mask.shape} and depth {depth.shape} differ in size; align depth to "
+                                 "colour or allow resize_mask='nearest'")
+            mask = cv2.resize(mask.astype(np.uint8), (depth.shape[1], depth.shape[0]), interpolation=cv2.INTER_NEAREST)
+        flat = np.flatnonzero(mask)
+        if flat.size == 0:
+            return np.zeros((0, 3), np.float32)
+        raw = depth.ravel()[flat]
+        if depth.dtype == np.uint16:
+            z = raw.astype(np.float32) * np.float32(self.depth_scale)
+        elif depth.dtype in (np.float32, np.float64):
+            z = raw.astype(np.float32)
+        else:
+            raise AscswError(f"depth dtype {depth.dtype} unsupported: use uint16 (with depth_scale) or float32 metres")
+        valid = (z >= self.z_range[0]) & (z <= self.z_range[1])  # NaN compares False: invalid
+        flat, z = flat[valid], z[valid]
+        v, u = np.divmod(flat, depth.shape[1])
+        xr, yr = self._ray_tables(depth.shape)
+        pts = np.empty((len(z), 3), np.float32)
+        pts[:, 0] = xr[u] * z
+        pts[:, 1] = yr[v] * z
+        pts[:, 2] = z
+        if self.extrinsic is not None:
+            r, t = self.extrinsic[:3, :3].astype(np.float32), self.extrinsic[:3, 3].astype(np.float32)
+            pts = pts @ r.T + t
+        if self.constant_z is not None:
+            pts[:, 2] = self.constant_z
+        if self.voxel_size > 0 and len(pts):
+            pts = voxel_centroids(pts, self.voxel_size, planar=self.constant_z is not None)
+        return pts
+
+    def camera_matrix(self) -> np.ndarray:
+        return np.array([[self.fx, 0, self.cx], [0, self.fy, self.cy], [0, 0, 1]])
+
+
+def voxel_centroids(points: np.ndarray, size: float, planar: bool = False) -> np.ndarray:
+    """One point per occupied voxel, at the centroid of the points inside it."""
+    cells = np.floor(points / np.float32(size)).astype(np.int64)
+    if planar:
+        cells[:, 2] = 0
+    cells -= cells.min(0)
+    span = cells.max(0) + 1
+    keys = (cells[:, 0] * span[1] + cells[:, 1]) * span[2] + cells[:, 2]
+    _, inverse, counts = np.unique(keys, return_inverse=True, return_counts=True)
+    out = np.empty((len(counts), 3), np.float32)
+    for axis in range(3):
+        out[:, axis] = np.bincount(inverse, weights=points[:, axis], minlength=len(counts)) / counts
+    return out
+
+
+def intrinsics_tuple(k: Sequence[float]) -> Tuple[float, float, float, float]:
+    return float(k[0]), float(k[4]), float(k[2]), float(k[5])
