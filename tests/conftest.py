@@ -40,3 +40,44 @@ def tiny_checkpoint(tmp_path, tiny_model):
     path = tmp_path / "tiny.safetensors"
     checkpoint.save(tiny_model, path, provenance={"data": "none", "seed": 0, "steps": 0})
     return path
+
+
+def make_tiny_model():
+    import torch
+
+    from ascsw.models import create_model
+
+    torch.manual_seed(0)
+    model = create_model("ascnet", **TINY)
+    for m in model.modules():
+        if isinstance(m, torch.nn.BatchNorm2d):
+            m.running_mean.uniform_(-0.2, 0.2)
+            m.running_var.uniform_(0.5, 1.5)
+            m.weight.data.uniform_(0.5, 1.5)
+            m.bias.data.uniform_(-0.2, 0.2)
+    # a classifier bias that puts the threshold inside the logit range, so masks are neither empty nor full
+    model.decoder.classifier.weight.data *= 20
+    return model.eval()
+
+
+@pytest.fixture(scope="session")
+def session_checkpoint(tmp_path_factory):
+    torch_or_skip()
+    from ascsw import checkpoint
+
+    path = tmp_path_factory.mktemp("ckpt") / "tiny.safetensors"
+    checkpoint.save(make_tiny_model(), path)
+    return path
+
+
+@pytest.fixture(scope="session")
+def tiny_bundle(tmp_path_factory, session_checkpoint):
+    """A host bundle of the tiny model: ONNX fp32 + int8, TorchScript, torch.export."""
+    pytest.importorskip("onnx")
+    from ascsw.export.build import build
+    from ascsw.export.options import ExportOptions
+
+    out = tmp_path_factory.mktemp("bundles") / "host"
+    build(ExportOptions(checkpoint=str(session_checkpoint), out=str(out), calib_frames=8, quiet=True,
+                        command="pytest fixture"))
+    return out

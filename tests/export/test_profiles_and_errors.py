@@ -1,0 +1,92 @@
+import numpy as np
+import pytest
+
+torch = pytest.importorskip("torch")
+onnx = pytest.importorskip("onnx")
+
+from ascsw.cli import export as export_cli  # noqa: E402
+from ascsw.data.io import write_png  # noqa: E402
+
+
+def run(args, capsys):
+    rc = export_cli.main(args)
+    captured = capsys.readouterr()
+    return rc, captured.out, captured.err
+
+
+def test_tx1_gives_opset_13_fp16_and_torchscript(session_checkpoint, tmp_path, capsys):
+    out = tmp_path / "tx1"
+    rc, _, err = run([str(session_checkpoint), "-o", str(out), "--profile", "tx1", "-q"], capsys)
+    assert rc == 0, err
+    files = {p.name for p in out.iterdir()}
+    assert {"model.onnx", "model.fp16.onnx", "model.ts"} <= files and "model.int8.onnx" not in files
+    for name in ("model.onnx", "model.fp16.onnx"):
+        m = onnx.load(str(out / name))
+        assert max(o.version for o in m.opset_import if o.domain in ("", "ai.onnx")) <= 13
+    half = onnx.load(str(out / "model.fp16.onnx"))
+    assert half.graph.input[0].type.tensor_type.elem_type == onnx.TensorProto.FLOAT  # io stays fp32
+    assert any(i.data_type == onnx.TensorProto.FLOAT16 for i in half.graph.initializer)
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--profile", "tx1", "--precision", "int8"], "refused for profile tx1: TensorRT has no int8"),
+    (["--profile", "tx1", "--opset", "17"], "--opset 17 is above what profile tx1 can parse"),
+    (["--profile", "orin-nan0"], "unknown profile 'orin-nan0'; available: host, orin-nano"),
+    (["--formats", "tflite"], "--formats tflite is not a format; valid: onnx, torchscript, torch_export"),
+    (["--precision", "int4"], "--precision int4 is not a precision"),
+    (["--calib-method", "kl"], "--calib-method kl is not one of minmax, entropy, percentile"),
+    (["--input-size", "100x100"], "multiples of 16"),
+    (["--tol", "int8.speed=3"], "--tol 'int8.speed=3'"),
+])
+def test_bad_options_fail_before_work_and_leave_nothing(session_checkpoint, tmp_path, args, message, capsys):
+    out = tmp_path / "never"
+    rc, _, err = run([str(session_checkpoint), "-o", str(out), "-q"] + args, capsys)
+    assert rc == 1 and message in err and "Traceback" not in err
+    assert not out.exists() and not list(tmp_path.glob(".never*"))
+
+
+def test_bad_checkpoints_and_sources(tmp_path, capsys, session_checkpoint):
+    out = tmp_path / "never"
+    bad = tmp_path / "broken.pt"
+    bad.write_bytes(b"\x80\x04garbage")
+    rc, _, err = run([str(bad), "-o", str(out), "-q"], capsys)
+    assert rc == 1 and str(bad) in err
+    rc, _, err = run([str(tmp_path / "nope.safetensors"), "-o", str(out), "-q"], capsys)
+    assert rc == 1 and "does not exist" in err
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    rc, _, err = run([str(session_checkpoint), "-o", str(out), "--calib", str(empty), "-q"], capsys)
+    assert rc == 1 and "--calib" in err and "no images" in err
+    mixed = tmp_path / "mixed"
+    mixed.mkdir()
+    write_png(mixed / "a.png", np.zeros((480, 640, 3), np.uint8), rgb=True)
+    write_png(mixed / "b.png", np.zeros((240, 320, 3), np.uint8), rgb=True)
+    rc, _, err = run([str(session_checkpoint), "-o", str(out), "--calib", str(mixed), "-q"], capsys)
+    assert rc == 1 and "different sizes" in err
+    few = tmp_path / "few"
+    few.mkdir()
+    for i in range(3):
+        write_png(few / f"{i}.png", np.zeros((48, 64, 3), np.uint8), rgb=True)
+    rc, _, err = run([str(session_checkpoint), "-o", str(out), "--parity-data", str(few), "-q"], capsys)
+    assert rc == 1 and "3 frames, at least 16 needed" in err
+    assert not out.exists()
+
+
+def test_existing_output_needs_force_and_unwritable_output_is_reported(session_checkpoint, tmp_path, capsys):
+    out = tmp_path / "exists"
+    out.mkdir()
+    (out / "keep.txt").write_text("mine")
+    rc, _, err = run([str(session_checkpoint), "-o", str(out), "-q"], capsys)
+    assert rc == 1 and "--force" in err and (out / "keep.txt").read_text() == "mine"
+    locked = tmp_path / "locked"
+    locked.mkdir()
+    locked.chmod(0o500)
+    try:
+        import os
+
+        if os.access(locked, os.W_OK):  # running as root: permissions do not bind
+            pytest.skip("permissions are not enforced for this user")
+        rc, _, err = run([str(session_checkpoint), "-o", str(locked / "b"), "-q"], capsys)
+        assert rc == 1 and "cannot write" in err
+    finally:
+        locked.chmod(0o700)

@@ -1,0 +1,170 @@
+"""SW against an independent, literal transcription of SW.md, on generated sequences nobody tuned for."""
+import math
+from collections import deque
+
+import cv2
+import numpy as np
+import pytest
+
+from ascsw.errors import AscswError
+from ascsw.runtime import SlidingWindowFilter
+
+
+class LiteralSW:
+    """SW.md step by step, written for clarity rather than speed (pixel coordinates via numpy)."""
+
+    def __init__(self, kernel=(1, 1), window=55, tolerance=10, match_distance=None, morph="erode", connectivity=8):
+        self.kernel, self.window, self.K = kernel, window, tolerance
+        self.match, self.morph, self.conn = match_distance, morph, connectivity
+        self.prev, self.queue, self.next_id = [], deque(), 0
+
+    def update(self, m):
+        on = m != 0
+        e = on.astype(np.uint8)
+        k = np.ones(self.kernel, np.uint8)
+        if self.kernel != (1, 1):
+            e = {"erode": cv2.erode, "dilate": cv2.dilate}[self.morph](e, k) if self.morph != "close" \
+                else cv2.morphologyEx(e, cv2.MORPH_CLOSE, k)
+        n, labels = cv2.connectedComponents(e, connectivity=self.conn)
+        comps = []
+        for lab in range(1, n):
+            ys, xs = np.nonzero(labels == lab)
+            first = min(zip(ys.tolist(), xs.tolist()))  # row-major scan position
+            comps.append({"lab": lab, "area": len(ys), "c": (xs.mean(), ys.mean()), "first": first})
+        comps.sort(key=lambda c: (-c["area"], c["first"]))
+        limit = self.match if self.match is not None else 0.05 * math.hypot(*m.shape)
+        taken = set()
+        for c in comps:
+            best = None
+            for pid, pc in sorted(self.prev):
+                if pid in taken:
+                    continue
+                d = math.sqrt((c["c"][0] - pc[0]) ** 2 + (c["c"][1] - pc[1]) ** 2)
+                if best is None or d < best[0]:
+                    best = (d, pid)
+            if best is not None and best[0] < limit:
+                c["id"] = best[1]
+                taken.add(best[1])
+            else:
+                c["id"] = self.next_id
+                self.next_id += 1
+        self.queue.append({c["id"] for c in comps})
+        while len(self.queue) > self.window:
+            self.queue.popleft()
+        counts = {}
+        for s in self.queue:
+            for i in s:
+                counts[i] = counts.get(i, 0) + 1
+        top = max(counts.values()) if counts else 0
+        out = np.zeros(m.shape, bool)
+        for c in comps:
+            if top - self.K <= counts[c["id"]] <= top:
+                out |= labels == c["lab"]
+        self.prev = [(c["id"], c["c"]) for c in comps]
+        if m.dtype == np.bool_:
+            return out
+        return (out * (255 if m.dtype == np.uint8 else 1)).astype(m.dtype)
+
+
+def sequence(seed, frames=60, shape=(60, 80)):
+    """Drifting blobs and strokes (persistent), plus short-lived flickering specks and splits."""
+    rng = np.random.default_rng(seed)
+    h, w = shape
+    tracks = [(rng.uniform(0, w), rng.uniform(0, h), rng.uniform(-1.5, 1.5), rng.uniform(-1.5, 1.5),
+               rng.integers(1, 6)) for _ in range(rng.integers(2, 6))]
+    out = []
+    for t in range(frames):
+        m = np.zeros(shape, np.uint8)
+        for x, y, vx, vy, r in tracks:
+            cx, cy = int(x + vx * t) % w, int(y + vy * t) % h
+            cv2.circle(m, (cx, cy), int(r), 255, -1)
+            if rng.random() < 0.8:
+                cv2.line(m, (cx, cy), ((cx + 15) % w, (cy + 4) % h), 255, 1)
+        for _ in range(rng.integers(0, 6)):  # flicker
+            if rng.random() < 0.5:
+                y0, x0 = rng.integers(0, h - 3), rng.integers(0, w - 3)
+                m[y0:y0 + rng.integers(1, 4), x0:x0 + rng.integers(1, 4)] = 255
+        if rng.random() < 0.1:
+            m[:] = 0  # an empty frame now and then
+        out.append(m)
+    return out
+
+
+@pytest.mark.parametrize("seed", range(6))
+@pytest.mark.parametrize("params", [
+    {},
+    {"window": 5, "tolerance": 1},
+    {"window": 12, "tolerance": 3, "kernel": (2, 2), "morph": "erode"},
+    {"window": 8, "tolerance": 2, "kernel": (1, 2), "morph": "dilate", "connectivity": 4},
+    {"window": 10, "tolerance": 0, "kernel": (2, 1), "morph": "close", "match_distance": 6.0},
+    {"window": 3, "tolerance": 5, "match_distance": 0.5},
+])
+def test_bit_exact_against_the_literal_spec(seed, params):
+    fast, literal = SlidingWindowFilter(**params), LiteralSW(**params)
+    for i, m in enumerate(sequence(seed)):
+        a, b = fast.update(m), literal.update(m)
+        assert a.dtype == m.dtype and a.shape == m.shape
+        assert np.array_equal(a, b), f"frame {i} differs"
+
+
+def test_bool_masks_and_reset():
+    f = SlidingWindowFilter(window=4, tolerance=0)
+    frames = [m > 0 for m in sequence(3, frames=10)]
+    first = [f.update(m) for m in frames]
+    assert first[0].dtype == np.bool_ and np.array_equal(first[0], frames[0])  # first frame keeps all
+    f.reset()
+    assert np.array_equal(f.update(frames[0]), frames[0])
+    with pytest.raises(AscswError, match="reset"):
+        f.update(np.zeros((10, 10), bool))
+    f.reset()
+    f.update(np.zeros((10, 10), bool))
+
+
+def test_flicker_is_removed_and_persistent_objects_kept():
+    f = SlidingWindowFilter(window=10, tolerance=2)
+    for t in range(30):
+        m = np.zeros((50, 50), np.uint8)
+        m[10:14, 5 + t // 10: 30] = 255  # persistent cable, drifting slowly
+        if t % 5 == 0:
+            m[40:42, 40:42] = 255  # flickers: one frame in five
+        out = f.update(m)
+    assert out[12, 20] == 255 and out[40, 40] == 0
+
+
+def test_memory_is_bounded():
+    f = SlidingWindowFilter(window=7, tolerance=2)
+    for m in sequence(9, frames=400):
+        f.update(m)
+    assert len(f._queue) == 7
+    assert len(f._counts) <= sum(len(s) for s in f._queue)
+
+
+def test_bad_parameters():
+    with pytest.raises(AscswError, match="morph"):
+        SlidingWindowFilter(morph="open")
+    with pytest.raises(AscswError, match="connectivity"):
+        SlidingWindowFilter(connectivity=6)
+
+
+def test_match_needs_strictly_less_than_match_distance():
+    f = SlidingWindowFilter(window=10, tolerance=1, match_distance=3.0)
+    for t in range(6):
+        m = np.zeros((40, 60), np.uint8)
+        m[5, 5] = 255  # static object: one id, its count grows
+        m[30, 10 + 3 * t] = 255  # moves exactly match_distance per frame: a new id every frame
+        out = f.update(m)
+    assert out[5, 5] == 255 and out[30, 25] == 0
+
+
+def test_equal_areas_are_visited_in_row_major_scan_order():
+    """Two equal components both could inherit the one previous id: the one scanned first does."""
+    f = SlidingWindowFilter(window=10, tolerance=1, match_distance=10.0)
+    prev = np.zeros((30, 30), np.uint8)
+    prev[10:12, 10:12] = 255
+    for _ in range(5):
+        f.update(prev)
+    cur = np.zeros_like(prev)
+    cur[6:8, 10:12] = 255  # scanned first, farther (4 px) from the previous centroid
+    cur[13:15, 10:12] = 255  # nearer (3 px) but scanned later
+    out = f.update(cur)
+    assert out[6, 10] == 255 and out[13, 10] == 0

@@ -1,0 +1,95 @@
+import numpy as np
+import pytest
+
+from ascsw.errors import AscswError
+from ascsw.runtime import DepthProjector
+from ascsw.runtime.geometry import extrinsic_from_height_pitch
+from ascsw.runtime.projector import from_pointcloud2_bytes, to_pointcloud2, voxel_centroids
+
+
+def scene(seed=0, shape=(48, 64)):
+    rng = np.random.default_rng(seed)
+    depth = rng.integers(50, 12000, shape).astype(np.uint16)  # 5 cm .. 12 m, some out of range
+    depth[rng.random(shape) < 0.1] = 0
+    mask = (rng.random(shape) < 0.3).astype(np.uint8) * 255
+    return mask, depth
+
+
+def pinhole(mask, depth_m, fx, fy, cx, cy, zmin, zmax):
+    pts = []
+    for v in range(mask.shape[0]):
+        for u in range(mask.shape[1]):
+            z = depth_m[v, u]
+            if mask[v, u] and np.isfinite(z) and zmin <= z <= zmax:
+                pts.append(((u - cx) * z / fx, (v - cy) * z / fy, z))
+    return np.array(pts, np.float64).reshape(-1, 3)
+
+
+def test_voxel_off_equals_pinhole_backprojection_of_valid_pixels():
+    mask, depth = scene()
+    p = DepthProjector(380.0, 381.5, 31.2, 23.7, depth_scale=0.001, z_range=(0.1, 10.0), voxel_size=0)
+    got = p.project(mask, depth)
+    want = pinhole(mask, depth * 0.001, 380.0, 381.5, 31.2, 23.7, 0.1, 10.0)
+    assert got.dtype == np.float32 and got.shape == want.shape
+    np.testing.assert_allclose(got, want, rtol=1e-5, atol=1e-6)
+
+
+def test_float_metres_with_nan_and_bool_mask():
+    mask, depth = scene(1)
+    metres = depth.astype(np.float32) * 0.001
+    metres[::7, ::5] = np.nan
+    p = DepthProjector(300, 300, 32, 24, voxel_size=0, z_range=(0.5, 4.0))
+    got = p.project(mask > 0, metres)
+    np.testing.assert_allclose(got, pinhole(mask, metres, 300, 300, 32, 24, 0.5, 4.0), rtol=1e-5, atol=1e-6)
+
+
+def test_extrinsic_from_height_and_pitch_puts_floor_at_zero():
+    h, pitch = 0.35, 40.0
+    t = extrinsic_from_height_pitch(h, pitch)
+    # a floor point seen along the optical axis: distance h / sin(pitch)
+    d = h / np.sin(np.deg2rad(pitch))
+    depth = np.zeros((3, 3), np.float32)
+    depth[1, 1] = d
+    mask = np.zeros((3, 3), bool)
+    mask[1, 1] = True
+    p = DepthProjector(100, 100, 1, 1, voxel_size=0, height=h, pitch_deg=pitch)
+    (x, y, z), = p.project(mask, depth)
+    assert z == pytest.approx(0, abs=1e-6) and x == pytest.approx(h / np.tan(np.deg2rad(pitch)), rel=1e-5)
+    assert y == pytest.approx(0, abs=1e-6)
+    np.testing.assert_allclose(t[:3, 3], [0, 0, h])
+
+
+def test_voxel_grid_keeps_one_centroid_per_voxel():
+    pts = np.array([[0.001, 0.001, 0.001], [0.009, 0.009, 0.009], [0.011, 0.0, 0.0], [0.5, 0.5, 0.5]], np.float32)
+    out = voxel_centroids(pts, 0.01)
+    assert len(out) == 3
+    assert any(np.allclose(o, [0.005, 0.005, 0.005]) for o in out)
+
+
+def test_constant_z_and_camera_info():
+    info = {"k": [380, 0, 320, 0, 380, 240, 0, 0, 1]}
+    p = DepthProjector.from_camera_info(info, voxel_size=0.05, height=0.3, pitch_deg=45, constant_z=0.05)
+    depth = np.full((480, 640), 800, np.uint16)
+    mask = np.zeros((480, 640), np.uint8)
+    mask[300:320, 100:500] = 255
+    pts = p.project(mask, depth)
+    assert len(pts) > 1 and np.all(pts[:, 2] == np.float32(0.05))
+    assert DepthProjector.from_camera_info(type("Info", (), {"K": info["k"]})()).fx == 380
+
+
+def test_mask_of_another_size_is_resized_or_refused():
+    mask = np.zeros((24, 32), np.uint8)
+    mask[10:12, 10:12] = 255
+    depth = np.full((48, 64), 1000, np.uint16)
+    pts = DepthProjector(100, 100, 32, 24, voxel_size=0).project(mask, depth)
+    assert len(pts) == 16
+    with pytest.raises(AscswError, match="differ in size"):
+        DepthProjector(100, 100, 32, 24, resize_mask="refuse").project(mask, depth)
+
+
+def test_pointcloud2_layout_round_trips():
+    pts = np.random.default_rng(0).random((5, 3)).astype(np.float32)
+    msg = to_pointcloud2(pts, "base_link", 12.5)
+    assert msg.point_step == 12 and msg.row_step == 60 and msg.width == 5 and len(msg.data) == 60
+    assert [f[:2] for f in msg.fields] == [("x", 0), ("y", 4), ("z", 8)]
+    np.testing.assert_array_equal(from_pointcloud2_bytes(msg.data), pts)
