@@ -1,0 +1,94 @@
+"""Write RealSense-style bags (ROS 1 .bag, ROS 2 sqlite3 / mcap) from synthetic frames, with rosbags.
+
+The topics, encodings and frame ids are realsense2_camera's (DEVICES.md), so that `ascsw-run` is exercised
+on what a robot records. Needs the [bags] extra.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Iterable, Optional, Sequence
+
+import cv2
+import numpy as np
+
+from ascsw.runtime.io.images import encode_image_fields
+
+FRAME_ID = "camera_color_optical_frame"
+
+
+def topics(ros: int):
+    base = "/camera/camera" if ros == 2 else "/camera"
+    return {"colour": f"{base}/color/image_raw", "depth": f"{base}/aligned_depth_to_color/image_raw",
+            "info": f"{base}/aligned_depth_to_color/camera_info"}
+
+
+def write_realsense_bag(path: Path | str, frames: Iterable, intrinsics: dict, ros: int = 2, storage: str = "mcap",
+                        colour_encoding: str = "rgb8", depth: bool = True, compressed: bool = False,
+                        depth_offset_s: float = 0.003, skip_depth: Sequence[int] = (), fps: float = 30.0,
+                        start_s: float = 1_700_000_000.0) -> Path:
+    """Frames are objects with .rgb (RGB uint8) and .depth (uint16 mm); stamps at ``fps`` from ``start_s``."""
+    from rosbags.typesys import Stores, get_typestore
+
+    path = Path(path)
+    ts = get_typestore(Stores.ROS1_NOETIC if ros == 1 else Stores.ROS2_HUMBLE)
+    T = ts.types
+    names = topics(ros)
+    if ros == 1:
+        from rosbags.rosbag1 import Writer
+
+        writer = Writer(path)
+        serialize = ts.serialize_ros1
+    else:
+        from rosbags.rosbag2 import StoragePlugin, Writer
+
+        writer = Writer(path, version=8, storage_plugin=StoragePlugin.MCAP if storage == "mcap" else StoragePlugin.SQLITE3)
+        serialize = ts.serialize_cdr
+    writer.open()
+    colour_type = "sensor_msgs/msg/CompressedImage" if compressed else "sensor_msgs/msg/Image"
+    colour_topic = names["colour"] + ("/compressed" if compressed else "")
+    c_conn = writer.add_connection(colour_topic, colour_type, typestore=ts)
+    d_conn = writer.add_connection(names["depth"], "sensor_msgs/msg/Image", typestore=ts) if depth else None
+    i_conn = writer.add_connection(names["info"], "sensor_msgs/msg/CameraInfo", typestore=ts)
+
+    def header(t: float, frame_id: str = FRAME_ID, seq: int = 0):
+        sec = int(t)
+        stamp = T["builtin_interfaces/msg/Time"](sec=sec, nanosec=int(round((t - sec) * 1e9)))
+        return T["std_msgs/msg/Header"](seq=seq, stamp=stamp, frame_id=frame_id) if ros == 1 else \
+            T["std_msgs/msg/Header"](stamp=stamp, frame_id=frame_id)
+
+    def image(img: np.ndarray, t: float, encoding: Optional[str] = None, seq: int = 0):
+        h, w, enc, step, data = encode_image_fields(img)
+        if encoding == "bgr8":
+            data, enc = np.ascontiguousarray(img[..., ::-1]).ravel(), "bgr8"
+        return T["sensor_msgs/msg/Image"](header=header(t, seq=seq), height=h, width=w, encoding=enc,
+                                         is_bigendian=0, step=step, data=data)
+
+    k = intrinsics
+    for i, f in enumerate(frames):
+        t = start_s + i / fps
+        ns = int(round(t * 1e9))
+        if i == 0:
+            kk = np.array([k["fx"], 0, k["cx"], 0, k["fy"], k["cy"], 0, 0, 1], np.float64)
+            pp = np.array([k["fx"], 0, k["cx"], 0, 0, k["fy"], k["cy"], 0, 0, 0, 1, 0], np.float64)
+            fields = dict(header=header(t), height=f.rgb.shape[0], width=f.rgb.shape[1], distortion_model="plumb_bob",
+                          binning_x=0, binning_y=0,
+                          roi=T["sensor_msgs/msg/RegionOfInterest"](x_offset=0, y_offset=0, height=0, width=0,
+                                                                   do_rectify=False))
+            if ros == 1:
+                info = T["sensor_msgs/msg/CameraInfo"](D=np.zeros(5), K=kk, R=np.eye(3).ravel(), P=pp, **fields)
+            else:
+                info = T["sensor_msgs/msg/CameraInfo"](d=np.zeros(5), k=kk, r=np.eye(3).ravel(), p=pp, **fields)
+            writer.write(i_conn, ns, serialize(info, info.__msgtype__))
+        if compressed:
+            ok, png = cv2.imencode(".png", cv2.cvtColor(f.rgb, cv2.COLOR_RGB2BGR))
+            msg = T["sensor_msgs/msg/CompressedImage"](header=header(t, seq=i), format="rgb8; png compressed bgr8",
+                                                      data=png.ravel())
+        else:
+            msg = image(f.rgb, t, colour_encoding, seq=i)
+        writer.write(c_conn, ns, serialize(msg, msg.__msgtype__))
+        if depth and i not in skip_depth:
+            td = t + depth_offset_s
+            d = image(f.depth, td, seq=i)
+            writer.write(d_conn, int(round(td * 1e9)), serialize(d, d.__msgtype__))
+    writer.close()
+    return path
