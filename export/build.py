@@ -91,6 +91,10 @@ def build(opts: ExportOptions) -> Dict[str, Any]:
     if "int8" in opts.precisions:
         c_rgb, _, c_desc = sources.load_frames(opts.calib, opts.calib_frames, sources.CALIB_SEED, "--calib")
         calib = (c_rgb, c_desc)
+    from ascsw.models.complexity import summarize
+
+    cx = summarize(model, hw)
+    complexity = {k: cx[k] for k in ("params_used", "params_paper", "macs", "flops", "input_size")}
     timings: Dict[str, float] = {}
     artifacts: List[Dict[str, Any]] = []
     base_meta = {
@@ -227,7 +231,7 @@ def build(opts: ExportOptions) -> Dict[str, Any]:
             "artifacts": artifacts, "parity": {"passed": all(r["passed"] for r in results), "frames": len(p_rgb),
                                                "source": p_desc, "tolerances": tol,
                                                "failures": parity.failures(results), "report": "parity/parity.md"},
-            "reference": REFERENCE_FILE, "graph_cost": cost if "onnx" in opts.formats else [],
+            "complexity": complexity, "reference": REFERENCE_FILE, "graph_cost": cost if "onnx" in opts.formats else [],
             "timings_s": {k: round(v, 3) for k, v in timings.items()}, "files": files,
             "machine": {"platform": platform.platform(), "processor": platform.processor() or platform.machine()},
         }

@@ -42,16 +42,17 @@ def node_costs(model) -> List[Dict[str, object]]:
         ins = [shapes.get(n) for n in node.input if n]
         outs = [shapes.get(n) for n in node.output if n]
         nbytes = sum(_numel(s[0]) * DTYPE_BYTES.get(s[1], 4) for s in ins + outs if s is not None)
-        macs = 0
+        macs, kind = 0, node.op_type
         if node.op_type in CONV_OPS and outs and outs[0] is not None:
             w = ins[3] if node.op_type == "QLinearConv" else ins[1]
             if w is not None:
                 _, cin_per_group, *kernel = w[0]
                 macs = _numel(outs[0][0]) * cin_per_group * _numel(tuple(kernel))
+                kind = "DepthwiseConv" if cin_per_group == 1 and outs[0][0][1] > 1 else "Conv"
         elif node.op_type in ("MatMul", "Gemm") and len(ins) > 1 and ins[1] is not None and outs[0] is not None:
             macs = _numel(outs[0][0]) * ins[1][0][0]
         elems = _numel(outs[0][0]) if outs and outs[0] is not None else 0
-        out.append({"name": node.name, "op": node.op_type, "macs": int(macs),
+        out.append({"name": node.name, "op": node.op_type, "kind": kind, "macs": int(macs),
                     "flops": int(2 * macs if macs else elems), "bytes": int(nbytes)})
     return out
 

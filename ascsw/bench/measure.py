@@ -1,0 +1,70 @@
+"""Measured rows: the pipeline's stages on this machine, configurations interleaved frame by frame.
+
+Interleaving (one frame of each configuration in turn) keeps the comparison fair on a shared, noisy machine:
+a burst of load hits every configuration alike. Warm-up, duration and iteration counts come from the
+profile's protocol.
+"""
+from __future__ import annotations
+
+import resource
+import time
+from typing import Any, Dict, List, Sequence, Tuple
+
+import numpy as np
+
+from ascsw.bench.stats import summarize_ms
+from ascsw.runtime import DepthProjector, Pipeline, SlidingWindowFilter
+from ascsw.runtime.segmenter import Segmenter
+
+STAGES = ("preprocess", "inference", "resize_back", "sw", "projection", "total")
+
+
+def synthetic_frames(count: int, width: int, height: int, seed: int = 99):
+    from ascsw.data.oblique import render_sequence
+
+    frames = list(render_sequence(seed, 0, frames=count, width=width, height=height))
+    return [(f.rgb, f.depth) for f in frames], render_sequence.last_info["intrinsics"]
+
+
+def peak_rss_mb() -> float:
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+
+
+def measure(bundle: str, precisions: Sequence[str], sw_modes: Sequence[bool], frames, intrinsics: Dict[str, float],
+            protocol: Dict[str, Any], threads: int, providers=None) -> List[Dict[str, Any]]:
+    configs: List[Tuple[str, bool, Pipeline, Dict[str, Any]]] = []
+    for p in precisions:
+        t0 = time.perf_counter()
+        seg = Segmenter(bundle, precision=p, threads=threads, providers=providers)
+        created = time.perf_counter() - t0
+        t1 = time.perf_counter()
+        seg.segment(frames[0][0])
+        first = time.perf_counter() - t1
+        proj = DepthProjector(intrinsics["fx"], intrinsics["fy"], intrinsics["cx"], intrinsics["cy"], voxel_size=0.02)
+        for sw in sw_modes:
+            pipe = Pipeline(seg, SlidingWindowFilter() if sw else None, proj)
+            configs.append((p, sw, pipe, {"session_create_ms": created * 1e3, "first_inference_ms": first * 1e3,
+                                          "providers": seg.providers, "file": seg.model_file}))
+    samples = [{k: [] for k in STAGES} for _ in configs]
+    warm_end = time.perf_counter() + float(protocol.get("warmup_s", 0.5))
+    i = 0
+    while time.perf_counter() < warm_end:
+        for _, _, pipe, _ in configs:
+            pipe.process(*frames[i % len(frames)])
+        i += 1
+    end = time.perf_counter() + float(protocol.get("duration_s", 3.0)) * len(configs)
+    n, min_it = 0, int(protocol.get("min_iterations", 10))
+    while n < min_it or time.perf_counter() < end:
+        rgb, depth = frames[n % len(frames)]
+        for c, (_, _, pipe, _) in enumerate(configs):
+            r = pipe.process(rgb, depth)
+            for k in STAGES:
+                samples[c][k].append(r.timings[k])
+        n += 1
+    rows = []
+    for (p, sw, pipe, info), s in zip(configs, samples):
+        rows.append({"precision": p, "sw": sw, "stages_ms": {k: summarize_ms(v) for k, v in s.items()},
+                     "iterations": n, **info})
+    for r in rows:
+        r["peak_rss_mb"] = peak_rss_mb()
+    return rows

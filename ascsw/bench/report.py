@@ -1,0 +1,140 @@
+"""Reports: the paper's Table II and Table I with our rows beside theirs; JSON, CSV, markdown and an SVG plot."""
+from __future__ import annotations
+
+import csv
+import io
+from typing import Any, Dict, List, Sequence
+
+BACKBONE = "MobileNetV2"
+MODEL_NAMES = {"ascnet": "ASCNet", "deeplabv3plus_mobilenetv2": "DeepLabV3+"}
+
+# The paper's Table I rows for the MobileNetV2 models (RTX 3070, PyTorch, 224x224)
+PAPER_TABLE1 = [
+    {"model": "DeepLabV3+", "sw": False, "params": "6.8M", "flops_g": 6.34, "latency_ms": 3.7, "fps": 268, "miou": 0.5953},
+    {"model": "DeepLabV3+", "sw": True, "params": "6.8M", "flops_g": 6.38, "latency_ms": 3.8, "fps": 266, "miou": 0.6165},
+    {"model": "ASC-SW", "sw": True, "params": "6.9M", "flops_g": 6.39, "latency_ms": 4.1, "fps": 245, "miou": 0.7405},
+    {"model": "ASCNet", "sw": False, "params": "6.9M", "flops_g": 6.36, "latency_ms": 3.8, "fps": 261, "miou": 0.6220},
+]
+
+
+def _ms(x: Any) -> str:
+    return "-" if x is None else f"{x:.2f}"
+
+
+def table2(rows: Sequence[Dict[str, Any]]) -> str:
+    head = ("| Model | Backbone | SW | Resolution | Latency (ms) | Inference FPS | Device | Precision | Runtime / provider "
+            "| Source | p99 (ms) | Inference only (ms) |")
+    lines = [head, "|" + "---|" * 12]
+    for r in rows:
+        lat = r["latency_ms"]
+        inf = r.get("inference_ms") or {}
+        lines.append(f"| {MODEL_NAMES.get(r['model'], r['model'])} | {r['backbone']} | {'W/' if r['sw'] else 'W/O'} | "
+                     f"{r['resolution']} | {_ms(lat.get('median'))} | {r['fps']:.2f} | {r['device']} | {r['precision']} | "
+                     f"{r['provider']} | {r['source']} | {_ms(lat.get('p99'))} | {_ms(inf.get('median'))} |")
+    return "\n".join(lines)
+
+
+def table1(rows: Sequence[Dict[str, Any]], complexity: Dict[str, Any], miou: Dict[Any, float]) -> str:
+    lines = ["| Model | SW | Parameters | Backbone | Resolution | FLOPS (G) | Latency (ms) | Inference FPS | Mean IoU | Source |",
+             "|" + "---|" * 10]
+    for p in PAPER_TABLE1:
+        lines.append(f"| {p['model']} | {'W/' if p['sw'] else 'W/O'} | {p['params']} | {BACKBONE} | 224x224 | "
+                     f"{p['flops_g']:.2f} | {p['latency_ms']:.1f} | {p['fps']} | {p['miou']:.4f} | paper (RTX 3070) |")
+    params = f"{complexity.get('params_paper', 0) / 1e6:.2f}M ({complexity.get('params_used', 0) / 1e6:.2f}M used)"
+    flops = complexity.get("flops", 0) / 1e9
+    for r in rows:
+        if r["source"] != "measured":
+            continue
+        m = miou.get((r["model"], r["sw"]))
+        lines.append(f"| {MODEL_NAMES.get(r['model'], r['model'])}{' (' + r['precision'] + ')'} | "
+                     f"{'W/' if r['sw'] else 'W/O'} | {params} | {BACKBONE} | {r['resolution']} | {flops:.2f} | "
+                     f"{_ms(r['latency_ms']['median'])} | {r['fps']:.1f} | {'-' if m is None else f'{m:.4f}'} | "
+                     f"measured ({r['device']}) |")
+    return "\n".join(lines)
+
+
+def markdown(report: Dict[str, Any]) -> str:
+    prov = report["provenance"]
+    est = report.get("estimator", {})
+    parts = [f"# ascsw-bench: profile {report['profile']}\n",
+             f"Date {prov['date']}; host {prov['host']['cpu']} ({prov['host']['cores']} cores), {prov['threads']} "
+             f"inference threads; onnxruntime {prov['versions']['onnxruntime']}; bundle {prov['bundle']} "
+             f"(sha256 of model.onnx {prov['bundle_sha256'][:12]}...). Camera frames {report['frame_resolution']}, "
+             "network input 224x224.\n"]
+    for w in report.get("warnings", []):
+        parts.append(f"> warning: {w}\n")
+    parts += ["## Table II (edge devices), with our rows\n",
+              "Latency is the end-to-end pipeline (preprocess, inference, resize back, SW when W/, projection); "
+              "FPS = 1000 / median latency. Rows marked *estimated* were not measured on that device.\n",
+              table2(report["rows"]), "\n## Table I layout\n",
+              table1(report["rows"], report.get("complexity", {}), report.get("miou", {})),
+              "\n## Stages (measured rows, median ms)\n", stage_table(report["rows"])]
+    if est:
+        parts += ["\n## Estimator\n", "Calibration points:\n"]
+        for c in est.get("calibration", []):
+            what = c.get("model", "") or f"transferred from {c.get('transferred_from')}"
+            parts.append(f"- {c['key']}: {what} {c.get('published_ms', '')} ms -> compute scale {c['compute_scale']:.3f} "
+                         f"({c.get('status', '')}; {c.get('source', 'utilisation of the donor profile')})")
+        parts.append("\nHeld-out points (not used to calibrate):\n")
+        for h in est.get("held_out", []) or [{"model": "none"}]:
+            if h["model"] == "none":
+                parts.append("- none for this profile: its estimates are unchecked")
+            else:
+                parts.append(f"- {h['model']} {h['runtime']} {h['precision']}: predicted {h['predicted_ms']:.2f} ms, "
+                             f"published {h['published_ms']} ms, error {h['error_pct']:+.1f}% ({h['source']})")
+    return "\n".join(parts) + "\n"
+
+
+def stage_table(rows: Sequence[Dict[str, Any]]) -> str:
+    stages = ("preprocess", "inference", "resize_back", "sw", "projection", "total")
+    lines = ["| precision | SW | " + " | ".join(stages) + " | session create (ms) | first inference (ms) |",
+             "|" + "---|" * (len(stages) + 4)]
+    for r in rows:
+        if r["source"] != "measured":
+            continue
+        s = r["stages_ms"]
+        lines.append(f"| {r['precision']} | {'W/' if r['sw'] else 'W/O'} | "
+                     + " | ".join(_ms(s[k].get("median")) if s.get(k) else "-" for k in stages)
+                     + f" | {r.get('session_create_ms', 0):.0f} | {r.get('first_inference_ms', 0):.0f} |")
+    return "\n".join(lines)
+
+
+def to_csv(rows: Sequence[Dict[str, Any]]) -> str:
+    buf = io.StringIO()
+    w = csv.writer(buf)
+    w.writerow(["model", "backbone", "sw", "resolution", "precision", "provider", "device", "source", "median_ms",
+                "mean_ms", "p90_ms", "p95_ms", "p99_ms", "fps"])
+    for r in rows:
+        lat = r["latency_ms"]
+        w.writerow([r["model"], r["backbone"], r["sw"], r["resolution"], r["precision"], r["provider"], r["device"],
+                    r["source"]] + [lat.get(k) for k in ("median", "mean", "p90", "p95", "p99")] + [round(r["fps"], 3)])
+    return buf.getvalue()
+
+
+def stage_svg(rows: Sequence[Dict[str, Any]], title: str) -> str:
+    """Stacked horizontal bars of median stage latency per row (dependency-free SVG)."""
+    stages = ("preprocess", "inference", "resize_back", "sw", "projection")
+    colours = ("#4e79a7", "#f28e2b", "#59a14f", "#e15759", "#76b7b2")
+    bars: List[tuple] = []
+    for r in rows:
+        if r.get("stages_ms"):
+            label = f"{r['precision']} {'W/' if r['sw'] else 'W/O'} SW ({r['source']}, {r['device']})"
+            bars.append((label, [(r["stages_ms"].get(s) or {}).get("median", 0.0) or 0.0 for s in stages]))
+    width, left, bar_h, top = 900, 330, 22, 50
+    scale = (width - left - 60) / max([sum(v) for _, v in bars] + [1e-9])
+    out = [f'<svg xmlns="http://www.w3.org/2000/svg" width="{width}" height="{top + bar_h * 1.6 * len(bars) + 70}" '
+           'font-family="sans-serif" font-size="12">', f'<text x="10" y="20" font-size="15">{title}</text>']
+    for i, (label, vals) in enumerate(bars):
+        y = top + i * bar_h * 1.6
+        out.append(f'<text x="10" y="{y + 15}">{label}</text>')
+        x = left
+        for v, c, s in zip(vals, colours, stages):
+            out.append(f'<rect x="{x:.1f}" y="{y}" width="{v * scale:.1f}" height="{bar_h}" fill="{c}"><title>{s} {v:.2f} ms</title></rect>')
+            x += v * scale
+        out.append(f'<text x="{x + 5:.1f}" y="{y + 15}">{sum(vals):.2f} ms</text>')
+    ly = top + len(bars) * bar_h * 1.6 + 20
+    for j, (c, s) in enumerate(zip(colours, stages)):
+        out.append(f'<rect x="{10 + j * 150}" y="{ly}" width="12" height="12" fill="{c}"/>'
+                   f'<text x="{26 + j * 150}" y="{ly + 11}">{s}</text>')
+    out.append("</svg>")
+    return "\n".join(out)

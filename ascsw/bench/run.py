@@ -1,0 +1,139 @@
+"""The benchmark job: measure here, estimate the target, assemble the report."""
+from __future__ import annotations
+
+import datetime
+import json
+import os
+from pathlib import Path
+from typing import Any, Dict, List, Optional, Sequence
+
+from ascsw.bench import device, estimate, measure
+from ascsw.bench.stats import fps
+from ascsw.errors import AscswError
+from ascsw.profiles import load_profile, value
+from ascsw.runtime.bundle import Bundle
+
+DONOR = {"tx1": "orin-nano", "orin-nano-4gb": "orin-nano"}  # where a profile has no TensorRT points of its own
+
+
+def default_bundle(quiet: bool = False) -> Path:
+    """The default export (bundled ascnet, host profile), made on first use where torch is installed."""
+    from ascsw.data.cache import cache_root
+
+    path = cache_root() / "bundles" / "default-host"
+    if (path / "manifest.json").is_file():
+        return path
+    try:
+        import torch  # noqa: F401
+    except ImportError:
+        raise AscswError(f"no bundle given and no default export at {path}; run `ascsw-export -o {path}` on a "
+                         "machine with the [export] extra and copy it here, or pass --bundle DIR") from None
+    from ascsw.export.build import build
+    from ascsw.export.options import ExportOptions
+
+    if not quiet:
+        print(f"no --bundle: exporting the bundled ascnet to {path} first", flush=True)
+    build(ExportOptions(out=str(path), quiet=quiet, command="ascsw-bench (default export)"))
+    return path
+
+
+def _row(model: str, sw: bool, resolution: str, precision: str, provider: str, device_name: str, source: str,
+         latency: Dict[str, Any], **extra: Any) -> Dict[str, Any]:
+    return {"model": model, "backbone": "MobileNetV2", "sw": sw, "resolution": resolution, "precision": precision,
+            "provider": provider, "device": device_name, "source": source, "latency_ms": latency,
+            "fps": fps(latency), **extra}
+
+
+def run_bench(profile_name: str, bundle_dir: Optional[str], precisions: Optional[Sequence[str]], sw_modes: Sequence[bool],
+              frame_hw=(480, 640), threads: Optional[int] = None, duration_s: Optional[float] = None,
+              quiet: bool = False, eval_json: Optional[str] = None) -> Dict[str, Any]:
+    import numpy as np
+    import onnxruntime as ort
+
+    profile = load_profile(profile_name)
+    host_profile = load_profile("host")
+    ort.set_default_logger_severity(3)
+    bundle_path = Path(bundle_dir) if bundle_dir else default_bundle(quiet)
+    bundle = Bundle(bundle_path)
+    model = bundle.manifest["metadata"]["architecture"]
+    have = bundle.precisions("onnx")
+    state = device.jetson_state()
+    on_target = profile["name"] != "host" and device.matches(profile, state)
+    run_profile = profile if on_target else host_profile
+    wanted = list(precisions) if precisions else [p for p in have if p in run_profile["software"]["precisions"]]
+    missing = [p for p in wanted if p not in have]
+    if missing:
+        raise AscswError(f"--precision {','.join(missing)}: {bundle_path} has ONNX artifacts in {', '.join(have)}")
+    protocol = dict(run_profile["protocol"])
+    if duration_s is not None:
+        protocol["duration_s"] = duration_s
+    threads = threads or int(run_profile["execution"].get("intra_op_threads") or os.cpu_count() or 1)
+    providers = run_profile["execution"]["providers"] if on_target else ["CPUExecutionProvider"]
+    frames, k = measure.synthetic_frames(24, frame_hw[1], frame_hw[0])
+    measured = measure.measure(str(bundle_path), wanted, sw_modes, frames, k, protocol, threads, providers)
+    host = device.host_info()
+    device_name = (state.get("model") or profile["description"]) if on_target else f"host: {host['cpu']}"
+    res = "x".join(str(v) for v in bundle.manifest["metadata"]["input_size"])
+    warnings: List[str] = []
+    if on_target and not state.get("clocks_pinned"):
+        warnings.append("clocks are not pinned: run `sudo nvpmodel -m <id> && sudo jetson_clocks` first "
+                        f"({profile['protocol'].get('pin_clocks', '')})")
+    rows: List[Dict[str, Any]] = []
+    for m in measured:
+        provider = f"onnxruntime {m['providers'][0].replace('ExecutionProvider', '')}"
+        rows.append(_row(model, m["sw"], res, m["precision"], provider, device_name, "measured",
+                         m["stages_ms"]["total"], inference_ms=m["stages_ms"]["inference"], stages_ms=m["stages_ms"],
+                         session_create_ms=m["session_create_ms"], first_inference_ms=m["first_inference_ms"],
+                         peak_rss_mb=m["peak_rss_mb"], iterations=m["iterations"], threads=threads,
+                         power_mode=state.get("nvpmodel") if on_target else None,
+                         clocks_pinned=state.get("clocks_pinned") if on_target else None))
+    est_info: Dict[str, Any] = {}
+    if profile["name"] != "host" and not on_target:
+        est = estimate.Estimator(profile)
+        if not est.usable():
+            raise AscswError(f"profile {profile['name']} lacks peak and bandwidth figures to estimate from")
+        donor = DONOR.get(profile["name"])
+        est.calibrate(load_profile(donor) if donor else None)
+        nodes = bundle.manifest.get("graph_cost") or estimate.reference_graphs()[model]["nodes"]
+        base = next((m for m in measured if m["sw"]), measured[0])
+        slow = float(value(profile["hardware"].get("cpu_slowdown_vs_host")) or 1.0)
+        cpu_ms = {s: base["stages_ms"][s]["median"] * slow for s in ("preprocess", "resize_back", "sw", "projection")}
+        spread = {q: base["stages_ms"]["total"][q] / base["stages_ms"]["total"]["median"] for q in ("mean", "p90", "p95", "p99")}
+        for runtime, label, precs in (("tensorrt", "TensorRT (estimated)", profile["software"]["precisions"]),
+                                      ("pytorch", "PyTorch eager (estimated)", ["fp32"])):
+            for p in precs:
+                inf = est.predict(nodes, runtime, p)
+                if inf is None:
+                    continue
+                for sw in sw_modes:
+                    total = inf + sum(v for s, v in cpu_ms.items() if sw or s != "sw")
+                    lat = {"median": total, **{q: total * f for q, f in spread.items()}}
+                    rows.append(_row(model, sw, res, p, label, profile.get("device_name", profile["name"]), "estimated", lat,
+                                     inference_ms={"median": inf},
+                                     stages_ms={"inference": {"median": inf}, **{s: {"median": v if (sw or s != "sw") else 0.0}
+                                                                                  for s, v in cpu_ms.items()}},
+                                     note=f"CPU stages: host median x {slow} ({profile['hardware']['cpu_slowdown_vs_host']['status']}); "
+                                          "percentiles: host dispersion applied"))
+        est_info = {"calibration": est.calibration, "held_out": est.held_out,
+                    "kind_efficiency": estimate.KIND_EFFICIENCY, "other_efficiency": estimate.OTHER_EFFICIENCY,
+                    "memory_efficiency": estimate.MEMORY_EFFICIENCY}
+    for r in profile.get("reference", []):
+        if r["model"] in ("ascnet", "deeplabv3plus_mobilenetv2"):
+            lat = {"median": r["latency_ms"], "mean": r["latency_ms"], "p90": None, "p95": None, "p99": None}
+            rows.append(_row(r["model"], bool(r.get("sw")), r["resolution"], r["precision"], r["runtime"],
+                             profile.get("device_name", profile["name"]), "paper", lat, citation=r["source"]))
+    miou = {}
+    if eval_json:
+        for e in json.loads(Path(eval_json).read_text()).get("rows", []):
+            miou[(e["model"], bool(e["sw"]))] = e["miou"]
+    onnx_entry = bundle.files.get("model.onnx", {})
+    return {
+        "profile": profile["name"], "on_target": on_target, "frame_resolution": f"{frame_hw[0]}x{frame_hw[1]}",
+        "rows": rows, "warnings": warnings, "estimator": est_info,
+        "complexity": bundle.manifest.get("complexity", {}), "miou": miou,
+        "provenance": {"date": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
+                       "host": host, "device_state": state, "threads": threads, "protocol": protocol,
+                       "bundle": str(bundle_path), "bundle_sha256": onnx_entry.get("sha256", ""),
+                       "versions": {"onnxruntime": ort.__version__, "numpy": np.__version__,
+                                    "ascsw": __import__("ascsw").__version__}},
+    }

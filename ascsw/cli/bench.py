@@ -1,0 +1,86 @@
+"""ascsw-bench: latency / FPS in the layout of the paper's edge table (Table II) and Table I.
+
+On the device a profile names, rows are measured (power mode and clock state recorded). Elsewhere the host's
+own measurement is reported, plus an estimate for the target, labelled "estimated" everywhere it appears.
+"""
+from __future__ import annotations
+
+import argparse
+import datetime
+import json
+from pathlib import Path
+from typing import List, Optional
+
+from ascsw.cli._common import parse_hw, run_cli
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="ascsw-bench", description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--profile", default="host", help="device profile name or .toml file")
+    p.add_argument("--list-profiles", action="store_true")
+    p.add_argument("--bundle", help="bundle folder (default: the default export, made on first use)")
+    p.add_argument("--precision", nargs="+", help="fp32, int8, fp16 (default: what the bundle and device support)")
+    p.add_argument("--sw", default="both", choices=("on", "off", "both"))
+    p.add_argument("--resolution", default="480x640", help="camera frame HEIGHTxWIDTH (network input is the bundle's)")
+    p.add_argument("--threads", type=int, help="inference threads (default: the profile's)")
+    p.add_argument("--duration", type=float, help="seconds of measurement per configuration (default: the profile's)")
+    p.add_argument("--eval-json", help="ascsw-eval JSON whose mIoU fills Table I's Mean IoU column")
+    p.add_argument("--format", default="md", choices=("md", "csv", "json"), help="what to print")
+    p.add_argument("-o", "--out", help="report file (.md/.csv/.json); JSON and SVG plot are written beside it")
+    p.add_argument("--force", action="store_true", help="replace existing report files")
+    p.add_argument("-q", "--quiet", action="store_true")
+    return p
+
+
+def body(argv: Optional[List[str]]) -> int:
+    from ascsw.bench import report as rep
+    from ascsw.bench.run import run_bench
+    from ascsw.errors import AscswError
+    from ascsw.fsutil import atomic_file, check_writable
+    from ascsw.profiles import list_profiles, load_profile
+
+    args = build_parser().parse_args(argv)
+    if args.list_profiles:
+        for name in list_profiles():
+            p = load_profile(name)
+            print(f"{name:14s} {p['description']}; precisions {', '.join(p['software']['precisions'])}; "
+                  f"ONNX opset <= {p['software']['max_onnx_opset']}")
+        return 0
+    load_profile(args.profile)  # a mistyped profile fails before any work
+    hw = parse_hw(args.resolution, "--resolution")
+    sw_modes = {"on": [True], "off": [False], "both": [True, False]}[args.sw]
+    if args.out:
+        base = Path(args.out)
+        stem = base.with_suffix("")
+    else:
+        stamp = datetime.datetime.now().strftime("%Y%m%d-%H%M%S")
+        stem = Path("bench-results") / f"{args.profile}-{stamp}"
+        base = stem.with_suffix("." + args.format)
+    outputs = {"md": stem.with_suffix(".md"), "json": stem.with_suffix(".json"), "csv": stem.with_suffix(".csv"),
+               "svg": Path(f"{stem}_stages.svg")}
+    for path in outputs.values():
+        check_writable(path, args.force)
+    if args.eval_json and not Path(args.eval_json).is_file():
+        raise AscswError(f"--eval-json {args.eval_json} does not exist")
+    report = run_bench(args.profile, args.bundle, args.precision, sw_modes, hw, args.threads, args.duration,
+                       args.quiet, args.eval_json)
+    texts = {"md": rep.markdown(report), "csv": rep.to_csv(report["rows"]),
+             "json": json.dumps({**report, "miou": [{"model": m, "sw": s, "miou": v}
+                                                    for (m, s), v in report["miou"].items()]}, indent=2, default=str),
+             "svg": rep.stage_svg(report["rows"], f"ascsw-bench {report['profile']}: median stage latency (ms)")}
+    for kind, path in outputs.items():
+        with atomic_file(path, force=args.force) as tmp:
+            tmp.write_text(texts[kind])
+    print(texts[args.format])
+    if not args.quiet:
+        print(f"wrote {', '.join(str(p) for p in outputs.values())}")
+    return 0
+
+
+def main(argv: Optional[List[str]] = None) -> int:
+    return run_cli("ascsw-bench", body, argv)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
