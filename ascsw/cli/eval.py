@@ -1,0 +1,136 @@
+"""ascsw-eval: cable IoU and 2-class mIoU with and without SW on labelled sequences, in temporal order.
+
+Default data: the synthetic oblique test sequences (rendered once into the cache). Default models: the
+bundled checkpoints (with torch) or the default export (without). Also prints the cross-view table (trained
+top-down, tested oblique: the paper's Table III) and, with --sweep, the SW parameter sweep and its plot.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+from typing import Any, Dict, List, Optional
+
+from ascsw.cli._common import run_cli
+
+PAPER_TABLE3 = [("DeepLabV3+", 0.5953), ("RT-DLO", 0.1817), ("ASCNet", 0.622), ("ASC-SW", 0.7405)]
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="ascsw-eval", description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--bundle", action="append", default=[], help="bundle folder (repeatable)")
+    p.add_argument("--precision", default="auto", help="artifact precision for --bundle (auto, fp32, int8, fp16)")
+    p.add_argument("--checkpoint", action="append", default=[], help="checkpoint file or bundled name (repeatable)")
+    p.add_argument("--data", help="labelled sequence folder(s): rgb/ + mask/ per sequence (default: synthetic)")
+    p.add_argument("--sw", default="both", choices=("on", "off", "both"))
+    p.add_argument("--sw-window", type=int, default=55)
+    p.add_argument("--sw-tolerance", type=int, default=10)
+    p.add_argument("--sweep", action="store_true", help="also sweep SW window x tolerance x kernel, with a plot")
+    p.add_argument("--format", default="md", choices=("md", "json"))
+    p.add_argument("-o", "--out", help="write the report here (the sweep plot goes beside it)")
+    p.add_argument("--force", action="store_true")
+    p.add_argument("-q", "--quiet", action="store_true")
+    return p
+
+
+def default_models(args) -> List[Any]:
+    from ascsw import checkpoint
+    from ascsw.evaluation import BundlePredictor, CheckpointPredictor
+
+    models = [BundlePredictor(b, args.precision) for b in args.bundle]
+    models += [CheckpointPredictor(c) for c in args.checkpoint]
+    if models:
+        return models
+    try:
+        import torch  # noqa: F401
+
+        return [CheckpointPredictor(str(checkpoint.bundled(n))) for n in ("ascnet", "deeplabv3plus_mobilenetv2")
+                if n in checkpoint.list_bundled()]
+    except ImportError:
+        from ascsw.bench.run import default_bundle
+
+        return [BundlePredictor(str(default_bundle(args.quiet)), args.precision)]
+
+
+def body(argv: Optional[List[str]]) -> int:
+    from ascsw import evaluation as ev
+    from ascsw.data.cache import default_oblique
+    from ascsw.data.io import find_sequences
+    from ascsw.errors import AscswError
+    from ascsw.fsutil import atomic_file, check_writable
+    from ascsw.progress import progress_bar
+
+    args = build_parser().parse_args(argv)
+    if args.out:
+        check_writable(args.out, args.force)
+    data = args.data or str(default_oblique(quiet=args.quiet))
+    sequences = find_sequences(data)
+    models = default_models(args)
+    if not models:
+        raise AscswError("no model to evaluate: pass --bundle or --checkpoint")
+    sw_cfg = {"window": args.sw_window, "tolerance": args.sw_tolerance}
+    modes = {"on": [True], "off": [False], "both": [False, True]}[args.sw]
+    total = sum(len(s) for s in sequences)
+    rows, sweeps, raw_miou = [], {}, {}
+    for m in models:
+        with progress_bar(total, f"eval {m.name}", disable=args.quiet) as bar:
+            masks = ev.raw_masks(m, sequences, bar.update)
+        for sw in modes:
+            s = ev.score(masks, sw_cfg if sw else None)
+            rows.append({"model": m.name, "artifact": m.label, "sw": sw, "sw_params": sw_cfg if sw else None,
+                         "training_view": m.training_view, "testing_view": "mobile robot (oblique)", **s})
+        if args.sweep:
+            raw_miou[m.name] = ev.score(masks, None)["miou"]
+            n = len(ev.SWEEP_KERNELS) * len(ev.SWEEP_WINDOWS) * len(ev.SWEEP_TOLERANCES)
+            with progress_bar(n, f"SW sweep {m.name}", disable=args.quiet) as bar:
+                sweeps[m.name] = ev.sweep(masks, progress=bar.update)
+    plots = []
+    if args.sweep:
+        base = Path(args.out).with_suffix("") if args.out else Path("eval-results") / "sw_sweep"
+        base.parent.mkdir(parents=True, exist_ok=True)
+        for name, sw_rows in sweeps.items():
+            p = ev.plot_sweep(sw_rows, raw_miou[name], f"{base}_{name}_sweep.png", f"SW sweep, {name}")
+            plots.append(p or "matplotlib not installed: no plot (pip install 'ascsw[plot]')")
+    report = {"data": data, "sequences": len(sequences), "frames": total, "rows": rows, "sweep": sweeps,
+              "plots": plots, "paper_mean_iou_is_most_likely": "mean_frame_cable_iou"}
+    text = json.dumps(report, indent=2) if args.format == "json" else markdown(report)
+    if args.out:
+        with atomic_file(args.out, force=args.force) as tmp:
+            tmp.write_text(text)
+    print(text)
+    return 0
+
+
+def markdown(report: Dict[str, Any]) -> str:
+    lines = [f"# ascsw-eval on {report['data']} ({report['sequences']} sequences, {report['frames']} frames)\n",
+             "| model | artifact | SW | cable IoU | 2-class mIoU | mean per-frame cable IoU |", "|---|---|---|---|---|---|"]
+    for r in report["rows"]:
+        lines.append(f"| {r['model']} | {r['artifact']} | {'W/' if r['sw'] else 'W/O'} | {r['cable_iou']:.4f} | "
+                     f"{r['miou']:.4f} | {r['mean_frame_cable_iou']:.4f} |")
+    lines += ["\nThe paper's \"Mean IoU\" is most likely the mean per-frame cable IoU: its Table I has values below "
+              "0.5, which a 2-class mIoU cannot reach on thin cables.\n",
+              "## Cross-view (Table III): trained on the manipulator view, tested on the mobile view\n",
+              "| Model | Training View | Testing View | Mean IoU (per-frame cable) | 2-class mIoU | Source |",
+              "|---|---|---|---|---|---|"]
+    for name, v in PAPER_TABLE3:
+        lines.append(f"| {name} | Manipulator | Mobile | {v} | - | paper (real data) |")
+    for r in report["rows"]:
+        label = ("ASC-SW" if r["model"] == "ascnet" else r["model"] + " + SW") if r["sw"] else r["model"]
+        lines.append(f"| {label} | {r['training_view']} | {r['testing_view']} | {r['mean_frame_cable_iou']:.4f} | "
+                     f"{r['miou']:.4f} | ours (synthetic) |")
+    for name, rows in report.get("sweep", {}).items():
+        best = max(rows, key=lambda r: r["miou"])
+        lines.append(f"\nSW sweep for {name}: best 2-class mIoU {best['miou']:.4f} at kernel {tuple(best['kernel'])}, "
+                     f"window {best['window']}, tolerance {best['tolerance']}")
+    for p in report.get("plots", []):
+        lines.append(f"\nPlot: {p}")
+    return "\n".join(lines) + "\n"
+
+
+def main(argv: Optional[List[str]] = None) -> int:
+    return run_cli("ascsw-eval", body, argv)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,159 @@
+"""Evaluation with and without SW on labelled sequences in temporal order (what `ascsw-eval` does).
+
+Scores are confusion counts summed over all frames (dataset-level IoU), for the cable class and the 2-class
+mean (cable, background); the mean of per-frame cable IoU is reported too, because it is most likely what
+the paper's "Mean IoU" is: Table I lists values below 0.5 (0.0281 for Grounded-FastSAM), which a 2-class
+mIoU on thin cables cannot reach, since the background class alone scores near 1 and contributes half.
+Raw masks are computed once per model and kept bit-packed, so the SW sweep re-runs only the filter.
+"""
+from __future__ import annotations
+
+import dataclasses
+from typing import Any, Dict, Iterable, List, Optional, Sequence, Tuple
+
+import numpy as np
+
+from ascsw.runtime.filter import SlidingWindowFilter
+
+SWEEP_KERNELS = ((1, 1), (1, 2), (2, 1), (2, 2))
+SWEEP_WINDOWS = (5, 15, 25, 35, 45, 55, 65)
+SWEEP_TOLERANCES = (2, 5, 10, 20)
+
+
+@dataclasses.dataclass
+class Counts:
+    inter: int = 0
+    union: int = 0
+    bg_inter: int = 0
+    bg_union: int = 0
+    frame_ious: List[float] = dataclasses.field(default_factory=list)
+
+    def add(self, pred: np.ndarray, gt: np.ndarray) -> None:
+        i = int(np.count_nonzero(pred & gt))
+        u = int(np.count_nonzero(pred | gt))
+        self.inter += i
+        self.union += u
+        n = pred.size
+        self.bg_inter += n - u  # background: neither predicted nor labelled
+        self.bg_union += n - i
+        self.frame_ious.append(i / u if u else 1.0)
+
+    def scores(self) -> Dict[str, float]:
+        cable = self.inter / self.union if self.union else 1.0
+        bg = self.bg_inter / self.bg_union if self.bg_union else 1.0
+        return {"cable_iou": cable, "miou": (cable + bg) / 2, "background_iou": bg,
+                "mean_frame_cable_iou": float(np.mean(self.frame_ious)) if self.frame_ious else 1.0,
+                "frames": len(self.frame_ious)}
+
+
+class BundlePredictor:
+    """An exported ONNX artifact through the torch-free runtime."""
+
+    def __init__(self, bundle: str, precision: str = "auto", threads: Optional[int] = None):
+        from ascsw.runtime.segmenter import Segmenter
+
+        self.seg = Segmenter(bundle, precision=precision, threads=threads)
+        meta = self.seg.metadata
+        self.name = meta["architecture"]
+        self.label = f"{self.name} ({self.seg.model_file}, {self.seg.precision})"
+        self.training_view = "manipulator (synthetic top-down)" if meta["source_checkpoint"]["name"] in (
+            "ascnet", "deeplabv3plus_mobilenetv2") else "unknown"
+
+    def __call__(self, rgb: np.ndarray) -> np.ndarray:
+        return self.seg.segment(rgb) > 0
+
+
+class CheckpointPredictor:
+    """A PyTorch checkpoint with its own (reference) preprocessing; needs torch."""
+
+    def __init__(self, path: str):
+        from ascsw import checkpoint
+
+        self.model = checkpoint.load(path)
+        self.name = self.model.config.architecture
+        self.label = f"{self.name} (PyTorch, {path})"
+        prov = self.model.metadata.get("provenance", {})
+        view = prov.get("data_info", {}).get("view")
+        self.training_view = f"{view} ({prov.get('data_info', {}).get('kind', '')})" if view else "unknown"
+
+    def __call__(self, rgb: np.ndarray) -> np.ndarray:
+        import torch
+
+        from ascsw.export.reference import reference_preprocess
+        from ascsw.runtime.preprocess import cable_score, mask_from_score, score_threshold
+
+        with torch.no_grad():
+            logits = self.model(torch.from_numpy(reference_preprocess(rgb, self.model.config))).numpy()
+        cfg = self.model.config
+        return mask_from_score(cable_score(logits, cfg.cable_channel), rgb.shape[:2], score_threshold(cfg.threshold)) > 0
+
+
+def raw_masks(predictor, sequences, progress=None) -> List[List[Tuple[np.ndarray, np.ndarray, tuple]]]:
+    """Per sequence, per frame: (packed raw mask, packed ground truth, shape)."""
+    out = []
+    for seq in sequences:
+        frames = []
+        for rgb, gt, _ in seq.frames():
+            pred = predictor(rgb)
+            frames.append((np.packbits(pred), np.packbits(gt), gt.shape))
+            if progress:
+                progress(1)
+        out.append(frames)
+    return out
+
+
+def unpack(packed: np.ndarray, shape) -> np.ndarray:
+    return np.unpackbits(packed, count=shape[0] * shape[1]).reshape(shape).astype(bool)
+
+
+def score(masks, sw: Optional[Dict[str, Any]]) -> Dict[str, float]:
+    counts = Counts()
+    for seq in masks:
+        filt = SlidingWindowFilter(**sw) if sw is not None else None
+        for pred, gt, shape in seq:
+            p = unpack(pred, shape)
+            if filt is not None:
+                p = filt.update(p)
+            counts.add(p, unpack(gt, shape))
+    return counts.scores()
+
+
+def sweep(masks, kernels: Sequence[tuple] = SWEEP_KERNELS, windows: Sequence[int] = SWEEP_WINDOWS,
+          tolerances: Sequence[int] = SWEEP_TOLERANCES, progress=None) -> List[Dict[str, Any]]:
+    rows = []
+    for k in kernels:
+        for w in windows:
+            for t in tolerances:
+                s = score(masks, {"kernel": k, "window": w, "tolerance": t})
+                rows.append({"kernel": list(k), "window": w, "tolerance": t, **s})
+                if progress:
+                    progress(1)
+    return rows
+
+
+def plot_sweep(rows: List[Dict[str, Any]], raw_miou: float, path: str, title: str) -> Optional[str]:
+    """The paper's Figure "para": mIoU against window size, one line per tolerance, one panel per kernel."""
+    try:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+    except ImportError:
+        return None
+    kernels = sorted({tuple(r["kernel"]) for r in rows})
+    fig, axes = plt.subplots(1, len(kernels), figsize=(4 * len(kernels), 3.4), sharey=True)
+    axes = np.atleast_1d(axes)
+    for ax, k in zip(axes, kernels):
+        for t in sorted({r["tolerance"] for r in rows}):
+            pts = sorted((r["window"], r["miou"]) for r in rows if tuple(r["kernel"]) == k and r["tolerance"] == t)
+            ax.plot([p[0] for p in pts], [p[1] for p in pts], marker="o", label=f"K={t}")
+        ax.axhline(raw_miou, color="grey", linestyle="--", label="no SW")
+        ax.set_title(f"kernel {k}")
+        ax.set_xlabel("window (frames)")
+    axes[0].set_ylabel("2-class mIoU")
+    axes[-1].legend(fontsize=8)
+    fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path

@@ -1,0 +1,85 @@
+import json
+
+import pytest
+
+from ascsw.bench import device
+from ascsw.bench.estimate import Estimator, reference_graphs, roofline_ms
+from ascsw.cli import bench as bench_cli
+from ascsw.errors import AscswError
+from ascsw.profiles import list_profiles, load_profile
+
+
+def test_every_shipped_profile_passes_the_schema():
+    assert {"tx1", "orin-nano", "orin-nano-4gb", "host"} <= set(list_profiles())
+    for name in list_profiles():
+        p = load_profile(name)
+        for key in ("hardware", "software", "execution", "protocol"):
+            assert key in p
+    orin = load_profile("orin-nano")
+    assert set(orin["hardware"]["power_modes"]) == {"7W", "15W", "25W", "MAXN_SUPER"}
+    assert orin["hardware"]["peak_fp32_tflops"]["status"] == "derived"
+    assert all(r["status"] in ("measured", "derived", "unconfirmed") for r in orin["reference"])
+
+
+def test_a_broken_profile_names_the_file_and_key(tmp_path):
+    bad = tmp_path / "mine.toml"
+    bad.write_text('schema = 1\nname = "mine"\ndescription = "x"\n[hardware]\n[software]\nmax_onnx_opset = 13\n'
+                   '[execution]\n[protocol]\n')
+    with pytest.raises(AscswError, match=r"mine.toml: needs `software.onnx_exporter`"):
+        load_profile(str(bad))
+    bad.write_text("not toml [")
+    with pytest.raises(AscswError, match="not valid TOML"):
+        load_profile(str(bad))
+
+
+@pytest.mark.parametrize("name", ["orin-nano", "tx1"])
+def test_estimator_calibrated_on_one_model_predicts_the_other_within_10_percent(name):
+    est = Estimator(load_profile(name))
+    est.calibrate()
+    assert est.held_out, "the profile has a second published point to hold out"
+    for h in est.held_out:
+        assert abs(h["error_pct"]) < 10, h
+
+
+def test_roofline_charges_the_strip_convs():
+    g = reference_graphs()
+    orin = load_profile("orin-nano")
+    args = (2.09e12, 102.0, "fp32")
+    assert roofline_ms(g["ascnet"]["nodes"], *args) > roofline_ms(g["deeplabv3plus_mobilenetv2"]["nodes"], *args)
+
+
+def test_device_detection_uses_the_device_tree_model():
+    orin = load_profile("orin-nano")
+    assert device.matches(orin, {"model": "NVIDIA Jetson Orin Nano Developer Kit"})
+    assert not device.matches(orin, {"model": "NVIDIA Jetson AGX Orin"})
+    assert not device.matches(load_profile("host"), {"model": ""})
+
+
+def test_bench_orin_nano_off_device_writes_labelled_table_ii(tiny_bundle, tmp_path, capsys):
+    out = tmp_path / "orin.md"
+    assert bench_cli.main(["--profile", "orin-nano", "--bundle", str(tiny_bundle), "--duration", "0.2",
+                           "-o", str(out), "-q"]) == 0
+    md = out.read_text()
+    assert "Table II" in md and "| estimated |" in md and "| measured |" in md and "| paper |" in md
+    report = json.loads(out.with_suffix(".json").read_text())
+    sources = {r["source"] for r in report["rows"]}
+    assert sources == {"measured", "estimated", "paper"}
+    for r in report["rows"]:
+        for key in ("model", "backbone", "sw", "resolution", "precision", "provider", "device", "source", "fps"):
+            assert key in r
+        assert set(r["latency_ms"]) >= {"mean", "median", "p90", "p95", "p99"}
+        assert r["fps"] == pytest.approx(1000 / r["latency_ms"]["median"])
+        if r["source"] == "estimated":
+            assert "estimated" in r["provider"] and r["device"] == "Jetson Orin Nano 8GB"
+        if r["source"] == "measured":
+            assert r["device"].startswith("host") and r["threads"] == 2
+    assert report["estimator"]["held_out"] and report["provenance"]["bundle_sha256"]
+    assert (tmp_path / "orin_stages.svg").read_text().startswith("<svg")
+    # an existing report is not overwritten without --force
+    assert bench_cli.main(["--profile", "orin-nano", "--bundle", str(tiny_bundle), "-o", str(out), "-q"]) == 1
+    assert "--force" in capsys.readouterr().err
+
+
+def test_bench_rejects_a_mistyped_profile(capsys):
+    assert bench_cli.main(["--profile", "orin"]) == 1
+    assert "available: host, orin-nano" in capsys.readouterr().err
