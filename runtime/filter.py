@@ -67,34 +67,41 @@ class SlidingWindowFilter:
         self._shape = mask.shape
         binary = mask.view(np.uint8) if mask.dtype == np.bool_ else (mask != 0).view(np.uint8)
         eroded = self._morph(binary)
-        n_labels, labels, stats, centroids = cv2.connectedComponentsWithStats(
-            eroded, connectivity=self.connectivity, ltype=cv2.CV_32S)
+        # Labels only (connectedComponentsWithStats costs ~5x more); the statistics come from the sparse
+        # foreground pixels, whose flat indices are in row-major scan order already.
+        n_labels, labels = cv2.connectedComponents(eroded, connectivity=self.connectivity, ltype=cv2.CV_32S)
         n = n_labels - 1
-        ids = self._assign(labels, stats[1:], centroids[1:], n, mask.shape)
+        idx = np.flatnonzero(eroded.view(np.bool_))  # 0/1 bytes: the bool view is ~15x faster to scan
+        lab = labels.ravel()[idx] - 1
+        area = np.bincount(lab, minlength=n)
+        width = mask.shape[1]
+        centroids = np.empty((n, 2), np.float64)
+        first = np.empty(n, np.int64)
+        if n:
+            centroids[:, 0] = np.bincount(lab, weights=idx % width, minlength=n) / area
+            centroids[:, 1] = np.bincount(lab, weights=idx // width, minlength=n) / area
+            _, pos = np.unique(lab, return_index=True)  # first occurrence = first pixel in scan order
+            first = idx[pos]
+        ids = self._assign(area, first, centroids, mask.shape)
         self._push(frozenset(ids.tolist()))
         counts = np.fromiter((self._counts[i] for i in ids.tolist()), np.int64, n)
         top = max(self._counts.values()) if self._counts else 0
         keep = (counts >= top - self.tolerance) & (counts <= top)
-        self._prev_ids, self._prev_centroids = ids, centroids[1:].astype(np.float64)
-        on = 1 if mask.dtype == np.bool_ else (255 if mask.dtype == np.uint8 else 1)
+        self._prev_ids, self._prev_centroids = ids, centroids
+        on = 255 if mask.dtype == np.uint8 else 1
         if n == 0 or keep.all():
             out = eroded if on == 1 else eroded * np.uint8(on)
         else:
-            lut = np.zeros(n_labels, np.uint8)
-            lut[1:][keep] = on
-            out = lut[labels]
+            out = np.zeros(mask.shape, np.uint8)
+            out.ravel()[idx[keep[lab]]] = on
         return out.astype(mask.dtype, copy=False)
 
-    def _assign(self, labels: np.ndarray, stats: np.ndarray, centroids: np.ndarray, n: int,
-                shape: Tuple[int, int]) -> np.ndarray:
+    def _assign(self, area: np.ndarray, first: np.ndarray, centroids: np.ndarray, shape: Tuple[int, int]) -> np.ndarray:
+        n = len(area)
         ids = np.empty(n, np.int64)
         if n == 0:
             return ids
-        # row-major scan position of each component's first pixel: its top row, leftmost pixel there
-        top, left, width = stats[:, cv2.CC_STAT_TOP], stats[:, cv2.CC_STAT_LEFT], stats[:, cv2.CC_STAT_WIDTH]
-        first_x = np.array([left[k] + int(np.argmax(labels[top[k], left[k]:left[k] + width[k]] == k + 1))
-                            for k in range(n)])
-        order = np.lexsort((first_x, top, -stats[:, cv2.CC_STAT_AREA]))
+        order = np.lexsort((first, -area))  # decreasing area, ties by row-major scan position
         limit = self.match_distance if self.match_distance is not None else 0.05 * float(np.hypot(*shape))
         if len(self._prev_ids):
             by_id = np.argsort(self._prev_ids, kind="stable")  # columns in id order: argmin ties -> smaller id
