@@ -1,0 +1,63 @@
+"""PyTorch eager vs onnxruntime fp32 vs int8 on this CPU, interleaved in one process, 2 threads.
+
+Run: python benchmarks/bench_inference.py [BUNDLE]   (default: out/bundle from scripts/demo.sh)
+Writes benchmarks/results/inference.{json,md}. The int8 quality figures come from the bundle's parity report.
+"""
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import onnxruntime as ort
+import torch
+
+from ascsw import checkpoint
+from benchmarks.common import machine, save, stats
+
+THREADS, ROUNDS = 2, 300
+
+
+def main():
+    bundle = Path(sys.argv[1] if len(sys.argv) > 1 else "out/bundle")
+    manifest = json.loads((bundle / "manifest.json").read_text())
+    torch.set_num_threads(THREADS)
+    model = checkpoint.load(manifest["source_checkpoint"]["path"])
+    so = ort.SessionOptions()
+    so.intra_op_num_threads, so.inter_op_num_threads = THREADS, 1
+    runners = {"pytorch_eager_fp32": lambda x: model(torch.from_numpy(x))}
+    for name in ("model.onnx", "model.int8.onnx"):
+        s = ort.InferenceSession(str(bundle / name), so, providers=["CPUExecutionProvider"])
+        runners["ort_" + ("int8" if "int8" in name else "fp32")] = (lambda s: lambda x: s.run(None, {"input": x}))(s)
+    x = np.load(bundle / "parity" / "reference.npz")["x"][:1]
+    samples = {k: [] for k in runners}
+    with torch.no_grad():
+        for _ in range(20):
+            for f in runners.values():
+                f(x)
+        for _ in range(ROUNDS):  # interleaved: one call of each per round
+            for k, f in runners.items():
+                t = time.perf_counter()
+                f(x)
+                samples[k].append(time.perf_counter() - t)
+    res = {k: stats(v) for k, v in samples.items()}
+    ratio = res["ort_fp32"]["p50"] / res["ort_int8"]["p50"]
+    parity = {a["file"]: a["parity"] for a in manifest["artifacts"]}
+    payload = {"machine": machine(), "threads": THREADS, "rounds": ROUNDS, "latency_ms": res,
+               "int8_speedup_vs_ort_fp32_median": ratio, "ort_fp32_speedup_vs_eager": res["pytorch_eager_fp32"]["p50"] / res["ort_fp32"]["p50"],
+               "parity": parity, "int8_structure": next(a for a in manifest["artifacts"] if a["precision"] == "int8")["cpu_structure"]}
+    m = payload["machine"]
+    lines = [f"# Inference on {m['cpu']} ({m['cores']} cores), {THREADS} threads, {m['date']}\n",
+             f"onnxruntime {m['onnxruntime']}, torch {m.get('torch')}; {ROUNDS} interleaved rounds, batch 1, 224x224.\n",
+             "| runner | p50 ms | p90 ms | p99 ms |", "|---|---|---|---|"]
+    for k, v in res.items():
+        lines.append(f"| {k} | {v['p50']:.2f} | {v['p90']:.2f} | {v['p99']:.2f} |")
+    p8 = parity.get("model.int8.onnx", {})
+    lines += [f"\nint8 / fp32 onnxruntime speed-up (medians, same run): **{ratio:.2f}x**",
+              f"int8 quality vs the PyTorch reference: mask IoU {p8.get('mask_iou', float('nan')):.4f}, "
+              f"cable IoU drop {p8.get('cable_iou_drop', float('nan')):+.4f} ({manifest['parity']['frames']} parity frames)"]
+    save("inference", payload, "\n".join(lines) + "\n")
+
+
+if __name__ == "__main__":
+    main()

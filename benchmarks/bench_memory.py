@@ -1,0 +1,45 @@
+"""Resident memory of the pipeline over many frames (default 20,000): it must stay flat.
+
+Run: python benchmarks/bench_memory.py [BUNDLE] [FRAMES]; writes benchmarks/results/memory.{json,md}.
+"""
+import sys
+
+import numpy as np
+
+from ascsw.data.oblique import render_sequence
+from ascsw.runtime import DepthProjector, Pipeline, SlidingWindowFilter
+from ascsw.runtime.segmenter import Segmenter
+from benchmarks.common import machine, save
+
+
+def rss_mb():
+    with open("/proc/self/status") as f:
+        for line in f:
+            if line.startswith("VmRSS:"):
+                return int(line.split()[1]) / 1024
+
+
+def main():
+    bundle = sys.argv[1] if len(sys.argv) > 1 else "out/bundle"
+    n = int(sys.argv[2]) if len(sys.argv) > 2 else 20000
+    frames = list(render_sequence(5, 0, frames=40))
+    k = render_sequence.last_info["intrinsics"]
+    pipe = Pipeline(Segmenter(bundle, precision="int8", threads=2), SlidingWindowFilter(),
+                    DepthProjector(k["fx"], k["fy"], k["cx"], k["cy"]))
+    trace = []
+    for i in range(n):
+        f = frames[i % len(frames)]
+        pipe.process(f.rgb, f.depth)
+        if i % 500 == 0:
+            trace.append((i, rss_mb()))
+    trace.append((n, rss_mb()))
+    after_warmup = [r for i, r in trace if i >= 1000]
+    payload = {"machine": machine(), "frames": n, "rss_mb": trace,
+               "growth_after_1000_frames_mb": max(after_warmup) - min(after_warmup)}
+    save("memory", payload, f"# Resident memory over {n} frames ({payload['machine']['date']})\n\n"
+         f"RSS after warm-up: {min(after_warmup):.1f} .. {max(after_warmup):.1f} MB "
+         f"(growth {payload['growth_after_1000_frames_mb']:.2f} MB)\n")
+
+
+if __name__ == "__main__":
+    main()
