@@ -159,20 +159,24 @@ def build(opts: ExportOptions) -> Dict[str, Any]:
                 t = time.perf_counter()
                 c_rgb, c_desc = calib
                 x_cal = [reference.reference_preprocess(f, config) for f in c_rgb]
-                path = tmp / ARTIFACT_FILES[("onnx", "int8")]
-                with progress_bar(len(x_cal), f"calibrate int8 ({opts.calib_method})", disable=opts.quiet) as bar:
-                    qinfo = quantize.quantize_int8(fp32_path, path, x_cal, onnx_export.INPUT_NAME, opts.calib_method,
-                                                   opts.int8_activations, opts.keep_fp32, tick=bar.update)
-                qmodel = onnx.load(str(path))
-                onnx_export.embed_metadata(qmodel, dict(base_meta, precision="int8", int8=qinfo))
-                onnx.save(qmodel, str(path))
-                onnx_export.check_model(str(path))
+
+                def make_int8(keep: List[str]) -> Dict[str, Any]:
+                    path = tmp / ARTIFACT_FILES[("onnx", "int8")]
+                    with progress_bar(len(x_cal), f"calibrate int8 ({opts.calib_method})", disable=opts.quiet) as bar:
+                        qinfo = quantize.quantize_int8(fp32_path, path, x_cal, onnx_export.INPUT_NAME,
+                                                       opts.calib_method, opts.int8_activations, keep, tick=bar.update)
+                    qmodel = onnx.load(str(path))
+                    onnx_export.embed_metadata(qmodel, dict(base_meta, precision="int8", int8=qinfo))
+                    onnx.save(qmodel, str(path))
+                    onnx_export.check_model(str(path))
+                    return {"opset": onnx_export.opset_of(qmodel), **onnx_export.input_output_spec(qmodel),
+                            "nodes": {"quantized": len(qmodel.graph.node), "ops": onnx_export.op_counts(qmodel)},
+                            "quantization": {**qinfo, "calibration": {"source": c_desc, "frames": len(x_cal)}},
+                            "cpu_structure": quantize.int8_structure(path)}
+
+                int8_entry = add("onnx", "int8", make_int8(list(opts.keep_fp32)))
                 timings["onnx_int8"] = time.perf_counter() - t
-                structure = quantize.int8_structure(path)
-                add("onnx", "int8", {"opset": onnx_export.opset_of(qmodel), **onnx_export.input_output_spec(qmodel),
-                                     "nodes": {"quantized": len(qmodel.graph.node), "ops": onnx_export.op_counts(qmodel)},
-                                     "quantization": {**qinfo, "calibration": {"source": c_desc, "frames": len(x_cal)}},
-                                     "cpu_structure": structure})
+                structure = int8_entry["cpu_structure"]
                 say(f"model.int8.onnx: {structure['int8_convs']} int8 convs, {structure['fp32_convs']} fp32 convs, "
                     f"{structure['inner_quantize']}/{structure['inner_dequantize']} inner Q/DQ left, "
                     f"{timings['onnx_int8']:.1f} s")
@@ -199,10 +203,27 @@ def build(opts: ExportOptions) -> Dict[str, Any]:
         for a in artifacts:
             results.append(parity.compare(a, runner_for(a, tmp), frames, ref, tol[a["precision"]]))
         timings["parity"] = time.perf_counter() - t
-        int8_result = next((r for r in results if r["precision"] == "int8"), None)
-        advice = None
-        if int8_result is not None and not int8_result["passed"]:
-            advice = suggest_keep_fp32(fp32_path)
+        int8_index = next((i for i, r in enumerate(results) if r["precision"] == "int8"), None)
+        advice, fallback = None, None
+        if int8_index is not None and not results[int8_index]["passed"]:
+            candidates = suggest_keep_fp32(fp32_path, count=4)
+            if opts.auto_fallback and not opts.keep_fp32:
+                # accuracy-aware fallback (NNCF's max_drop in spirit): keep the decoder's last convs in fp32,
+                # one more each try, until the int8 tolerance holds
+                for k in range(1, len(candidates) + 1):
+                    keep = candidates[-k:]
+                    say(f"int8 outside tolerance; retrying with {', '.join(keep)} in fp32")
+                    entry = {"file": ARTIFACT_FILES[("onnx", "int8")], "format": "onnx", "precision": "int8",
+                             **make_int8(keep)}
+                    retry = parity.compare(entry, runner_for(entry, tmp), frames, ref, tol["int8"])
+                    artifacts[artifacts.index(next(a for a in artifacts if a["precision"] == "int8"))] = entry
+                    results[int8_index] = retry
+                    fallback = {"kept_fp32": keep, "tries": k, "passed": retry["passed"]}
+                    if retry["passed"]:
+                        break
+                next(a for a in artifacts if a["precision"] == "int8")["fallback"] = fallback
+            if not results[int8_index]["passed"]:
+                advice = candidates
         np.savez_compressed(tmp / REFERENCE_FILE, frames=np.stack(p_rgb), x=x_ref, logits=ref.logits,
                             gt=np.stack(p_gt) if p_gt is not None else np.zeros(0, bool))
         (tmp / "parity" / "parity.json").write_text(json.dumps(
@@ -231,7 +252,7 @@ def build(opts: ExportOptions) -> Dict[str, Any]:
             "artifacts": artifacts, "parity": {"passed": all(r["passed"] for r in results), "frames": len(p_rgb),
                                                "source": p_desc, "tolerances": tol,
                                                "failures": parity.failures(results), "report": "parity/parity.md"},
-            "complexity": complexity, "reference": REFERENCE_FILE, "graph_cost": cost if "onnx" in opts.formats else [],
+            "int8_keep_fp32_suggestion": advice, "complexity": complexity, "reference": REFERENCE_FILE, "graph_cost": cost if "onnx" in opts.formats else [],
             "timings_s": {k: round(v, 3) for k, v in timings.items()}, "files": files,
             "machine": {"platform": platform.platform(), "processor": platform.processor() or platform.machine()},
         }

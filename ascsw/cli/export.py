@@ -29,6 +29,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--calib-method", default="minmax", help="minmax, entropy or percentile")
     p.add_argument("--calib-frames", type=int, default=64)
     p.add_argument("--keep-fp32", nargs="+", default=[], metavar="NODE", help="nodes to leave in fp32 in the int8 graph")
+    p.add_argument("--no-auto-fallback", action="store_true",
+                   help="do not retry int8 with the decoder's last convs in fp32 when it misses its tolerance")
     p.add_argument("--parity-data", help="frames for parity: image folder (with masks/ for IoU) or 'synthetic'")
     p.add_argument("--parity-frames", type=int, default=16)
     p.add_argument("--tol", nargs="+", default=[], metavar="PRECISION.MEASURE=VALUE",
@@ -79,7 +81,7 @@ def body(argv: Optional[List[str]]) -> int:
         input_size=parse_hw(args.input_size, "--input-size") if args.input_size else None,
         dynamic_batch=args.dynamic_batch, calib=args.calib, calib_method=args.calib_method,
         calib_frames=args.calib_frames, keep_fp32=args.keep_fp32, parity_data=args.parity_data,
-        parity_frames=args.parity_frames, archive=args.archive, force=args.force, quiet=args.quiet,
+        parity_frames=args.parity_frames, auto_fallback=not args.no_auto_fallback, archive=args.archive, force=args.force, quiet=args.quiet,
         command=" ".join(shlex.quote(a) for a in ["ascsw-export"] + list(sys.argv[1:] if argv is None else argv)))
     opts.tolerance_overrides = _overrides(args.tol)
     manifest = build(opts)
@@ -92,6 +94,10 @@ def body(argv: Optional[List[str]]) -> int:
     if not manifest["parity"]["passed"]:
         for f in manifest["parity"]["failures"]:
             print(f"parity failure: {f}", file=sys.stderr)
+        advice = manifest.get("int8_keep_fp32_suggestion")
+        if advice:
+            print(f"int8 is outside its tolerance: try `--keep-fp32 {' '.join(advice)}` or loosen --tol", file=sys.stderr)
+        print(f"the bundle was written with its failures recorded: {args.out}/parity/parity.md", file=sys.stderr)
         return 1
     return 0
 

@@ -90,3 +90,17 @@ def test_existing_output_needs_force_and_unwritable_output_is_reported(session_c
         assert rc == 1 and "cannot write" in err
     finally:
         locked.chmod(0o700)
+
+
+def test_int8_outside_tolerance_falls_back_then_names_nodes(session_checkpoint, tmp_path, capsys):
+    import json
+
+    out = tmp_path / "strict"
+    rc, _, err = run([str(session_checkpoint), "-o", str(out), "--formats", "onnx", "--calib-frames", "4", "-q",
+                      "--tol", "int8.mask_iou_min=1.01"], capsys)
+    assert rc == 1 and "model.int8.onnx (int8): mask_iou" in err and "--keep-fp32" in err
+    m = json.loads((out / "manifest.json").read_text())
+    int8 = next(a for a in m["artifacts"] if a["precision"] == "int8")
+    assert int8["fallback"]["tries"] == 4 and not int8["fallback"]["passed"]
+    assert int8["cpu_structure"]["fp32_convs"] >= 1 and int8["cpu_structure"]["int8_convs"] < 67  # recorded
+    assert m["int8_keep_fp32_suggestion"] == int8["fallback"]["kept_fp32"]
