@@ -132,12 +132,14 @@ def build(opts: ExportOptions) -> Dict[str, Any]:
             slim = onnx_export.simplify(raw)
             meta = dict(base_meta, precision="fp32")
             onnx_export.embed_metadata(slim, meta)
+            onnx_export.portable_ir(slim)
             fp32_path = tmp / ARTIFACT_FILES[("onnx", "fp32")]
             onnx.save(slim, str(fp32_path))
             onnx_export.check_model(str(fp32_path))
             timings["onnx_fp32"] = time.perf_counter() - t
             cost = graph_cost.node_costs(slim)
-            add("onnx", "fp32", {"opset": onnx_export.opset_of(slim), "exporter": opts.exporter,
+            add("onnx", "fp32", {"opset": onnx_export.opset_of(slim), "ir_version": slim.ir_version,
+                                 "exporter": opts.exporter,
                                  **onnx_export.input_output_spec(slim),
                                  "nodes": {"exported": nodes_raw, "simplified": len(slim.graph.node),
                                            "ops": onnx_export.op_counts(slim), "pools_rewritten": pools},
@@ -148,6 +150,7 @@ def build(opts: ExportOptions) -> Dict[str, Any]:
                 t = time.perf_counter()
                 half = to_fp16(slim)
                 onnx_export.embed_metadata(half, dict(base_meta, precision="fp16"))
+                onnx_export.portable_ir(half)
                 path = tmp / ARTIFACT_FILES[("onnx", "fp16")]
                 onnx.save(half, str(path))
                 onnx_export.check_model(str(path))
@@ -167,6 +170,7 @@ def build(opts: ExportOptions) -> Dict[str, Any]:
                                                        opts.calib_method, opts.int8_activations, keep, tick=bar.update)
                     qmodel = onnx.load(str(path))
                     onnx_export.embed_metadata(qmodel, dict(base_meta, precision="int8", int8=qinfo))
+                    onnx_export.portable_ir(qmodel)
                     onnx.save(qmodel, str(path))
                     onnx_export.check_model(str(path))
                     return {"opset": onnx_export.opset_of(qmodel), **onnx_export.input_output_spec(qmodel),

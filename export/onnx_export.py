@@ -124,5 +124,22 @@ def input_output_spec(model) -> Dict[str, Any]:
     return {"inputs": [spec(v) for v in model.graph.input], "outputs": [spec(v) for v in model.graph.output]}
 
 
+# Lowest IR version that carries each opset: older onnxruntime builds (JetPack's) refuse newer IR versions
+# even when they know the opset (onnxruntime 1.16: IR <= 9; 1.11: IR <= 8).
+IR_FOR_OPSET = {11: 6, 12: 7, 13: 7, 14: 7, 15: 8, 16: 8, 17: 8, 18: 8, 19: 9, 20: 9}
+
+
+def portable_ir(model) -> int:
+    """Drop unused opset imports and lower the IR version to the oldest one the opset allows."""
+    used = {n.domain for n in model.graph.node} | {"", "ai.onnx"}
+    keep = [o for o in model.opset_import if o.domain in used]  # e.g. an unused ai.onnx.ml v5 old runtimes refuse
+    del model.opset_import[:]
+    model.opset_import.extend(keep)
+    want = IR_FOR_OPSET.get(opset_of(model) or 0)
+    if want and model.ir_version > want:
+        model.ir_version = want
+    return model.ir_version
+
+
 def opset_of(model) -> Optional[int]:
     return next((o.version for o in model.opset_import if o.domain in ("", "ai.onnx")), None)
