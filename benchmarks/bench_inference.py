@@ -1,6 +1,6 @@
 """PyTorch eager vs onnxruntime fp32 vs int8 on this CPU, interleaved in one process, 2 threads.
 
-Run: python benchmarks/bench_inference.py [BUNDLE]   (default: out/bundle from scripts/demo.sh)
+Run: python -m benchmarks.bench_inference [BUNDLE]   (default: out/bundle from scripts/demo.sh)
 Writes benchmarks/results/inference.{json,md}. The int8 quality figures come from the bundle's parity report.
 """
 import json

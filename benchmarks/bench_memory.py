@@ -1,6 +1,6 @@
 """Resident memory of the pipeline over many frames (default 20,000): it must stay flat.
 
-Run: python benchmarks/bench_memory.py [BUNDLE] [FRAMES]; writes benchmarks/results/memory.{json,md}.
+Run: python -m benchmarks.bench_memory [BUNDLE] [FRAMES]; writes benchmarks/results/memory.{json,md}.
 """
 import sys
 

@@ -3,7 +3,7 @@
 Stages: preprocess, inference (fp32, int8), resize back, SW, projection + voxel, end to end. Baselines for
 the non-network stages: SW as a direct contour-per-frame transcription of the paper's pseudocode
 (findContours, moments, drawContours), projection as plain per-pixel numpy back-projection + dict voxels.
-Run: python benchmarks/bench_runtime_stages.py [BUNDLE]; writes benchmarks/results/runtime_stages.{json,md}.
+Run: python -m benchmarks.bench_runtime_stages [BUNDLE]; writes benchmarks/results/runtime_stages.{json,md}.
 """
 import math
 import sys

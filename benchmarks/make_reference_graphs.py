@@ -2,7 +2,7 @@
 
 The estimator is calibrated on the paper's published latencies of these models, so it needs their graphs;
 the graph's costs depend only on the architecture (not the weights), and are shipped so that ascsw-bench
-needs neither torch nor onnx on a robot. Run: python benchmarks/make_reference_graphs.py
+needs neither torch nor onnx on a robot. Run: python -m benchmarks.make_reference_graphs
 """
 import json
 import tempfile

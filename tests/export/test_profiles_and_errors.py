@@ -16,8 +16,12 @@ def run(args, capsys):
 
 def test_tx1_gives_opset_13_fp16_and_torchscript(session_checkpoint, tmp_path, capsys):
     out = tmp_path / "tx1"
-    rc, _, err = run([str(session_checkpoint), "-o", str(out), "--profile", "tx1", "-q"], capsys)
+    rc, _, err = run([str(session_checkpoint), "-o", str(out), "--profile", "tx1", "--archive", "-q"], capsys)
     assert rc == 0, err
+    import tarfile
+
+    with tarfile.open(tmp_path / "tx1.tar.gz") as tar:
+        assert "tx1/manifest.json" in tar.getnames()
     files = {p.name for p in out.iterdir()}
     assert {"model.onnx", "model.fp16.onnx", "model.ts"} <= files and "model.int8.onnx" not in files
     for name in ("model.onnx", "model.fp16.onnx"):
