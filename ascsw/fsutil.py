@@ -15,6 +15,12 @@ from typing import Iterator
 from ascsw.errors import AscswError
 
 
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
 def _check_target(dest: Path, force: bool, option: str) -> None:
     if dest.exists() and not force:
         raise AscswError(f"{dest} already exists; pass {option} to replace it")
@@ -38,6 +44,7 @@ def atomic_dir(dest: Path | str, force: bool = False, option: str = "--force") -
     dest = Path(dest)
     _check_target(dest, force, option)
     tmp = Path(tempfile.mkdtemp(prefix=f".{dest.name}.", suffix=".tmp", dir=dest.parent))
+    os.chmod(tmp, 0o777 & ~_umask())  # mkdtemp makes 0700; outputs get the usual permissions
     try:
         yield tmp
         if dest.exists():
@@ -63,9 +70,11 @@ def atomic_file(dest: Path | str, force: bool = False, option: str = "--force") 
     tmp = Path(name)
     try:
         yield tmp
+        os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes 0600; outputs get the usual permissions
         os.replace(tmp, dest)
     except BaseException:
-        tmp.unlink(missing_ok=True) if hasattr(tmp, "unlink") else None
+        if tmp.exists():
+            tmp.unlink()
         raise
 
 

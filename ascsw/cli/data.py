@@ -15,6 +15,8 @@ def build_parser() -> argparse.ArgumentParser:
     td.add_argument("-o", "--out", required=True, type=Path)
     td.add_argument("-n", "--count", type=int, default=2000)
     td.add_argument("--size", type=int, default=256, help="square image side in pixels")
+    td.add_argument("--hard-negatives", type=float, default=0.0, metavar="P",
+                    help="probability of adding non-cable line structures (bands, straight shadows, edges)")
     ob = sub.add_parser("oblique", help="mobile-robot test sequences with masks, depth, intrinsics, poses")
     ob.add_argument("-o", "--out", required=True, type=Path)
     ob.add_argument("--sequences", type=int, default=4)
@@ -38,7 +40,7 @@ def body(argv: Optional[List[str]]) -> int:
         if args.count < 1 or args.size < 32:
             raise AscswError("--count must be >= 1 and --size >= 32")
         with atomic_dir(args.out, args.force) as tmp, progress_bar(args.count, "top-down images", args.quiet) as bar:
-            write_topdown(tmp, args.count, args.seed, args.size, progress=bar.update)
+            write_topdown(tmp, args.count, args.seed, args.size, args.hard_negatives, progress=bar.update)
     else:
         h, w = parse_hw(args.resolution, "--resolution")
         if args.sequences < 1 or args.frames < 1:

@@ -57,20 +57,21 @@ def find_pairs(root: Path | str) -> List[Tuple[Path, Path]]:
     return pairs
 
 
-def write_topdown(out: Path, count: int, seed: int, size: int = 256,
+def write_topdown(out: Path, count: int, seed: int, size: int = 256, hard_negatives: float = 0.0,
                   progress: Optional[Callable[[int], None]] = None) -> None:
     from ascsw.data.topdown import topdown_sample
 
     (out / "images").mkdir(parents=True)
     (out / "masks").mkdir()
     for i in range(count):
-        rgb, mask = topdown_sample(seed, i, size)
+        rgb, mask = topdown_sample(seed, i, size, hard_negatives)
         write_png(out / "images" / f"{i:06d}.png", rgb, rgb=True)
         write_png(out / "masks" / f"{i:06d}.png", mask)
         if progress:
             progress(1)
     (out / "dataset.json").write_text(json.dumps(
         {"kind": "topdown", "view": "manipulator", "seed": seed, "count": count, "size": size,
+         "hard_negatives": hard_negatives,
          "generator": "ascsw.data.topdown.topdown_sample"}, indent=2))
 
 

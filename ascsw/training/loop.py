@@ -37,6 +37,7 @@ class TrainOptions:
     threads: int = 2
     state: str = ""  # resumable state file; defaults to OUT + ".state.pt"
     backbone_weights: Optional[str] = None
+    init: Optional[str] = None  # start from this checkpoint's weights (fine-tuning)
     half: bool = False
 
 
@@ -75,6 +76,13 @@ def train(opts: TrainOptions, progress: bool = True) -> Dict[str, object]:
     n_val = max(1, int(len(pairs) * opts.val_fraction))
     val, train_pairs = pairs[:n_val], pairs[n_val:]
     model = create_model(opts.model, backbone_weights=opts.backbone_weights)
+    init_info = None
+    if opts.init:
+        start = checkpoint.load(opts.init)
+        if start.config.architecture != opts.model:
+            raise AscswError(f"--init {opts.init} is a {start.config.architecture} checkpoint, not {opts.model}")
+        model.load_state_dict(start.state_dict())
+        init_info = {"checkpoint": str(opts.init), "provenance": start.metadata.get("provenance")}
     cfg = model.config
     optim = torch.optim.Adam(model.parameters(), lr=opts.lr)
     sched = torch.optim.lr_scheduler.OneCycleLR(optim, max_lr=opts.lr, total_steps=opts.steps, pct_start=0.05)
@@ -126,7 +134,7 @@ def train(opts: TrainOptions, progress: bool = True) -> Dict[str, object]:
         "data": str(opts.data), "data_info": data_info, "seed": opts.seed, "steps": opts.steps,
         "batch": opts.batch, "lr": opts.lr, "optimizer": "Adam + one-cycle", "input_size": list(opts.size),
         "train_time_s": round(time.time() - t_start, 1), "threads": opts.threads, "torch": torch.__version__,
-        "backbone_weights": opts.backbone_weights, "history": history,
+        "backbone_weights": opts.backbone_weights, "init": init_info, "history": history,
     }
     model.eval()
     checkpoint.save(model, opts.out, half=opts.half, input_size=tuple(opts.size), provenance=provenance,

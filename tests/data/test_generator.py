@@ -87,3 +87,12 @@ def test_cli_writes_plain_files_and_refuses_to_overwrite(tmp_path, capsys):
     assert data_cli.main(["topdown", "-o", str(td), "-n", "4", "--size", "64", "-q"]) == 0
     pairs = find_pairs(td)
     assert len(pairs) == 4 and read_mask(pairs[0][1]).shape == (64, 64)
+
+
+def test_hard_negatives_add_structure_but_never_change_the_mask():
+    plain_rgb, plain_mask = topdown_sample(5, 2, 96)
+    rgb, mask = topdown_sample(5, 2, 96, hard_negatives=1.0)
+    assert np.array_equal(mask, plain_mask)  # negatives are not cables
+    assert not np.array_equal(rgb, plain_rgb)
+    again = topdown_sample(5, 2, 96, hard_negatives=1.0)
+    assert np.array_equal(again[0], rgb)

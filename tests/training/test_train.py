@@ -47,3 +47,22 @@ def test_cli_rejects_unknown_model_before_work(tiny_data, tmp_path, capsys):
     assert "available" in capsys.readouterr().err
     assert train_cli.main([str(tmp_path), "-o", str(tmp_path / "x.safetensors")]) == 1
     assert "images/ and masks/" in capsys.readouterr().err
+
+
+def test_init_fine_tunes_from_a_checkpoint_and_keeps_its_provenance(tiny_data, tmp_path, monkeypatch):
+    import ascsw.models.registry as reg
+
+    real = reg.create_model
+    monkeypatch.setattr(reg, "create_model", lambda name, **kw: real(name, width_mult=0.25, head_channels=16, **kw))
+    first = tmp_path / "a.safetensors"
+    train(TrainOptions(model="ascnet", data=str(tiny_data), out=str(first), steps=1, batch=2, size=(64, 64),
+                       threads=1), progress=False)
+    second = tmp_path / "b.safetensors"
+    prov = train(TrainOptions(model="ascnet", data=str(tiny_data), out=str(second), steps=1, batch=2, size=(64, 64),
+                              threads=1, init=str(first)), progress=False)
+    assert prov["init"]["checkpoint"] == str(first) and prov["init"]["provenance"]["steps"] == 1
+    from ascsw.errors import AscswError
+
+    with pytest.raises(AscswError, match="is a ascnet checkpoint, not deeplabv3plus"):
+        train(TrainOptions(model="deeplabv3plus_mobilenetv2", data=str(tiny_data), out=str(tmp_path / "c.safetensors"),
+                           steps=1, batch=2, size=(64, 64), threads=1, init=str(first)), progress=False)
