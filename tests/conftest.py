@@ -17,20 +17,7 @@ def torch_or_skip():
 @pytest.fixture
 def tiny_model():
     torch_or_skip()
-    import torch
-
-    from ascsw.models import create_model
-
-    torch.manual_seed(0)
-    model = create_model("ascnet", **TINY)
-    # non-trivial BN statistics, so folding and parity tests see real numbers
-    for m in model.modules():
-        if isinstance(m, torch.nn.BatchNorm2d):
-            m.running_mean.uniform_(-0.2, 0.2)
-            m.running_var.uniform_(0.5, 1.5)
-            m.weight.data.uniform_(0.5, 1.5)
-            m.bias.data.uniform_(-0.2, 0.2)
-    return model.eval()
+    return make_tiny_model(sharpen=False)
 
 
 @pytest.fixture
@@ -42,7 +29,8 @@ def tiny_checkpoint(tmp_path, tiny_model):
     return path
 
 
-def make_tiny_model():
+def make_tiny_model(sharpen: bool = True):
+    """A width-0.25 ASCNet with non-trivial BatchNorm statistics, so folding and parity see real numbers."""
     import torch
 
     from ascsw.models import create_model
@@ -55,8 +43,8 @@ def make_tiny_model():
             m.running_var.uniform_(0.5, 1.5)
             m.weight.data.uniform_(0.5, 1.5)
             m.bias.data.uniform_(-0.2, 0.2)
-    # a classifier bias that puts the threshold inside the logit range, so masks are neither empty nor full
-    model.decoder.classifier.weight.data *= 20
+    if sharpen:  # larger logits, so thresholding is not decided by rounding noise
+        model.decoder.classifier.weight.data *= 20
     return model.eval()
 
 
