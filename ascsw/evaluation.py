@@ -54,6 +54,7 @@ class BundlePredictor:
 
         self.seg = Segmenter(bundle, precision=precision, threads=threads)
         meta = self.seg.metadata
+        self.sw = meta.get("sw")
         self.name = meta["architecture"]
         self.label = f"{self.name} ({self.seg.model_file}, {self.seg.precision})"
         self.training_view = "manipulator (synthetic top-down)" if meta["source_checkpoint"]["name"] in (
@@ -71,6 +72,7 @@ class CheckpointPredictor:
 
         self.model = checkpoint.load(path)
         self.name = self.model.config.architecture
+        self.sw = self.model.config.sw
         self.label = f"{self.name} (PyTorch, {path})"
         prov = self.model.metadata.get("provenance", {})
         view = prov.get("data_info", {}).get("view")

@@ -9,7 +9,8 @@ import numpy as np
 def config_metadata(config) -> Dict[str, Any]:
     return {"input_size": list(config.input_size), "mean": list(config.mean), "std": list(config.std),
             "colour_order": config.colour_order, "resize": config.resize, "classes": list(config.classes),
-            "output": config.output, "cable_channel": config.cable_channel, "threshold": config.threshold}
+            "output": config.output, "cable_channel": config.cable_channel, "threshold": config.threshold,
+            "sw": config.sw}
 
 
 def reference_preprocess(rgb: np.ndarray, config) -> np.ndarray:

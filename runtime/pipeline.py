@@ -24,6 +24,22 @@ class PipelineResult:
     stamp: Optional[float] = None
 
 
+PAPER_SW = {"kernel": (1, 1), "window": 55, "tolerance": 10}
+
+
+def sw_parameters(metadata: Dict[str, Any]) -> Dict[str, Any]:
+    """The bundle's recommended SW parameters (tuned on validation sequences at export), else the paper's."""
+    rec = metadata.get("sw") or {}
+    params = {k: rec[k] for k in ("kernel", "window", "tolerance", "morph", "connectivity") if k in rec}
+    if "kernel" in params:
+        params["kernel"] = tuple(params["kernel"])
+    return params or dict(PAPER_SW)
+
+
+def recommended_filter(metadata: Dict[str, Any]) -> SlidingWindowFilter:
+    return SlidingWindowFilter(**sw_parameters(metadata))
+
+
 class Pipeline:
     def __init__(self, segmenter: Segmenter, sw: Optional[SlidingWindowFilter] = None,
                  projector: Optional[DepthProjector] = None):
@@ -34,10 +50,11 @@ class Pipeline:
                     threads: Optional[int] = None, sw: Union[bool, Dict[str, Any]] = True,
                     projector: Optional[DepthProjector] = None, camera_info: Any = None,
                     **projector_options: Any) -> "Pipeline":
-        """``sw``: True for the paper's settings, a dict of SlidingWindowFilter options, or False.
+        """``sw``: True for the bundle's recommended settings (the paper's when it has none), a dict of
+        SlidingWindowFilter options, or False.
         Give a projector, or a camera_info (CameraInfo message or dict with K) and projector options."""
         seg = Segmenter(path, precision=precision, providers=providers, threads=threads)
-        filt = SlidingWindowFilter(**sw) if isinstance(sw, dict) else (SlidingWindowFilter() if sw else None)
+        filt = SlidingWindowFilter(**sw) if isinstance(sw, dict) else (recommended_filter(seg.metadata) if sw else None)
         if projector is None and camera_info is not None:
             projector = DepthProjector.from_camera_info(camera_info, **projector_options)
         return cls(seg, filt, projector)

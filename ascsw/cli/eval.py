@@ -24,8 +24,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--checkpoint", action="append", default=[], help="checkpoint file or bundled name (repeatable)")
     p.add_argument("--data", help="labelled sequence folder(s): rgb/ + mask/ per sequence (default: synthetic)")
     p.add_argument("--sw", default="both", choices=("on", "off", "both"))
-    p.add_argument("--sw-window", type=int, default=55)
-    p.add_argument("--sw-tolerance", type=int, default=10)
+    p.add_argument("--sw-window", type=int, help="default: the model's recommended value, else the paper's 55")
+    p.add_argument("--sw-tolerance", type=int, help="default: the model's recommended value, else the paper's 10")
+    p.add_argument("--sw-kernel", type=int, nargs=2, metavar=("ROWS", "COLS"), help="default: recommended, else 1 1")
+    p.add_argument("--paper-sw", action="store_true", help="use the paper's SW settings (55, 10, (1, 1))")
     p.add_argument("--sweep", action="store_true", help="also sweep SW window x tolerance x kernel, with a plot")
     p.add_argument("--format", default="md", choices=("md", "json"))
     p.add_argument("-o", "--out", help="write the report here (the sweep plot goes beside it)")
@@ -60,6 +62,7 @@ def body(argv: Optional[List[str]]) -> int:
     from ascsw.errors import AscswError
     from ascsw.fsutil import atomic_file, check_writable
     from ascsw.progress import progress_bar
+    from ascsw.runtime.pipeline import PAPER_SW, sw_parameters
 
     args = build_parser().parse_args(argv)
     if args.out:
@@ -69,13 +72,16 @@ def body(argv: Optional[List[str]]) -> int:
     models = default_models(args)
     if not models:
         raise AscswError("no model to evaluate: pass --bundle or --checkpoint")
-    sw_cfg = {"window": args.sw_window, "tolerance": args.sw_tolerance}
     modes = {"on": [True], "off": [False], "both": [False, True]}[args.sw]
     total = sum(len(s) for s in sequences)
     rows, sweeps, raw_miou = [], {}, {}
     for m in models:
         with progress_bar(total, f"eval {m.name}", disable=args.quiet) as bar:
             masks = ev.raw_masks(m, sequences, bar.update)
+        sw_cfg = dict(PAPER_SW) if args.paper_sw else sw_parameters({"sw": m.sw})
+        for key, value in (("window", args.sw_window), ("tolerance", args.sw_tolerance), ("kernel", args.sw_kernel)):
+            if value is not None:
+                sw_cfg[key] = tuple(value) if key == "kernel" else value
         for sw in modes:
             s = ev.score(masks, sw_cfg if sw else None)
             rows.append({"model": m.name, "artifact": m.label, "sw": sw, "sw_params": sw_cfg if sw else None,
@@ -104,9 +110,11 @@ def body(argv: Optional[List[str]]) -> int:
 
 def markdown(report: Dict[str, Any]) -> str:
     lines = [f"# ascsw-eval on {report['data']} ({report['sequences']} sequences, {report['frames']} frames)\n",
-             "| model | artifact | SW | cable IoU | 2-class mIoU | mean per-frame cable IoU |", "|---|---|---|---|---|---|"]
+             "| model | artifact | SW (kernel, window, tolerance) | cable IoU | 2-class mIoU | mean per-frame cable IoU |", "|---|---|---|---|---|---|"]
     for r in report["rows"]:
-        lines.append(f"| {r['model']} | {r['artifact']} | {'W/' if r['sw'] else 'W/O'} | {r['cable_iou']:.4f} | "
+        sw = f"W/ {tuple(r['sw_params']['kernel'])}, {r['sw_params']['window']}, {r['sw_params']['tolerance']}" \
+            if r["sw"] else "W/O"
+        lines.append(f"| {r['model']} | {r['artifact']} | {sw} | {r['cable_iou']:.4f} | "
                      f"{r['miou']:.4f} | {r['mean_frame_cable_iou']:.4f} |")
     lines += ["\nThe paper's \"Mean IoU\" is most likely the mean per-frame cable IoU: its Table I has values below "
               "0.5, which a 2-class mIoU cannot reach on thin cables.\n",

@@ -21,8 +21,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--precision", default="auto", help="auto, fp32, fp16 or int8")
     p.add_argument("--threads", type=int)
     p.add_argument("--no-sw", action="store_true", help="skip the Sliding Window filter")
-    p.add_argument("--sw-window", type=int, default=55)
-    p.add_argument("--sw-tolerance", type=int, default=10)
+    p.add_argument("--sw-window", type=int, help="default: the bundle's recommended value, else the paper's 55")
+    p.add_argument("--sw-tolerance", type=int, help="default: the bundle's recommended value, else the paper's 10")
+    p.add_argument("--sw-kernel", type=int, nargs=2, metavar=("ROWS", "COLS"), help="default: recommended, else 1 1")
     p.add_argument("--voxel", type=float, default=0.02, help="voxel leaf in metres (0: off)")
     p.add_argument("--height", type=float, help="camera height above the floor (m): points in the base frame")
     p.add_argument("--pitch", type=float, default=0.0, help="camera pitch down (degrees), with --height")
@@ -38,6 +39,7 @@ def build_parser() -> argparse.ArgumentParser:
 def body(argv: Optional[List[str]]) -> int:
     from ascsw.errors import AscswError
     from ascsw.runtime import Pipeline, SlidingWindowFilter
+    from ascsw.runtime.pipeline import sw_parameters
     from ascsw.runtime.replay import replay
 
     args = build_parser().parse_args(argv)
@@ -45,7 +47,11 @@ def body(argv: Optional[List[str]]) -> int:
         raise AscswError("--constant-z is a base-frame height: give --height (and --pitch) too")
     pipe = Pipeline.from_bundle(args.bundle, precision=args.precision, threads=args.threads, sw=False)
     if not args.no_sw:
-        pipe.sw = SlidingWindowFilter(window=args.sw_window, tolerance=args.sw_tolerance)
+        params = sw_parameters(pipe.segmenter.metadata)
+        for key, value in (("window", args.sw_window), ("tolerance", args.sw_tolerance), ("kernel", args.sw_kernel)):
+            if value is not None:
+                params[key] = tuple(value) if key == "kernel" else value
+        pipe.sw = SlidingWindowFilter(**params)
     projector_options = {"voxel_size": args.voxel, "height": args.height, "pitch_deg": args.pitch,
                          "constant_z": args.constant_z}
     bag_options = dict(colour_topic=args.colour_topic, depth_topic=args.depth_topic, info_topic=args.info_topic,

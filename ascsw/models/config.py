@@ -6,7 +6,7 @@ preprocessing it was trained with instead of every consumer guessing it.
 from __future__ import annotations
 
 import dataclasses
-from typing import Any, Dict, Tuple
+from typing import Any, Dict, Optional, Tuple
 
 IMAGENET_MEAN = (0.485, 0.456, 0.406)
 IMAGENET_STD = (0.229, 0.224, 0.225)
@@ -25,6 +25,8 @@ class ModelConfig:
     output: str = "logits"  # 2 channels: softmax logits; 1 channel: sigmoid logit
     cable_channel: int = 1
     threshold: float = 0.5  # on the cable probability
+    # recommended SW filter parameters (kernel, window, tolerance), tuned on validation sequences; None: the paper's
+    sw: Optional[Dict[str, Any]] = None
 
     def to_dict(self) -> Dict[str, Any]:
         d = dataclasses.asdict(self)
