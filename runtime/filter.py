@@ -65,7 +65,7 @@ class SlidingWindowFilter:
             raise AscswError(f"mask shape {mask.shape} differs from the previous frame's {self._shape}; "
                              "call reset() between sequences of different sizes")
         self._shape = mask.shape
-        binary = mask.view(np.uint8) if mask.dtype == np.bool_ else (mask != 0).view(np.uint8)
+        binary = (mask != 0).view(np.uint8)  # a fresh 0/1 array, never a view of the caller's mask
         eroded = self._morph(binary)
         # Labels only (connectedComponentsWithStats costs ~5x more); the statistics come from the sparse
         # foreground pixels, whose flat indices are in row-major scan order already.
@@ -90,7 +90,8 @@ class SlidingWindowFilter:
         self._prev_ids, self._prev_centroids = ids, centroids
         on = 255 if mask.dtype == np.uint8 else 1
         if n == 0 or keep.all():
-            out = eroded if on == 1 else eroded * np.uint8(on)
+            # eroded is this call's own array (never the caller's mask): scale it in place
+            out = eroded if on == 1 else np.multiply(eroded, np.uint8(on), out=eroded)
         else:
             out = np.zeros(mask.shape, np.uint8)
             out.ravel()[idx[keep[lab]]] = on

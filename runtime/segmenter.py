@@ -74,7 +74,7 @@ class Segmenter:
 
     def __init__(self, bundle: Union[str, Path, Bundle], precision: str = "auto",
                  providers: Optional[Sequence[str]] = None, threads: Optional[int] = None,
-                 engine_cache: Optional[str] = None, model_file: Optional[str] = None):
+                 engine_cache: Optional[str] = None, model_file: Optional[str] = None, spin: bool = False):
         import onnxruntime as ort
 
         if precision not in PRECISIONS:
@@ -95,6 +95,10 @@ class Segmenter:
             opts.intra_op_num_threads = int(threads)
             opts.inter_op_num_threads = 1
         opts.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
+        if not spin:
+            # onnxruntime's workers spin-wait after each run; on a small CPU that steals the cores the SW filter
+            # and the projector need right after inference
+            opts.add_session_config_entry("session.intra_op.allow_spinning", "0")
         t0 = time.perf_counter()
         self.session = ort.InferenceSession(
             str(path), opts, providers=[(p, provider_options(p, self.precision, cache)) for p in chosen])
