@@ -25,6 +25,8 @@ def main():
     model = checkpoint.load(manifest["source_checkpoint"]["path"])
     so = ort.SessionOptions()
     so.intra_op_num_threads, so.inter_op_num_threads = THREADS, 1
+    so.add_session_config_entry("session.intra_op.allow_spinning", "0")  # as the runtime runs it: no spinning
+    # workers stealing the next runner's cores in the interleaved loop
     runners = {"pytorch_eager_fp32": lambda x: model(torch.from_numpy(x))}
     for name in ("model.onnx", "model.int8.onnx"):
         s = ort.InferenceSession(str(bundle / name), so, providers=["CPUExecutionProvider"])
