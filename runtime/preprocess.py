@@ -57,8 +57,10 @@ def cable_score(logits: np.ndarray, cable_channel: int) -> np.ndarray:
     lg = logits[0]
     if lg.shape[0] == 1:
         return lg[0]
+    if lg.shape[0] == 2:  # the usual case, once per frame: no copies
+        return lg[cable_channel] - lg[1 - cable_channel]
     others = np.delete(lg, cable_channel, axis=0)
-    return lg[cable_channel] - (others[0] if others.shape[0] == 1 else np.log(np.exp(others).sum(0)))
+    return lg[cable_channel] - np.log(np.exp(others).sum(0))
 
 
 def score_threshold(threshold: float) -> float:
