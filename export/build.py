@@ -59,12 +59,14 @@ def _say(quiet: bool) -> Callable[[str], None]:
 def build(opts: ExportOptions) -> Dict[str, Any]:
     import onnx
     import onnxruntime as ort
+    import torch
 
     from ascsw.export import graph_cost, onnx_export, parity, quantize, reference, sources
     from ascsw.export.fp16 import to_fp16
     from ascsw.export.fuse import check_folding, count_batchnorm, fold_batchnorm
     from ascsw.export.runners import runner_for
     from ascsw.fsutil import atomic_dir, check_writable, sha256_file
+    from ascsw.models.complexity import summarize
     from ascsw.profiles import load_profile
     from ascsw.progress import progress_bar
 
@@ -78,7 +80,7 @@ def build(opts: ExportOptions) -> Dict[str, Any]:
     check_writable(opts.out, opts.force)
     if opts.archive:
         check_writable(opts.out.rstrip("/") + ".tar.gz", opts.force)
-    tol = parity.tolerances(getattr(opts, "tolerance_overrides", None))
+    tol = parity.tolerances(opts.tolerance_overrides)
     model, source = load_source(opts.checkpoint)  # a bad checkpoint fails here, before any artifact
     config = model.config
     if opts.input_size:
@@ -91,8 +93,6 @@ def build(opts: ExportOptions) -> Dict[str, Any]:
     if "int8" in opts.precisions:
         c_rgb, _, c_desc = sources.load_frames(opts.calib, opts.calib_frames, sources.CALIB_SEED, "--calib")
         calib = (c_rgb, c_desc)
-    from ascsw.models.complexity import summarize
-
     cx = summarize(model, hw)
     complexity = {k: cx[k] for k in ("params_used", "params_paper", "macs", "flops", "input_size")}
     timings: Dict[str, float] = {}
@@ -103,13 +103,10 @@ def build(opts: ExportOptions) -> Dict[str, Any]:
         **reference.config_metadata(config), "source_checkpoint": {"name": source["name"], "sha256": source["sha256"]},
         "toolchain": versions(), "profile": profile["name"],
     }
-    base_meta["input_size"] = list(hw)
 
     t = time.perf_counter()
     fused = fold_batchnorm(model)
     probe = np.stack([reference.reference_preprocess(f, config)[0] for f in p_rgb[:2]])
-    import torch
-
     fold_err = check_folding(model, fused, torch.from_numpy(probe))
     if fold_err > 1e-3:
         raise RuntimeError(f"BatchNorm folding changed the logits by {fold_err}")  # a bug, not a user error

@@ -94,7 +94,7 @@ BLOCK_TORCH = textwrap.dedent("""
     import ascsw.runtime as rt
     for m in pkgutil.walk_packages(rt.__path__, "ascsw.runtime."):
         importlib.import_module(m.name)
-    import ascsw.profiles, ascsw.cli.bench, ascsw.cli.run
+    import ascsw.profiles, ascsw.cli.bench, ascsw.cli.run, ascsw.cli.eval, ascsw.evaluation, ascsw.export.verify
     pipe = rt.Pipeline.from_bundle(sys.argv[1], camera_info={"k": [380, 0, 320, 0, 380, 240, 0, 0, 1]})
     r = pipe.process(np.zeros((480, 640, 3), np.uint8), np.full((480, 640), 1000, np.uint16))
     assert "torch" not in sys.modules
