@@ -17,7 +17,7 @@ class CableNode(Node):
     def __init__(self):
         super().__init__("ascsw_cables")
         bundle = self.declare_parameter("bundle", "bundle").value
-        self.pipeline = Pipeline.from_bundle(bundle)  # built once; SW with the paper's settings
+        self.pipeline = Pipeline.from_bundle(bundle)  # built once; SW with the bundle's recommended settings
         self.get_logger().info(f"segmenter: {self.pipeline.segmenter.describe()}")
         self.mask_pub = self.create_publisher(Image, "ascsw/cable_mask", 1)
         self.cloud_pub = self.create_publisher(PointCloud2, "ascsw/cable_points", 1)
