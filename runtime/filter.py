@@ -71,17 +71,19 @@ class SlidingWindowFilter:
         # foreground pixels, whose flat indices are in row-major scan order already.
         n_labels, labels = cv2.connectedComponents(eroded, connectivity=self.connectivity, ltype=cv2.CV_32S)
         n = n_labels - 1
-        idx = np.flatnonzero(eroded.view(np.bool_))  # 0/1 bytes: the bool view is ~15x faster to scan
-        lab = labels.ravel()[idx] - 1
+        # foreground coordinates in row-major scan order (findNonZero beats flatnonzero + divmod by ~5x)
+        pts = cv2.findNonZero(eroded) if n else None
+        pts = pts.reshape(-1, 2) if pts is not None else np.zeros((0, 2), np.int32)  # (N,1,2) in 4.x, (N,2) in 5.x
+        xs, ys = pts[:, 0], pts[:, 1]
+        lab = labels[ys, xs] - 1
         area = np.bincount(lab, minlength=n)
-        width = mask.shape[1]
         centroids = np.empty((n, 2), np.float64)
         first = np.empty(n, np.int64)
         if n:
-            centroids[:, 0] = np.bincount(lab, weights=idx % width, minlength=n) / area
-            centroids[:, 1] = np.bincount(lab, weights=idx // width, minlength=n) / area
+            centroids[:, 0] = np.bincount(lab, weights=xs, minlength=n) / area
+            centroids[:, 1] = np.bincount(lab, weights=ys, minlength=n) / area
             _, pos = np.unique(lab, return_index=True)  # first occurrence = first pixel in scan order
-            first = idx[pos]
+            first = ys[pos].astype(np.int64) * mask.shape[1] + xs[pos]
         ids = self._assign(area, first, centroids, mask.shape)
         self._push(frozenset(ids.tolist()))
         counts = np.fromiter((self._counts[i] for i in ids.tolist()), np.int64, n)
@@ -94,7 +96,8 @@ class SlidingWindowFilter:
             out = eroded if on == 1 else np.multiply(eroded, np.uint8(on), out=eroded)
         else:
             out = np.zeros(mask.shape, np.uint8)
-            out.ravel()[idx[keep[lab]]] = on
+            kept = keep[lab]
+            out[ys[kept], xs[kept]] = on
         return out.astype(mask.dtype, copy=False)
 
     def _assign(self, area: np.ndarray, first: np.ndarray, centroids: np.ndarray, shape: Tuple[int, int]) -> np.ndarray:
@@ -104,22 +107,28 @@ class SlidingWindowFilter:
             return ids
         order = np.lexsort((first, -area))  # decreasing area, ties by row-major scan position
         limit = self.match_distance if self.match_distance is not None else 0.05 * float(np.hypot(*shape))
+        out = ids.tolist()
+        rows: list = []
+        prev_ids: list = []
         if len(self._prev_ids):
-            by_id = np.argsort(self._prev_ids, kind="stable")  # columns in id order: argmin ties -> smaller id
-            prev_ids, prev_c = self._prev_ids[by_id], self._prev_centroids[by_id]
-            diff = centroids[:, None, :] - prev_c[None, :, :]
-            dist = np.sqrt(diff[..., 0] ** 2 + diff[..., 1] ** 2)
-            taken = np.zeros(len(prev_ids), bool)
-        for k in order:
-            if len(self._prev_ids) and not taken.all():
-                row = np.where(taken, np.inf, dist[k])
-                j = int(np.argmin(row))
-                if row[j] < limit:
-                    ids[k] = prev_ids[j]
-                    taken[j] = True
-                    continue
-            ids[k] = self._next_id
-            self._next_id += 1
+            by_id = np.argsort(self._prev_ids, kind="stable")  # columns in id order: first minimum = smaller id
+            prev_ids = self._prev_ids[by_id].tolist()
+            diff = centroids[:, None, :] - self._prev_centroids[by_id][None, :, :]
+            rows = np.sqrt(diff[..., 0] ** 2 + diff[..., 1] ** 2).tolist()
+        free = list(range(len(prev_ids)))  # tens of components: plain Python beats numpy calls per component
+        for k in order.tolist():
+            best, best_d = -1, float("inf")
+            row = rows[k] if rows else ()
+            for j in free:
+                if row[j] < best_d:
+                    best, best_d = j, row[j]
+            if best >= 0 and best_d < limit:
+                out[k] = prev_ids[best]
+                free.remove(best)
+            else:
+                out[k] = self._next_id
+                self._next_id += 1
+        ids[:] = out
         return ids
 
     def _push(self, ids: FrozenSet[int]) -> None:
