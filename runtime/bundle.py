@@ -1,22 +1,14 @@
 """Reading a bundle: manifest, hash checks, artifact choice. No torch, no onnx package."""
 from __future__ import annotations
 
-import hashlib
 import json
 from pathlib import Path
 from typing import Any, Dict, List, Optional
 
 from ascsw.errors import AscswError
+from ascsw.fsutil import sha256_file
 
 MANIFEST = "manifest.json"
-
-
-def sha256_of(path: Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
 
 
 class Bundle:
@@ -44,7 +36,7 @@ class Bundle:
         path = self.path / name
         if not path.is_file():
             raise AscswError(f"{self.path}: incomplete bundle, {name} is missing; copy the whole bundle again")
-        if path.stat().st_size != entry["size"] or sha256_of(path) != entry["sha256"]:
+        if path.stat().st_size != entry["size"] or sha256_file(path) != entry["sha256"]:
             raise AscswError(f"{self.path}: {name} does not match its sha256 in {MANIFEST}: the file was changed "
                              "or damaged; re-export or copy the bundle again")
         return path

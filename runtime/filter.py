@@ -67,11 +67,10 @@ class SlidingWindowFilter:
         self._shape = mask.shape
         binary = (mask != 0).view(np.uint8)  # a fresh 0/1 array, never a view of the caller's mask
         eroded = self._morph(binary)
-        # Labels only (connectedComponentsWithStats costs ~5x more); the statistics come from the sparse
-        # foreground pixels, whose flat indices are in row-major scan order already.
+        # Labels only (connectedComponentsWithStats costs ~5x more); area, centroid and first pixel come from
+        # the sparse foreground coordinates, which findNonZero returns in row-major scan order.
         n_labels, labels = cv2.connectedComponents(eroded, connectivity=self.connectivity, ltype=cv2.CV_32S)
         n = n_labels - 1
-        # foreground coordinates in row-major scan order (findNonZero beats flatnonzero + divmod by ~5x)
         pts = cv2.findNonZero(eroded) if n else None
         pts = pts.reshape(-1, 2) if pts is not None else np.zeros((0, 2), np.int32)  # (N,1,2) in 4.x, (N,2) in 5.x
         xs, ys = pts[:, 0], pts[:, 1]

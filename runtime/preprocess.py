@@ -28,10 +28,9 @@ class Preprocessor:
         self.size = (int(input_size[0]), int(input_size[1]))
         self.swap = colour_order == "bgr"
         mean_, std_ = np.asarray(mean, np.float32), np.asarray(std, np.float32)
-        # x = (p / 255 - mean) / std = p * scale + bias, one fused multiply-add per pixel
+        # x = (p / 255 - mean) / std = p * scale + bias: one multiply and one add per pixel
         self.scale = (1.0 / (255.0 * std_)).reshape(3, 1, 1)
         self.bias = (-mean_ / std_).reshape(3, 1, 1)
-        self._out = np.empty((1, 3) + self.size, np.float32)
 
     @classmethod
     def from_metadata(cls, meta: Dict[str, Any]) -> "Preprocessor":
@@ -46,10 +45,9 @@ class Preprocessor:
         img = rgb if rgb.shape[:2] == (h, w) else cv2.resize(rgb, (w, h), interpolation=cv2.INTER_LINEAR)
         if self.swap:
             img = img[..., ::-1]
-        chw = img.transpose(2, 0, 1)
-        np.multiply(chw, self.scale, out=self._out[0], casting="unsafe")
-        self._out[0] += self.bias
-        return self._out.copy()
+        x = np.multiply(img.transpose(2, 0, 1), self.scale, dtype=np.float32, order="C")
+        x += self.bias
+        return x[None]
 
 
 def cable_score(logits: np.ndarray, cable_channel: int) -> np.ndarray:
@@ -74,4 +72,4 @@ def mask_from_score(score: np.ndarray, out_hw: Tuple[int, int], threshold_score:
     h, w = out_hw
     s = score if score.shape == (h, w) else cv2.resize(score.astype(np.float32), (w, h),
                                                        interpolation=cv2.INTER_LINEAR)
-    return np.where(s > threshold_score, 255, 0).astype(np.uint8)
+    return np.multiply(s > threshold_score, np.uint8(255), dtype=np.uint8)

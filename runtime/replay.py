@@ -19,12 +19,8 @@ from typing import Any, Dict, List, Optional
 import cv2
 import numpy as np
 
+from ascsw.bench.stats import summarize_ms
 from ascsw.errors import AscswError
-
-
-def percentile_table(values: Dict[str, List[float]]) -> Dict[str, Dict[str, float]]:
-    return {k: {"p50": float(np.percentile(v, 50)), "p90": float(np.percentile(v, 90)),
-                "p99": float(np.percentile(v, 99)), "mean": float(np.mean(v))} for k, v in values.items() if v}
 
 
 def overlay(rgb: np.ndarray, mask: np.ndarray) -> np.ndarray:
@@ -131,7 +127,7 @@ def _run(source, pipeline, bag_dir: Path, save_masks: bool, save_overlays: bool,
     wall = time.perf_counter() - t_start
     total_ms = sum(stages.get("total", [0.0]))
     return {"frames": frames, "processed": frames - len(failed), "failed": len(failed), "failures": failed[:20],
-            "frames_with_points": with_depth, "points": points_total, "stages_ms": percentile_table(stages),
+            "frames_with_points": with_depth, "points": points_total, "stages_ms": {k: summarize_ms(v) for k, v in stages.items() if v},
             "pipeline_fps": (frames - len(failed)) / (total_ms / 1e3) if total_ms else 0.0,
             "wall_s": wall, "python": sys.version.split()[0],
             "segmenter": pipeline.segmenter.describe()}

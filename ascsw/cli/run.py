@@ -64,7 +64,7 @@ def body(argv: Optional[List[str]]) -> int:
     for note in s["notes"]:
         print(f"note: {note}")
     for stage, p in s["stages_ms"].items():
-        print(f"  {stage:12s} p50 {p['p50']:7.2f} ms   p99 {p['p99']:7.2f} ms")
+        print(f"  {stage:12s} p50 {p['median']:7.2f} ms   p99 {p['p99']:7.2f} ms")
     print(f"  pipeline {s['pipeline_fps']:.1f} FPS on {s['segmenter']}")
     for f in s["failures"][:5]:
         print(f"  failed frame {f['index']}: {f['error']}")

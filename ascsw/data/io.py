@@ -17,8 +17,9 @@ import numpy as np
 
 from ascsw.errors import AscswError
 
+from ascsw.runtime.io.sources import IMAGE_EXTS  # noqa: F401  (one list, shared with ascsw-run)
+
 IMAGE_DIRS, MASK_DIRS = ("images", "rgb"), ("masks", "mask")
-IMAGE_EXTS = (".png", ".jpg", ".jpeg", ".bmp")
 
 
 def write_png(path: Path, array: np.ndarray, rgb: bool = False) -> None:
