@@ -108,16 +108,39 @@ def unpack(packed: np.ndarray, shape) -> np.ndarray:
     return np.unpackbits(packed, count=shape[0] * shape[1]).reshape(shape).astype(bool)
 
 
-def score(masks, sw: Optional[Dict[str, Any]]) -> Dict[str, float]:
+def score(masks, sw: Optional[Dict[str, Any]], per_sequence: bool = False) -> Dict[str, Any]:
+    """Dataset-level scores; with ``per_sequence`` also each sequence's 2-class mIoU and cable IoU, because
+    whether SW helps varies from sequence to sequence and a handful of them decide a pooled figure."""
     counts = Counts()
+    sequences = []
     for seq in masks:
         filt = SlidingWindowFilter(**sw) if sw is not None else None
+        own = Counts()
         for pred, gt, shape in seq:
             p = unpack(pred, shape)
             if filt is not None:
                 p = filt.update(p)
-            counts.add(p, unpack(gt, shape))
-    return counts.scores()
+            g = unpack(gt, shape)
+            counts.add(p, g)
+            own.add(p, g)
+        sequences.append(own.scores())
+    out: Dict[str, Any] = counts.scores()
+    if per_sequence:
+        out["per_sequence"] = [{"miou": s["miou"], "cable_iou": s["cable_iou"]} for s in sequences]
+    return out
+
+
+def sw_effect(without: Dict[str, Any], with_sw: Dict[str, Any], resamples: int = 2000, seed: int = 0) -> Dict[str, Any]:
+    """How SW changes the 2-class mIoU: pooled difference, on how many sequences it helps, and a 95% interval
+    from resampling whole sequences (frames within a sequence are not independent, sequences are)."""
+    a = np.array([s["miou"] for s in without["per_sequence"]])
+    b = np.array([s["miou"] for s in with_sw["per_sequence"]])
+    rng = np.random.default_rng(seed)
+    picks = rng.integers(0, len(a), (resamples, len(a)))
+    means = (b[picks] - a[picks]).mean(axis=1)
+    return {"delta_miou": with_sw["miou"] - without["miou"], "mean_sequence_delta": float((b - a).mean()),
+            "sequences_improved": int((b > a).sum()), "sequences": int(len(a)),
+            "interval_95": [float(np.percentile(means, 2.5)), float(np.percentile(means, 97.5))]}
 
 
 def sweep(masks, kernels: Sequence[tuple] = SWEEP_KERNELS, windows: Sequence[int] = SWEEP_WINDOWS,

@@ -39,3 +39,28 @@ def test_eval_json_has_rows_with_and_without_sw(tiny_bundle, tmp_path, capsys):
     assert set(rows) == {("ascnet", False), ("ascnet", True)}
     for r in rows.values():
         assert 0 <= r["cable_iou"] <= 1 and 0 <= r["miou"] <= 1 and r["frames"] == 10
+        assert len(r["per_sequence"]) == 2
+    (effect,) = report["sw_effect"]
+    assert effect["sequences"] == 2
+    assert effect["delta_miou"] == pytest.approx(rows["ascnet", True]["miou"] - rows["ascnet", False]["miou"])
+
+
+def test_sw_effect_counts_sequences_and_brackets_the_mean_change():
+    without = {"miou": 0.60, "per_sequence": [{"miou": 0.5}, {"miou": 0.6}, {"miou": 0.7}]}
+    with_sw = {"miou": 0.62, "per_sequence": [{"miou": 0.56}, {"miou": 0.59}, {"miou": 0.75}]}
+    e = ev.sw_effect(without, with_sw)
+    assert e["sequences_improved"] == 2 and e["sequences"] == 3
+    assert e["delta_miou"] == pytest.approx(0.02)
+    assert e["mean_sequence_delta"] == pytest.approx((0.06 - 0.01 + 0.05) / 3)
+    lo, hi = e["interval_95"]
+    assert -0.01 - 1e-9 <= lo <= e["mean_sequence_delta"] <= hi <= 0.06 + 1e-9 and lo < hi
+
+
+def test_per_sequence_scores_pool_to_the_dataset_score():
+    rng = np.random.default_rng(2)
+    masks = [[(np.packbits(rng.random((8, 9)) < 0.3), np.packbits(rng.random((8, 9)) < 0.2), (8, 9))
+              for _ in range(4)] for _ in range(3)]
+    s = ev.score(masks, None, per_sequence=True)
+    assert len(s["per_sequence"]) == 3
+    one = ev.score(masks[1:2], None)
+    assert s["per_sequence"][1]["miou"] == pytest.approx(one["miou"])

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import argparse
+import os
 from pathlib import Path
 from typing import List, Optional
 
@@ -22,6 +23,8 @@ def build_parser() -> argparse.ArgumentParser:
     ob.add_argument("--sequences", type=int, default=4)
     ob.add_argument("--frames", type=int, default=150)
     ob.add_argument("--resolution", default="480x640", help="HEIGHTxWIDTH (default 480x640, the D455's)")
+    ob.add_argument("--workers", type=int, default=os.cpu_count() or 1,
+                    help="sequences rendered in parallel processes (default: one per CPU core)")
     for s in (td, ob):
         s.add_argument("--seed", type=int, default=2026)
         s.add_argument("--force", action="store_true", help="replace an existing output folder")
@@ -47,7 +50,8 @@ def body(argv: Optional[List[str]]) -> int:
             raise AscswError("--sequences and --frames must be >= 1")
         total = args.sequences * args.frames
         with atomic_dir(args.out, args.force) as tmp, progress_bar(total, "oblique frames", args.quiet) as bar:
-            write_oblique(tmp, args.sequences, args.frames, args.seed, width=w, height=h, progress=bar.update)
+            write_oblique(tmp, args.sequences, args.frames, args.seed, width=w, height=h, progress=bar.update,
+                          workers=max(1, args.workers))
     print(f"wrote {args.out}")
     return 0
 

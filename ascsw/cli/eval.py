@@ -74,7 +74,7 @@ def body(argv: Optional[List[str]]) -> int:
         raise AscswError("no model to evaluate: pass --bundle or --checkpoint")
     modes = {"on": [True], "off": [False], "both": [False, True]}[args.sw]
     total = sum(len(s) for s in sequences)
-    rows, sweeps, raw_miou = [], {}, {}
+    rows, effects, sweeps, raw_miou = [], [], {}, {}
     for m in models:
         with progress_bar(total, f"eval {m.name}", disable=args.quiet) as bar:
             masks = ev.raw_masks(m, sequences, bar.update)
@@ -82,10 +82,14 @@ def body(argv: Optional[List[str]]) -> int:
         for key, value in (("window", args.sw_window), ("tolerance", args.sw_tolerance), ("kernel", args.sw_kernel)):
             if value is not None:
                 sw_cfg[key] = tuple(value) if key == "kernel" else value
+        own = []
         for sw in modes:
-            s = ev.score(masks, sw_cfg if sw else None)
-            rows.append({"model": m.name, "artifact": m.label, "sw": sw, "sw_params": sw_cfg if sw else None,
-                         "training_view": m.training_view, "testing_view": "mobile robot (oblique)", **s})
+            s = ev.score(masks, sw_cfg if sw else None, per_sequence=True)
+            own.append({"model": m.name, "artifact": m.label, "sw": sw, "sw_params": sw_cfg if sw else None,
+                        "training_view": m.training_view, "testing_view": "mobile robot (oblique)", **s})
+        if len(own) == 2:
+            effects.append({"model": m.name, "artifact": m.label, **ev.sw_effect(own[0], own[1])})
+        rows += own
         if args.sweep:
             raw_miou[m.name] = ev.score(masks, None)["miou"]
             n = len(ev.SWEEP_KERNELS) * len(ev.SWEEP_WINDOWS) * len(ev.SWEEP_TOLERANCES)
@@ -98,7 +102,8 @@ def body(argv: Optional[List[str]]) -> int:
         for name, sw_rows in sweeps.items():
             p = ev.plot_sweep(sw_rows, raw_miou[name], f"{base}_{name}_sweep.png", f"SW sweep, {name}")
             plots.append(p or "matplotlib not installed: no plot (pip install 'ascsw[plot]')")
-    report = {"data": data, "sequences": len(sequences), "frames": total, "rows": rows, "sweep": sweeps,
+    report = {"data": data, "sequences": len(sequences), "frames": total, "rows": rows, "sw_effect": effects,
+              "sweep": sweeps,
               "plots": plots, "paper_mean_iou_is_most_likely": "mean_frame_cable_iou"}
     text = json.dumps(report, indent=2) if args.format == "json" else markdown(report)
     if args.out:
@@ -116,6 +121,11 @@ def markdown(report: Dict[str, Any]) -> str:
             if r["sw"] else "W/O"
         lines.append(f"| {r['model']} | {r['artifact']} | {sw} | {r['cable_iou']:.4f} | "
                      f"{r['miou']:.4f} | {r['mean_frame_cable_iou']:.4f} |")
+    for e in report.get("sw_effect", []):
+        lo, hi = e["interval_95"]
+        lines.append(f"\nSW effect on {e['artifact']}: 2-class mIoU {e['delta_miou']:+.4f} pooled; better on "
+                     f"{e['sequences_improved']} of {e['sequences']} sequences; mean per-sequence change "
+                     f"{e['mean_sequence_delta']:+.4f}, 95% interval over sequences [{lo:+.4f}, {hi:+.4f}]")
     lines += ["\nThe paper's \"Mean IoU\" is most likely the mean per-frame cable IoU: its Table I has values below "
               "0.5, which a 2-class mIoU cannot reach on thin cables.\n",
               "## Cross-view (Table III): trained on the manipulator view, tested on the mobile view\n",

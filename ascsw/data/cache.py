@@ -24,5 +24,5 @@ def default_oblique(sequences: int = DEFAULT_SEQUENCES, frames: int = DEFAULT_FR
     if not (path / "dataset.json").is_file():
         with progress_bar(sequences * frames, "render oblique test sequences", disable=quiet) as bar, \
                 atomic_dir(path, force=True) as tmp:
-            write_oblique(tmp, sequences, frames, seed, progress=bar.update)
+            write_oblique(tmp, sequences, frames, seed, progress=bar.update, workers=os.cpu_count() or 1)
     return path

@@ -76,27 +76,45 @@ def write_topdown(out: Path, count: int, seed: int, size: int = 256, hard_negati
          "generator": "ascsw.data.topdown.topdown_sample"}, indent=2))
 
 
-def write_oblique(out: Path, sequences: int, frames: int, seed: int, width: int = 640, height: int = 480,
-                  progress: Optional[Callable[[int], None]] = None) -> None:
+def _write_sequence(out: Path, seed: int, index: int, frames: int, width: int, height: int,
+                    progress: Optional[Callable[[int], None]] = None) -> int:
     from ascsw.data.oblique import render_sequence
 
-    for s in range(sequences):
-        seq = out / f"seq_{s:03d}"
-        for sub in ("rgb", "mask", "depth"):
-            (seq / sub).mkdir(parents=True)
-        records = []
-        for f in render_sequence(seed, s, frames=frames, width=width, height=height):
-            name = f"{f.index:06d}.png"
-            write_png(seq / "rgb" / name, f.rgb, rgb=True)
-            write_png(seq / "mask" / name, f.mask)
-            write_png(seq / "depth" / name, f.depth)
-            records.append({"file": name, "stamp": f.stamp, "pose": f.pose})
-            if progress:
-                progress(1)
-        info = dict(render_sequence.last_info)
-        (seq / "sequence.json").write_text(json.dumps(
-            {"kind": "oblique", "view": "mobile_robot", "seed": seed, "index": s, "depth_scale": 0.001,
-             "depth_encoding": "16UC1", "colour_encoding": "rgb8", **info, "frames": records}, indent=1))
+    seq = out / f"seq_{index:03d}"
+    for sub in ("rgb", "mask", "depth"):
+        (seq / sub).mkdir(parents=True)
+    records = []
+    for f in render_sequence(seed, index, frames=frames, width=width, height=height):
+        name = f"{f.index:06d}.png"
+        write_png(seq / "rgb" / name, f.rgb, rgb=True)
+        write_png(seq / "mask" / name, f.mask)
+        write_png(seq / "depth" / name, f.depth)
+        records.append({"file": name, "stamp": f.stamp, "pose": f.pose})
+        if progress:
+            progress(1)
+    info = dict(render_sequence.last_info)
+    (seq / "sequence.json").write_text(json.dumps(
+        {"kind": "oblique", "view": "mobile_robot", "seed": seed, "index": index, "depth_scale": 0.001,
+         "depth_encoding": "16UC1", "colour_encoding": "rgb8", **info, "frames": records}, indent=1))
+    return frames
+
+
+def write_oblique(out: Path, sequences: int, frames: int, seed: int, width: int = 640, height: int = 480,
+                  progress: Optional[Callable[[int], None]] = None, workers: int = 1) -> None:
+    """Render the sequences into ``out``; with ``workers`` > 1 whole sequences render in parallel processes
+    (each is a pure function of seed and index, so the files are the same either way)."""
+    if workers > 1 and sequences > 1:
+        from concurrent.futures import ProcessPoolExecutor, as_completed
+
+        with ProcessPoolExecutor(min(workers, sequences)) as pool:
+            jobs = [pool.submit(_write_sequence, out, seed, s, frames, width, height) for s in range(sequences)]
+            for job in as_completed(jobs):
+                done = job.result()  # re-raises a worker's error here
+                if progress:
+                    progress(done)
+    else:
+        for s in range(sequences):
+            _write_sequence(out, seed, s, frames, width, height, progress)
     (out / "dataset.json").write_text(json.dumps(
         {"kind": "oblique", "seed": seed, "sequences": sequences, "frames": frames,
          "width": width, "height": height}, indent=2))

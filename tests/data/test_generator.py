@@ -96,3 +96,17 @@ def test_hard_negatives_add_structure_but_never_change_the_mask():
     assert not np.array_equal(rgb, plain_rgb)
     again = topdown_sample(5, 2, 96, hard_negatives=1.0)
     assert np.array_equal(again[0], rgb)
+
+
+def test_parallel_rendering_writes_the_same_files_as_serial(tmp_path):
+    from ascsw.data.io import write_oblique
+
+    serial, parallel = tmp_path / "serial", tmp_path / "parallel"
+    write_oblique(serial, 2, 2, seed=5, width=80, height=60)
+    done = []
+    write_oblique(parallel, 2, 2, seed=5, width=80, height=60, progress=done.append, workers=2)
+    assert sum(done) == 4
+    files = sorted(p.relative_to(serial) for p in serial.rglob("*") if p.is_file())
+    assert len(files) == 2 * 3 * 2 + 2 + 1
+    for rel in files:
+        assert (serial / rel).read_bytes() == (parallel / rel).read_bytes(), rel
