@@ -91,13 +91,13 @@ class CheckpointPredictor:
 
 
 def raw_masks(predictor, sequences, progress=None) -> List[List[Tuple[np.ndarray, np.ndarray, tuple]]]:
-    """Per sequence, per frame: (packed raw mask, packed ground truth, shape)."""
+    """Per sequence, per frame: (packed raw mask, packed ground truth or None when unlabelled, shape)."""
     out = []
     for seq in sequences:
         frames = []
         for rgb, gt, _ in seq.frames():
             pred = predictor(rgb)
-            frames.append((np.packbits(pred), np.packbits(gt), gt.shape))
+            frames.append((np.packbits(pred), None if gt is None else np.packbits(gt), pred.shape))
             if progress:
                 progress(1)
         out.append(frames)
@@ -120,6 +120,8 @@ def score(masks, sw: Optional[Dict[str, Any]], per_sequence: bool = False) -> Di
             p = unpack(pred, shape)
             if filt is not None:
                 p = filt.update(p)
+            if gt is None:  # unlabelled: filtered, so SW keeps its history, but not scored
+                continue
             g = unpack(gt, shape)
             counts.add(p, g)
             own.add(p, g)
@@ -143,17 +145,52 @@ def sw_effect(without: Dict[str, Any], with_sw: Dict[str, Any], resamples: int =
             "interval_95": [float(np.percentile(means, 2.5)), float(np.percentile(means, 97.5))]}
 
 
+_SWEEP_MASKS: List[List[Tuple[np.ndarray, np.ndarray]]] = []
+
+
+def _unpack_for_sweep(masks) -> None:
+    # each sweep worker unpacks once: the sweep re-runs the filter hundreds of times over the same frames
+    _SWEEP_MASKS[:] = [[(unpack(p, shape), None if g is None else unpack(g, shape)) for p, g, shape in seq]
+                       for seq in masks]
+
+
+def _sweep_point(sw: Dict[str, Any]) -> Dict[str, Any]:
+    counts = Counts()
+    for seq in _SWEEP_MASKS:
+        filt = SlidingWindowFilter(**sw)
+        for p, g in seq:
+            out = filt.update(p)
+            if g is not None:
+                counts.add(out, g)
+    return counts.scores()
+
+
 def sweep(masks, kernels: Sequence[tuple] = SWEEP_KERNELS, windows: Sequence[int] = SWEEP_WINDOWS,
-          tolerances: Sequence[int] = SWEEP_TOLERANCES, progress=None) -> List[Dict[str, Any]]:
-    rows = []
-    for k in kernels:
-        for w in windows:
-            for t in tolerances:
-                s = score(masks, {"kernel": k, "window": w, "tolerance": t})
-                rows.append({"kernel": list(k), "window": w, "tolerance": t, **s})
+          tolerances: Sequence[int] = SWEEP_TOLERANCES, match_distances: Sequence[Optional[float]] = (None,),
+          progress=None, workers: int = 1) -> List[Dict[str, Any]]:
+    """Score every (kernel, window, tolerance, match distance); ``None`` is the filter's default distance.
+    With ``workers`` > 1 the points run in parallel processes, each holding its own unpacked copy of the masks."""
+    points = [{"kernel": tuple(k), "window": w, "tolerance": t, **({} if d is None else {"match_distance": d})}
+              for d in match_distances for k in kernels for w in windows for t in tolerances]
+    if workers > 1 and len(points) > 1:
+        from concurrent.futures import ProcessPoolExecutor
+
+        with ProcessPoolExecutor(workers, initializer=_unpack_for_sweep, initargs=(masks,)) as pool:
+            results = []
+            for r in pool.map(_sweep_point, points):
+                results.append(r)
                 if progress:
                     progress(1)
-    return rows
+    else:
+        _unpack_for_sweep(masks)
+        results = []
+        for sw in points:
+            results.append(_sweep_point(sw))
+            if progress:
+                progress(1)
+        _SWEEP_MASKS.clear()
+    return [{**sw, "kernel": list(sw["kernel"]), "match_distance": sw.get("match_distance"), **r}
+            for sw, r in zip(points, results)]
 
 
 def plot_sweep(rows: List[Dict[str, Any]], raw_miou: float, path: str, title: str) -> Optional[str]:
@@ -165,6 +202,8 @@ def plot_sweep(rows: List[Dict[str, Any]], raw_miou: float, path: str, title: st
         import matplotlib.pyplot as plt
     except ImportError:
         return None
+    best_distance = max(rows, key=lambda r: r["miou"]).get("match_distance")
+    rows = [r for r in rows if r.get("match_distance") == best_distance]
     kernels = sorted({tuple(r["kernel"]) for r in rows})
     fig, axes = plt.subplots(1, len(kernels), figsize=(4 * len(kernels), 3.4), sharey=True)
     axes = np.atleast_1d(axes)
@@ -177,7 +216,7 @@ def plot_sweep(rows: List[Dict[str, Any]], raw_miou: float, path: str, title: st
         ax.set_xlabel("window (frames)")
     axes[0].set_ylabel("2-class mIoU")
     axes[-1].legend(fontsize=8)
-    fig.suptitle(title)
+    fig.suptitle(title if best_distance is None else f"{title} (match distance {best_distance:g} px)")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)

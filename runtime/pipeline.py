@@ -30,7 +30,8 @@ PAPER_SW = {"kernel": (1, 1), "window": 55, "tolerance": 10}
 def sw_parameters(metadata: Dict[str, Any]) -> Dict[str, Any]:
     """The bundle's recommended SW parameters (tuned on validation sequences at export), else the paper's."""
     rec = metadata.get("sw") or {}
-    params = {k: rec[k] for k in ("kernel", "window", "tolerance", "morph", "connectivity") if k in rec}
+    params = {k: rec[k] for k in ("kernel", "window", "tolerance", "match_distance", "morph", "connectivity")
+              if k in rec}
     if "kernel" in params:
         params["kernel"] = tuple(params["kernel"])
     return params or dict(PAPER_SW)

@@ -17,10 +17,17 @@ def main(trained: str, sweep_json: str, name: str) -> None:
     best = max(rows, key=lambda r: (r["miou"], -r["window"]))
     raw = next(r for r in report["rows"] if r["model"] == model.config.architecture and not r["sw"])
     sw = {"kernel": best["kernel"], "window": best["window"], "tolerance": best["tolerance"]}
-    tuning = {"data": report["data"], "frames": report["frames"], "chosen": sw, "chosen_miou": best["miou"],
-              "no_sw_miou": raw["miou"], "grid": "kernels (1,1) (1,2) (2,1) (2,2) x windows x tolerances"}
+    if best.get("match_distance") is not None:
+        sw["match_distance"] = best["match_distance"]
+    distances = sorted({r.get("match_distance") or "default" for r in rows}, key=str)
+    tuning = {"data": report["data"], "sequences": report["sequences"], "frames": report["frames"], "chosen": sw,
+              "chosen_miou": best["miou"], "no_sw_miou": raw["miou"],
+              "grid": "kernels (1,1) (1,2) (2,1) (2,2) x windows x tolerances x match distances "
+                      f"{distances} px"}
     out = checkpoint.BUNDLED_DIR / f"{name}.safetensors"
-    checkpoint.save(model, out, half=True, sw=sw, sw_tuning=tuning, **model.metadata)
+    # re-packaging a bundled checkpoint replaces its earlier tuning record
+    kept = {k: v for k, v in model.metadata.items() if k not in ("format", "format_version", "sw_tuning")}
+    checkpoint.save(model, out, half=True, sw=sw, sw_tuning=tuning, **kept)
     print(f"wrote {out}: recommended SW {sw} (validation mIoU {best['miou']:.4f} vs {raw['miou']:.4f} without SW)")
 
 

@@ -64,3 +64,63 @@ def test_per_sequence_scores_pool_to_the_dataset_score():
     assert len(s["per_sequence"]) == 3
     one = ev.score(masks[1:2], None)
     assert s["per_sequence"][1]["miou"] == pytest.approx(one["miou"])
+
+
+def _random_sequences(seed, sequences=2, frames=6, shape=(24, 32)):
+    rng = np.random.default_rng(seed)
+    out = []
+    for _ in range(sequences):
+        seq = []
+        for _ in range(frames):
+            pred = rng.random(shape) < 0.15
+            gt = rng.random(shape) < 0.1
+            seq.append((np.packbits(pred), np.packbits(gt), shape))
+        out.append(seq)
+    return out
+
+
+def test_sweep_points_equal_direct_scores_serial_and_parallel():
+    masks = _random_sequences(3)
+    kw = dict(kernels=((1, 1), (2, 1)), windows=(3, 5), tolerances=(1,), match_distances=(None, 12.0))
+    serial = ev.sweep(masks, **kw)
+    parallel = ev.sweep(masks, workers=2, **kw)
+    assert len(serial) == 8 and serial == parallel
+    assert {r["match_distance"] for r in serial} == {None, 12.0}
+    for r in serial:
+        sw = {"kernel": tuple(r["kernel"]), "window": r["window"], "tolerance": r["tolerance"]}
+        if r["match_distance"] is not None:
+            sw["match_distance"] = r["match_distance"]
+        assert r["miou"] == pytest.approx(ev.score(masks, sw)["miou"])
+
+
+def test_labelled_bag_scores_like_the_same_frames_as_a_folder(tiny_bundle, tmp_path, capsys):
+    pytest.importorskip("rosbags")
+    from ascsw.data.oblique import render_sequence
+    from ascsw.data.rosbag import write_realsense_bag
+
+    frames = list(render_sequence(4, 0, frames=6, width=160, height=120))
+    k = render_sequence.last_info["intrinsics"]
+    folder = tmp_path / "folder"
+    write_oblique(folder, 1, 6, seed=4, width=160, height=120)
+    bag = tmp_path / "labelled_bag"
+    write_realsense_bag(bag, frames, k, ros=2, mask_topic="/labels/cable")
+
+    def rows(data, *extra):
+        assert eval_cli.main(["--bundle", str(tiny_bundle), "--data", str(data), "--format", "json", "-q", *extra]) == 0
+        return {r["sw"]: r for r in json.loads(capsys.readouterr().out)["rows"]}
+
+    from_folder, from_bag = rows(folder), rows(bag, "--mask-topic", "/labels/cable")
+    for sw in (False, True):
+        assert from_bag[sw]["frames"] == 6
+        for key in ("cable_iou", "miou", "mean_frame_cable_iou"):
+            assert from_bag[sw][key] == pytest.approx(from_folder[sw][key])
+
+    sparse = tmp_path / "sparse_bag"
+    write_realsense_bag(sparse, frames, k, ros=2, mask_topic="/labels/cable", skip_mask=[1, 4])
+    assert all(r["frames"] == 4 for r in rows(sparse, "--mask-topic", "/labels/cable").values())
+
+    assert eval_cli.main(["--bundle", str(tiny_bundle), "--data", str(bag), "-q"]) == 1
+    err = capsys.readouterr().err
+    assert "--mask-topic" in err and "/labels/cable" in err and "Traceback" not in err
+    assert eval_cli.main(["--bundle", str(tiny_bundle), "--data", str(bag), "-q", "--mask-topic", "/nope"]) == 1
+    assert "/nope is not in the bag" in capsys.readouterr().err

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 from pathlib import Path
 from typing import Any, Dict, List, Optional
 
@@ -22,13 +23,22 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--bundle", action="append", default=[], help="bundle folder (repeatable)")
     p.add_argument("--precision", default="auto", help="artifact precision for --bundle (auto, fp32, int8, fp16)")
     p.add_argument("--checkpoint", action="append", default=[], help="checkpoint file or bundled name (repeatable)")
-    p.add_argument("--data", help="labelled sequence folder(s): rgb/ + mask/ per sequence (default: synthetic)")
+    p.add_argument("--data", help="labelled sequence folder(s), rgb/ + mask/ per sequence, or a bag with a label "
+                   "topic (default: the synthetic oblique test sequences)")
+    p.add_argument("--mask-topic", help="for a bag: the topic holding the label masks (nonzero = cable)")
+    p.add_argument("--colour-topic", help="for a bag: the colour topic (default: found by RealSense naming)")
     p.add_argument("--sw", default="both", choices=("on", "off", "both"))
     p.add_argument("--sw-window", type=int, help="default: the model's recommended value, else the paper's 55")
     p.add_argument("--sw-tolerance", type=int, help="default: the model's recommended value, else the paper's 10")
     p.add_argument("--sw-kernel", type=int, nargs=2, metavar=("ROWS", "COLS"), help="default: recommended, else 1 1")
     p.add_argument("--paper-sw", action="store_true", help="use the paper's SW settings (55, 10, (1, 1))")
     p.add_argument("--sweep", action="store_true", help="also sweep SW window x tolerance x kernel, with a plot")
+    p.add_argument("--sweep-match-distance", type=float, nargs="+", metavar="PX",
+                   help="also sweep the SW match distance over these values, in pixels (default: the filter's "
+                        "0.05 x mask diagonal only)")
+    p.add_argument("--sw-match-distance", type=float, help="default: the model's recommended value, else "
+                   "0.05 x the mask diagonal")
+    p.add_argument("--workers", type=int, default=os.cpu_count() or 1, help="processes for the sweep")
     p.add_argument("--format", default="md", choices=("md", "json"))
     p.add_argument("-o", "--out", help="write the report here (the sweep plot goes beside it)")
     p.add_argument("--force", action="store_true")
@@ -58,7 +68,7 @@ def default_models(args) -> List[Any]:
 def body(argv: Optional[List[str]]) -> int:
     from ascsw import evaluation as ev
     from ascsw.data.cache import default_oblique
-    from ascsw.data.io import find_sequences
+    from ascsw.data.io import load_sequences
     from ascsw.errors import AscswError
     from ascsw.fsutil import atomic_file, check_writable
     from ascsw.progress import progress_bar
@@ -68,7 +78,7 @@ def body(argv: Optional[List[str]]) -> int:
     if args.out:
         check_writable(args.out, args.force)
     data = args.data or str(default_oblique(quiet=args.quiet))
-    sequences = find_sequences(data)
+    sequences = load_sequences(data, args.mask_topic, args.colour_topic)
     models = default_models(args)
     if not models:
         raise AscswError("no model to evaluate: pass --bundle or --checkpoint")
@@ -78,8 +88,12 @@ def body(argv: Optional[List[str]]) -> int:
     for m in models:
         with progress_bar(total, f"eval {m.name}", disable=args.quiet) as bar:
             masks = ev.raw_masks(m, sequences, bar.update)
+        if not any(gt is not None for seq in masks for _, gt, _ in seq):
+            raise AscswError(f"{data}: no frame has a label; a bag's masks must carry the colour frames' header "
+                             "stamps (within 5 ms)")
         sw_cfg = dict(PAPER_SW) if args.paper_sw else sw_parameters({"sw": m.sw})
-        for key, value in (("window", args.sw_window), ("tolerance", args.sw_tolerance), ("kernel", args.sw_kernel)):
+        for key, value in (("window", args.sw_window), ("tolerance", args.sw_tolerance), ("kernel", args.sw_kernel),
+                           ("match_distance", args.sw_match_distance)):
             if value is not None:
                 sw_cfg[key] = tuple(value) if key == "kernel" else value
         own = []
@@ -92,9 +106,11 @@ def body(argv: Optional[List[str]]) -> int:
         rows += own
         if args.sweep:
             raw_miou[m.name] = ev.score(masks, None)["miou"]
-            n = len(ev.SWEEP_KERNELS) * len(ev.SWEEP_WINDOWS) * len(ev.SWEEP_TOLERANCES)
+            distances = args.sweep_match_distance or [None]
+            n = len(ev.SWEEP_KERNELS) * len(ev.SWEEP_WINDOWS) * len(ev.SWEEP_TOLERANCES) * len(distances)
             with progress_bar(n, f"SW sweep {m.name}", disable=args.quiet) as bar:
-                sweeps[m.name] = ev.sweep(masks, progress=bar.update)
+                sweeps[m.name] = ev.sweep(masks, match_distances=distances, progress=bar.update,
+                                          workers=max(1, args.workers))
     plots = []
     if args.sweep:
         base = Path(args.out).with_suffix("") if args.out else Path("eval-results") / "sw_sweep"
@@ -113,12 +129,20 @@ def body(argv: Optional[List[str]]) -> int:
     return 0
 
 
+def describe_sw(params: Dict[str, Any]) -> str:
+    text = f"{tuple(params['kernel'])}, {params['window']}, {params['tolerance']}"
+    if params.get("match_distance"):
+        text += f", match {params['match_distance']:g} px"
+    if params.get("morph", "erode") != "erode":
+        text += f", {params['morph']}"
+    return text
+
+
 def markdown(report: Dict[str, Any]) -> str:
     lines = [f"# ascsw-eval on {report['data']} ({report['sequences']} sequences, {report['frames']} frames)\n",
-             "| model | artifact | SW (kernel, window, tolerance) | cable IoU | 2-class mIoU | mean per-frame cable IoU |", "|---|---|---|---|---|---|"]
+             "| model | artifact | SW (kernel, window, tolerance[, match distance]) | cable IoU | 2-class mIoU | mean per-frame cable IoU |", "|---|---|---|---|---|---|"]
     for r in report["rows"]:
-        sw = f"W/ {tuple(r['sw_params']['kernel'])}, {r['sw_params']['window']}, {r['sw_params']['tolerance']}" \
-            if r["sw"] else "W/O"
+        sw = f"W/ {describe_sw(r['sw_params'])}" if r["sw"] else "W/O"
         lines.append(f"| {r['model']} | {r['artifact']} | {sw} | {r['cable_iou']:.4f} | "
                      f"{r['miou']:.4f} | {r['mean_frame_cable_iou']:.4f} |")
     for e in report.get("sw_effect", []):
@@ -140,7 +164,8 @@ def markdown(report: Dict[str, Any]) -> str:
     for name, rows in report.get("sweep", {}).items():
         best = max(rows, key=lambda r: r["miou"])
         lines.append(f"\nSW sweep for {name}: best 2-class mIoU {best['miou']:.4f} at kernel {tuple(best['kernel'])}, "
-                     f"window {best['window']}, tolerance {best['tolerance']}")
+                     f"window {best['window']}, tolerance {best['tolerance']}"
+                     + (f", match distance {best['match_distance']:g} px" if best.get("match_distance") else ""))
     for p in report.get("plots", []):
         lines.append(f"\nPlot: {p}")
     return "\n".join(lines) + "\n"

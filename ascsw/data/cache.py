@@ -7,7 +7,7 @@ from pathlib import Path
 from ascsw.fsutil import atomic_dir
 
 DEFAULT_SEED = 2026
-DEFAULT_SEQUENCES, DEFAULT_FRAMES = 4, 150
+DEFAULT_SEQUENCES, DEFAULT_FRAMES = 12, 150  # 12: whether SW helps varies per sequence; 4 could not tell
 
 
 def cache_root() -> Path:
@@ -16,7 +16,7 @@ def cache_root() -> Path:
 
 def default_oblique(sequences: int = DEFAULT_SEQUENCES, frames: int = DEFAULT_FRAMES, seed: int = DEFAULT_SEED,
                     quiet: bool = False) -> Path:
-    """Folder of the default oblique test sequences, rendering them on first use (about a minute)."""
+    """Folder of the default oblique test sequences, rendering them on first use (a few minutes)."""
     from ascsw.data.io import write_oblique
     from ascsw.progress import progress_bar
 

@@ -139,6 +139,18 @@ class Sequence:
             yield read_rgb(img), read_mask(mask), depth
 
 
+def load_sequences(data: Path | str, mask_topic: Optional[str] = None, colour_topic: Optional[str] = None) -> list:
+    """Labelled sequences from a folder (see find_sequences) or a bag with a label topic (one sequence)."""
+    from ascsw.runtime.io.sources import looks_like_bag
+
+    path = Path(data)
+    if path.exists() and looks_like_bag(path):
+        from ascsw.data.labelled_bag import LabelledBag
+
+        return [LabelledBag(path, mask_topic, colour_topic)]
+    return find_sequences(path)
+
+
 def find_sequences(root: Path | str) -> List[Sequence]:
     """One folder of frames, or a folder of such sequence folders."""
     root = Path(root)

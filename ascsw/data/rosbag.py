@@ -25,8 +25,12 @@ def topics(ros: int):
 def write_realsense_bag(path: Path | str, frames: Iterable, intrinsics: dict, ros: int = 2, storage: str = "mcap",
                         colour_encoding: str = "rgb8", depth: bool = True, compressed: bool = False,
                         depth_offset_s: float = 0.003, skip_depth: Sequence[int] = (), fps: float = 30.0,
-                        start_s: float = 1_700_000_000.0) -> Path:
-    """Frames are objects with .rgb (RGB uint8) and .depth (uint16 mm); stamps at ``fps`` from ``start_s``."""
+                        start_s: float = 1_700_000_000.0, mask_topic: Optional[str] = None,
+                        skip_mask: Sequence[int] = ()) -> Path:
+    """Frames are objects with .rgb (RGB uint8) and .depth (uint16 mm); stamps at ``fps`` from ``start_s``.
+
+    ``mask_topic``: also write each frame's .mask (mono8, nonzero = cable) there with the colour stamp, as a
+    labelled recording would carry it (frames in ``skip_mask`` stay unlabelled)."""
     from rosbags.typesys import Stores, get_typestore
 
     path = Path(path)
@@ -49,6 +53,7 @@ def write_realsense_bag(path: Path | str, frames: Iterable, intrinsics: dict, ro
     c_conn = writer.add_connection(colour_topic, colour_type, typestore=ts)
     d_conn = writer.add_connection(names["depth"], "sensor_msgs/msg/Image", typestore=ts) if depth else None
     i_conn = writer.add_connection(names["info"], "sensor_msgs/msg/CameraInfo", typestore=ts)
+    m_conn = writer.add_connection(mask_topic, "sensor_msgs/msg/Image", typestore=ts) if mask_topic else None
 
     def header(t: float, frame_id: str = FRAME_ID, seq: int = 0):
         sec = int(t)
@@ -90,5 +95,8 @@ def write_realsense_bag(path: Path | str, frames: Iterable, intrinsics: dict, ro
             td = t + depth_offset_s
             d = image(f.depth, td, seq=i)
             writer.write(d_conn, int(round(td * 1e9)), serialize(d, d.__msgtype__))
+        if m_conn is not None and i not in skip_mask:
+            m = image(np.ascontiguousarray(f.mask, np.uint8), t, seq=i)
+            writer.write(m_conn, ns, serialize(m, m.__msgtype__))
     writer.close()
     return path

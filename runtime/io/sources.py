@@ -92,8 +92,13 @@ def open_source(path: str, **bag_options: Any):
     if not p.exists():
         raise AscswError(f"input {p} does not exist; give a ROS 1 .bag, a ROS 2 bag folder or .mcap/.db3, "
                          "an image folder or a video file")
-    if p.is_dir() and not (p / "metadata.yaml").is_file() and not any(p.glob("*.mcap")) and not any(p.glob("*.db3")):
-        return FolderSource(p)
     if p.is_file() and p.suffix.lower() in VIDEO_EXTS:
         return VideoSource(p)
-    return BagSource(p, **bag_options)
+    return BagSource(p, **bag_options) if looks_like_bag(p) else FolderSource(p)
+
+
+def looks_like_bag(path: Path) -> bool:
+    """A ROS 1 .bag or ROS 2 .mcap/.db3 file, or a ROS 2 bag folder (metadata.yaml or storage files)."""
+    if path.is_dir():
+        return (path / "metadata.yaml").is_file() or any(path.glob("*.mcap")) or any(path.glob("*.db3"))
+    return path.suffix.lower() not in VIDEO_EXTS
