@@ -21,7 +21,7 @@ def default_bundle(quiet: bool = False) -> Path:
     from ascsw.data.cache import cache_root
 
     path = cache_root() / "bundles" / "default-host"
-    if (path / "manifest.json").is_file():
+    if (path / "manifest.json").is_file() and _exported_from_bundled_checkpoint(path):
         return path
     try:
         import torch  # noqa: F401
@@ -33,8 +33,22 @@ def default_bundle(quiet: bool = False) -> Path:
 
     if not quiet:
         print(f"no --bundle: exporting the bundled ascnet to {path} first", flush=True)
-    build(ExportOptions(out=str(path), quiet=quiet, command="ascsw-bench (default export)"))
+    build(ExportOptions(out=str(path), quiet=quiet, force=True, command="ascsw-bench (default export)"))
     return path
+
+
+def _exported_from_bundled_checkpoint(bundle: Path) -> bool:
+    """False when the bundled checkpoint changed since the cached default export (a new release re-tuned its
+    SW setting, say); without the checkpoint (a torch-free install) the cached export is all there is."""
+    from ascsw import checkpoint
+    from ascsw.fsutil import sha256_file
+
+    try:
+        source = json.loads((bundle / "manifest.json").read_text())["source_checkpoint"]
+        current = checkpoint.bundled(source["name"])
+    except (KeyError, ValueError, OSError, AscswError):
+        return True
+    return not current.is_file() or sha256_file(current) == source["sha256"]
 
 
 def _row(model: str, sw: bool, resolution: str, precision: str, provider: str, device_name: str, source: str,

@@ -83,3 +83,17 @@ def test_bench_orin_nano_off_device_writes_labelled_table_ii(tiny_bundle, tmp_pa
 def test_bench_rejects_a_mistyped_profile(capsys):
     assert bench_cli.main(["--profile", "orin"]) == 1
     assert "available: host, orin-nano" in capsys.readouterr().err
+
+
+def test_cached_default_export_is_stale_once_the_bundled_checkpoint_changes(tmp_path):
+    from ascsw import checkpoint
+    from ascsw.bench.run import _exported_from_bundled_checkpoint
+    from ascsw.fsutil import sha256_file
+
+    current = sha256_file(checkpoint.bundled("ascnet"))
+    for sha, fresh in ((current, True), ("0" * 64, False)):
+        (tmp_path / "manifest.json").write_text(json.dumps({"source_checkpoint": {"name": "ascnet", "sha256": sha}}))
+        assert _exported_from_bundled_checkpoint(tmp_path) is fresh
+    # a user's own export cached there (no bundled source) is kept
+    (tmp_path / "manifest.json").write_text(json.dumps({"source_checkpoint": {"name": "mine.safetensors", "sha256": "1"}}))
+    assert _exported_from_bundled_checkpoint(tmp_path) is True
