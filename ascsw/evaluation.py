@@ -145,20 +145,28 @@ def sw_effect(without: Dict[str, Any], with_sw: Dict[str, Any], resamples: int =
             "interval_95": [float(np.percentile(means, 2.5)), float(np.percentile(means, 97.5))]}
 
 
-_SWEEP_MASKS: List[List[Tuple[np.ndarray, np.ndarray]]] = []
+SWEEP_UNPACKED_BYTES = 2 * 1024 ** 3  # per sweep process; longer recordings stay packed and unpack per use
+_SWEEP_MASKS: List[List[tuple]] = []
 
 
 def _unpack_for_sweep(masks) -> None:
-    # each sweep worker unpacks once: the sweep re-runs the filter hundreds of times over the same frames
-    _SWEEP_MASKS[:] = [[(unpack(p, shape), None if g is None else unpack(g, shape)) for p, g, shape in seq]
-                       for seq in masks]
+    # each sweep process unpacks once where that fits: the sweep re-runs the filter hundreds of times over the
+    # same frames, and unpacking is a good part of each run
+    size = sum(2 * shape[0] * shape[1] for seq in masks for _, _, shape in seq)
+    if size > SWEEP_UNPACKED_BYTES:
+        _SWEEP_MASKS[:] = masks
+    else:
+        _SWEEP_MASKS[:] = [[(unpack(p, shape), None if g is None else unpack(g, shape), None) for p, g, shape in seq]
+                           for seq in masks]
 
 
 def _sweep_point(sw: Dict[str, Any]) -> Dict[str, Any]:
     counts = Counts()
     for seq in _SWEEP_MASKS:
         filt = SlidingWindowFilter(**sw)
-        for p, g in seq:
+        for p, g, packed_shape in seq:
+            if packed_shape is not None:
+                p, g = unpack(p, packed_shape), None if g is None else unpack(g, packed_shape)
             out = filt.update(p)
             if g is not None:
                 counts.add(out, g)

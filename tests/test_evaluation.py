@@ -79,12 +79,14 @@ def _random_sequences(seed, sequences=2, frames=6, shape=(24, 32)):
     return out
 
 
-def test_sweep_points_equal_direct_scores_serial_and_parallel():
+def test_sweep_points_equal_direct_scores_serial_and_parallel(monkeypatch):
     masks = _random_sequences(3)
     kw = dict(kernels=((1, 1), (2, 1)), windows=(3, 5), tolerances=(1,), match_distances=(None, 12.0))
     serial = ev.sweep(masks, **kw)
     parallel = ev.sweep(masks, workers=2, **kw)
     assert len(serial) == 8 and serial == parallel
+    monkeypatch.setattr(ev, "SWEEP_UNPACKED_BYTES", 0)  # too long to unpack: the packed path scores the same
+    assert ev.sweep(masks, **kw) == serial
     assert {r["match_distance"] for r in serial} == {None, 12.0}
     for r in serial:
         sw = {"kernel": tuple(r["kernel"]), "window": r["window"], "tolerance": r["tolerance"]}
