@@ -34,7 +34,7 @@ def table2(rows: Sequence[Dict[str, Any]]) -> str:
     return "\n".join(lines)
 
 
-def table1(rows: Sequence[Dict[str, Any]], complexity: Dict[str, Any], miou: Dict[Any, float]) -> str:
+def table1(rows: Sequence[Dict[str, Any]], complexity: Dict[str, Any], mean_iou: Dict[Any, float]) -> str:
     lines = ["| Model | SW | Parameters | Backbone | Resolution | FLOPS (G) | Latency (ms) | Inference FPS | Mean IoU | Source |",
              "|" + "---|" * 10]
     for p in PAPER_TABLE1:
@@ -45,11 +45,14 @@ def table1(rows: Sequence[Dict[str, Any]], complexity: Dict[str, Any], miou: Dic
     for r in rows:
         if r["source"] != "measured":
             continue
-        m = miou.get((r["model"], r["sw"]))
+        m = mean_iou.get((r["model"], r["sw"]))
         lines.append(f"| {MODEL_NAMES.get(r['model'], r['model'])}{' (' + r['precision'] + ')'} | "
                      f"{'W/' if r['sw'] else 'W/O'} | {params} | {BACKBONE} | {r['resolution']} | {flops:.2f} | "
                      f"{_ms(r['latency_ms']['median'])} | {r['fps']:.1f} | {'-' if m is None else f'{m:.4f}'} | "
                      f"measured ({r['device']}) |")
+    if mean_iou:
+        lines.append("\nMean IoU of our rows: the mean per-frame cable IoU from the evaluation file (synthetic oblique "
+                     "sequences), the likeliest reading of the paper's column; the 2-class mIoU is in that file.")
     return "\n".join(lines)
 
 
@@ -67,7 +70,7 @@ def markdown(report: Dict[str, Any]) -> str:
               "Latency is the end-to-end pipeline (preprocess, inference, resize back, SW when W/, projection); "
               "FPS = 1000 / median latency. Rows marked *estimated* were not measured on that device.\n",
               table2(report["rows"]), "\n## Table I layout\n",
-              table1(report["rows"], report.get("complexity", {}), report.get("miou", {})),
+              table1(report["rows"], report.get("complexity", {}), report.get("mean_iou", {})),
               "\n## Stages (measured rows, median ms)\n", stage_table(report["rows"])]
     if est:
         parts += ["\n## Estimator\n", "Calibration points:\n"]

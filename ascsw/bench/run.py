@@ -136,15 +136,17 @@ def run_bench(profile_name: str, bundle_dir: Optional[str], precisions: Optional
             lat = {"median": r["latency_ms"], "mean": r["latency_ms"], "p90": None, "p95": None, "p99": None}
             rows.append(_row(r["model"], bool(r.get("sw")), r["resolution"], r["precision"], r["runtime"],
                              profile.get("device_name", profile["name"]), "paper", lat, citation=r["source"]))
-    miou = {}
+    # Table I's "Mean IoU" is most likely the mean per-frame cable IoU (see ascsw.evaluation), so that is what
+    # our rows carry there; the 2-class mIoU stays in the evaluation file
+    mean_iou = {}
     if eval_json:
         for e in json.loads(Path(eval_json).read_text()).get("rows", []):
-            miou[(e["model"], bool(e["sw"]))] = e["miou"]
+            mean_iou[(e["model"], bool(e["sw"]))] = e.get("mean_frame_cable_iou", e["miou"])
     onnx_entry = bundle.files.get("model.onnx", {})
     return {
         "profile": profile["name"], "on_target": on_target, "frame_resolution": f"{frame_hw[0]}x{frame_hw[1]}",
         "rows": rows, "warnings": warnings, "estimator": est_info,
-        "complexity": bundle.manifest.get("complexity", {}), "miou": miou,
+        "complexity": bundle.manifest.get("complexity", {}), "mean_iou": mean_iou,
         "provenance": {"date": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
                        "host": host, "device_state": state, "threads": threads, "protocol": protocol,
                        "bundle": str(bundle_path), "bundle_sha256": onnx_entry.get("sha256", ""),

@@ -66,8 +66,9 @@ def body(argv: Optional[List[str]]) -> int:
     report = run_bench(args.profile, args.bundle, args.precision, sw_modes, hw, args.threads, args.duration,
                        args.quiet, args.eval_json)
     texts = {"md": rep.markdown(report), "csv": rep.to_csv(report["rows"]),
-             "json": json.dumps({**report, "miou": [{"model": m, "sw": s, "miou": v}
-                                                    for (m, s), v in report["miou"].items()]}, indent=2, default=str),
+             "json": json.dumps({**report, "mean_iou": [{"model": m, "sw": s, "mean_frame_cable_iou": v}
+                                                        for (m, s), v in report["mean_iou"].items()]},
+                               indent=2, default=str),
              "svg": rep.stage_svg(report["rows"], f"ascsw-bench {report['profile']}: median stage latency (ms)")}
     for kind, path in outputs.items():
         with atomic_file(path, force=args.force) as tmp:

@@ -97,3 +97,15 @@ def test_cached_default_export_is_stale_once_the_bundled_checkpoint_changes(tmp_
     # a user's own export cached there (no bundled source) is kept
     (tmp_path / "manifest.json").write_text(json.dumps({"source_checkpoint": {"name": "mine.safetensors", "sha256": "1"}}))
     assert _exported_from_bundled_checkpoint(tmp_path) is True
+
+
+def test_table_i_carries_the_per_frame_cable_iou_for_our_rows(tmp_path):
+    from ascsw.bench import report
+
+    row = {"source": "measured", "model": "ascnet", "sw": True, "precision": "int8", "resolution": "224x224",
+           "latency_ms": {"median": 12.0}, "fps": 83.3, "device": "host"}
+    text = report.table1([row], {"params_paper": 7.01e6, "params_used": 5.32e6, "flops": 6.36e9},
+                         {("ascnet", True): 0.3020})
+    ours = [line for line in text.splitlines() if "measured (host)" in line]
+    assert len(ours) == 1 and "| 0.3020 |" in ours[0]
+    assert "per-frame cable IoU" in text
