@@ -128,15 +128,18 @@ def score(masks, sw: Optional[Dict[str, Any]], per_sequence: bool = False) -> Di
         sequences.append(own.scores())
     out: Dict[str, Any] = counts.scores()
     if per_sequence:
-        out["per_sequence"] = [{"miou": s["miou"], "cable_iou": s["cable_iou"]} for s in sequences]
+        out["per_sequence"] = [{"miou": s["miou"], "cable_iou": s["cable_iou"], "frames": s["frames"]}
+                               for s in sequences]
     return out
 
 
 def sw_effect(without: Dict[str, Any], with_sw: Dict[str, Any], resamples: int = 2000, seed: int = 0) -> Dict[str, Any]:
     """How SW changes the 2-class mIoU: pooled difference, on how many sequences it helps, and a 95% interval
     from resampling whole sequences (frames within a sequence are not independent, sequences are)."""
-    a = np.array([s["miou"] for s in without["per_sequence"]])
-    b = np.array([s["miou"] for s in with_sw["per_sequence"]])
+    # a sequence without a single labelled frame says nothing about SW
+    scored = [i for i, s in enumerate(without["per_sequence"]) if s.get("frames", 1)]
+    a = np.array([without["per_sequence"][i]["miou"] for i in scored])
+    b = np.array([with_sw["per_sequence"][i]["miou"] for i in scored])
     rng = np.random.default_rng(seed)
     picks = rng.integers(0, len(a), (resamples, len(a)))
     means = (b[picks] - a[picks]).mean(axis=1)

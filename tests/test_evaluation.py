@@ -54,6 +54,10 @@ def test_sw_effect_counts_sequences_and_brackets_the_mean_change():
     assert e["mean_sequence_delta"] == pytest.approx((0.06 - 0.01 + 0.05) / 3)
     lo, hi = e["interval_95"]
     assert -0.01 - 1e-9 <= lo <= e["mean_sequence_delta"] <= hi <= 0.06 + 1e-9 and lo < hi
+    # a sequence without a single labelled frame is left out, not counted as a perfect score
+    without["per_sequence"].append({"miou": 1.0, "frames": 0})
+    with_sw["per_sequence"].append({"miou": 1.0, "frames": 0})
+    assert ev.sw_effect(without, with_sw)["sequences"] == 3
 
 
 def test_per_sequence_scores_pool_to_the_dataset_score():
