@@ -13,6 +13,7 @@ from typing import Any, Dict, Iterable, List, Optional, Sequence, Tuple
 
 import numpy as np
 
+from ascsw.errors import AscswError
 from ascsw.runtime.filter import SlidingWindowFilter
 
 SWEEP_KERNELS = ((1, 1), (1, 2), (2, 1), (2, 2))
@@ -95,8 +96,12 @@ def raw_masks(predictor, sequences, progress=None) -> List[List[Tuple[np.ndarray
     out = []
     for seq in sequences:
         frames = []
-        for rgb, gt, _ in seq.frames():
+        for i, (rgb, gt, _) in enumerate(seq.frames()):
             pred = predictor(rgb)
+            if gt is not None and gt.shape != pred.shape:
+                # packed masks carry one shape: a label of another size would be scored against the wrong pixels
+                raise AscswError(f"{seq.root}: the label of frame {i} is {gt.shape[1]}x{gt.shape[0]}, its image "
+                                 f"{pred.shape[1]}x{pred.shape[0]}; labels must match their images pixel for pixel")
             frames.append((np.packbits(pred), None if gt is None else np.packbits(gt), pred.shape))
             if progress:
                 progress(1)

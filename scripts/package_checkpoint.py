@@ -19,7 +19,8 @@ def main(trained: str, sweep_json: str, name: str) -> None:
     sw = {"kernel": best["kernel"], "window": best["window"], "tolerance": best["tolerance"]}
     if best.get("match_distance") is not None:
         sw["match_distance"] = best["match_distance"]
-    distances = sorted({r.get("match_distance") or "default" for r in rows}, key=str)
+    distances = sorted({r.get("match_distance") or 0.0 for r in rows})
+    distances = ["default" if d == 0.0 else d for d in distances]
     tuning = {"data": report["data"], "sequences": report["sequences"], "frames": report["frames"], "chosen": sw,
               "chosen_miou": best["miou"], "no_sw_miou": raw["miou"],
               "grid": "kernels (1,1) (1,2) (2,1) (2,2) x windows x tolerances x match distances "

@@ -130,3 +130,15 @@ def test_labelled_bag_scores_like_the_same_frames_as_a_folder(tiny_bundle, tmp_p
     assert "--mask-topic" in err and "/labels/cable" in err and "Traceback" not in err
     assert eval_cli.main(["--bundle", str(tiny_bundle), "--data", str(bag), "-q", "--mask-topic", "/nope"]) == 1
     assert "/nope is not in the bag" in capsys.readouterr().err
+
+
+def test_a_label_of_another_size_than_its_image_is_refused(tiny_bundle, tmp_path, capsys):
+    import cv2
+
+    data = tmp_path / "seqs"
+    write_oblique(data, 1, 2, seed=4, width=160, height=120)
+    label = data / "seq_000" / "mask" / "000001.png"
+    cv2.imwrite(str(label), np.zeros((60, 80), np.uint8))
+    assert eval_cli.main(["--bundle", str(tiny_bundle), "--data", str(data), "-q"]) == 1
+    err = capsys.readouterr().err
+    assert "frame 1" in err and "80x60" in err and "160x120" in err and "Traceback" not in err

@@ -48,7 +48,7 @@ def _exported_from_bundled_checkpoint(bundle: Path) -> bool:
         current = checkpoint.bundled(source["name"])
     except (KeyError, ValueError, OSError, AscswError):
         return True
-    return not current.is_file() or sha256_file(current) == source["sha256"]
+    return sha256_file(current) == source["sha256"]
 
 
 def _row(model: str, sw: bool, resolution: str, precision: str, provider: str, device_name: str, source: str,

@@ -44,14 +44,8 @@ class LabelledBag:
             if frame.error:
                 self.skipped += 1
                 continue
-            gt = None
-            if frame.depth is not None:
-                label = frame.depth
-                gt = (label.max(axis=-1) if label.ndim == 3 else label) > 0
-                if gt.shape != frame.rgb.shape[:2]:
-                    raise AscswError(f"{self.root}: label {gt.shape[1]}x{gt.shape[0]} on {self.mask_topic} does "
-                                     f"not match the {frame.rgb.shape[1]}x{frame.rgb.shape[0]} colour frame "
-                                     f"{frame.index}")
+            label = frame.depth
+            gt = None if label is None else (label.max(axis=-1) if label.ndim == 3 else label) > 0
             yield frame.rgb, gt, None
 
     def close(self) -> None:
