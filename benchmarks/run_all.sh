@@ -11,6 +11,7 @@ python -m benchmarks.make_reference_graphs
 python -m benchmarks.bench_inference out/bundle
 python -m benchmarks.bench_runtime_stages out/bundle
 python -m benchmarks.bench_memory out/bundle 20000
+python -m benchmarks.bench_threading out/bundle
 ascsw-eval --checkpoint ascnet --checkpoint deeplabv3plus_mobilenetv2 --sweep -o "$R/eval.md" --force -q
 ascsw-eval --checkpoint ascnet --checkpoint deeplabv3plus_mobilenetv2 --format json -o "$R/eval.json" --force -q
 ascsw-eval --checkpoint ascnet --checkpoint deeplabv3plus_mobilenetv2 --paper-sw --format json -o "$R/eval_paper_sw.json" --force -q
