@@ -21,6 +21,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--val-every", type=int, default=200)
     p.add_argument("--backbone-weights", help="torchvision mobilenet_v2 state_dict file to start from")
     p.add_argument("--init", help="start from this checkpoint's weights (fine-tuning); its provenance is kept")
+    p.add_argument("--zoom-out", type=float, default=1.0, metavar="F",
+                   help="also show half the samples zoomed out up to F times (thinner cables, as a mobile camera "
+                        "sees them); 1 = off")
     p.add_argument("--half", action="store_true", help="store the checkpoint's weights in fp16")
     p.add_argument("--force", action="store_true", help="replace an existing checkpoint")
     p.add_argument("-q", "--quiet", action="store_true")
@@ -38,7 +41,7 @@ def body(argv: Optional[List[str]]) -> int:
     opts = TrainOptions(model=args.model, data=args.data, out=args.out, steps=args.steps, batch=args.batch,
                         lr=args.lr, size=parse_hw(args.input_size, "--input-size"), seed=args.seed,
                         threads=args.threads, val_every=args.val_every, backbone_weights=args.backbone_weights,
-                        init=args.init, half=args.half)
+                        init=args.init, half=args.half, zoom_out=args.zoom_out)
     prov = train(opts, progress=not args.quiet)
     print(f"wrote {args.out} after {prov['steps']} steps in {prov['train_time_s']:.0f} s; "
           f"final validation cable IoU {prov['history'][-1]['val_iou']:.3f}")

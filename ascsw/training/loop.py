@@ -39,6 +39,7 @@ class TrainOptions:
     backbone_weights: Optional[str] = None
     init: Optional[str] = None  # start from this checkpoint's weights (fine-tuning)
     half: bool = False
+    zoom_out: float = 1.0  # see augment(): up to this many times the image's side, for half the samples
 
 
 def normalise(img: np.ndarray, mean, std) -> np.ndarray:
@@ -110,7 +111,7 @@ def train(opts: TrainOptions, progress: bool = True) -> Dict[str, object]:
         while step < opts.steps:
             model.train()
             idx = rng.integers(0, len(images), opts.batch)
-            batch = [augment(rng, images[i], masks[i], opts.size) for i in idx]
+            batch = [augment(rng, images[i], masks[i], opts.size, opts.zoom_out) for i in idx]
             x = torch.from_numpy(np.stack([normalise(b[0], cfg.mean, cfg.std) for b in batch]))
             y = torch.from_numpy(np.stack([b[1] for b in batch]))
             loss = cable_loss(model(x), y)
@@ -134,7 +135,7 @@ def train(opts: TrainOptions, progress: bool = True) -> Dict[str, object]:
         "data": str(opts.data), "data_info": data_info, "seed": opts.seed, "steps": opts.steps,
         "batch": opts.batch, "lr": opts.lr, "optimizer": "Adam + one-cycle", "input_size": list(opts.size),
         "train_time_s": round(time.time() - t_start, 1), "threads": opts.threads, "torch": torch.__version__,
-        "backbone_weights": opts.backbone_weights, "init": init_info, "history": history,
+        "backbone_weights": opts.backbone_weights, "init": init_info, "zoom_out": opts.zoom_out, "history": history,
     }
     model.eval()
     checkpoint.save(model, opts.out, half=opts.half, input_size=tuple(opts.size), provenance=provenance,
