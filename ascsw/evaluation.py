@@ -133,9 +133,12 @@ def score(masks, sw: Optional[Dict[str, Any]], per_sequence: bool = False) -> Di
         sequences.append(own.scores())
     out: Dict[str, Any] = counts.scores()
     if per_sequence:
-        out["per_sequence"] = [{"miou": s["miou"], "cable_iou": s["cable_iou"], "frames": s["frames"]}
-                               for s in sequences]
+        out["per_sequence"] = [_sequence_row(s) for s in sequences]
     return out
+
+
+def _sequence_row(scores: Dict[str, float]) -> Dict[str, float]:
+    return {"miou": scores["miou"], "cable_iou": scores["cable_iou"], "frames": scores["frames"]}
 
 
 def sw_effect(without: Dict[str, Any], with_sw: Dict[str, Any], resamples: int = 2000, seed: int = 0) -> Dict[str, Any]:
@@ -151,6 +154,17 @@ def sw_effect(without: Dict[str, Any], with_sw: Dict[str, Any], resamples: int =
     return {"delta_miou": with_sw["miou"] - without["miou"], "mean_sequence_delta": float((b - a).mean()),
             "sequences_improved": int((b > a).sum()), "sequences": int(len(a)),
             "interval_95": [float(np.percentile(means, 2.5)), float(np.percentile(means, 97.5))]}
+
+
+def most_consistent(sweep_rows: List[Dict[str, Any]], without: Dict[str, Any]) -> Dict[str, Any]:
+    """The sweep point whose gain over ``without`` is surest across sequences: the highest lower end of the 95%
+    interval of the mean per-sequence change; ties by pooled mIoU, then the shorter window (less lag).
+    The pooled maximum can be carried by a few sequences gaining a lot while most lose (it was, on the bundled
+    checkpoints' first tuning: chosen among 448, it helped 5 of 12 validation sequences and lost on the test)."""
+    def key(row):
+        return (sw_effect(without, row)["interval_95"][0], row["miou"], -row["window"])
+
+    return max(sweep_rows, key=key)
 
 
 SWEEP_UNPACKED_BYTES = 2 * 1024 ** 3  # per sweep process; longer recordings stay packed and unpack per use
@@ -170,15 +184,20 @@ def _unpack_for_sweep(masks) -> None:
 
 def _sweep_point(sw: Dict[str, Any]) -> Dict[str, Any]:
     counts = Counts()
+    sequences = []
     for seq in _SWEEP_MASKS:
         filt = SlidingWindowFilter(**sw)
+        own = Counts()
         for p, g, packed_shape in seq:
             if packed_shape is not None:
                 p, g = unpack(p, packed_shape), None if g is None else unpack(g, packed_shape)
             out = filt.update(p)
             if g is not None:
                 counts.add(out, g)
-    return counts.scores()
+                own.add(out, g)
+        sequences.append(own.scores())
+    # per sequence too, so that a setting can be chosen for helping most sequences, not a few by a lot
+    return {**counts.scores(), "per_sequence": [_sequence_row(s) for s in sequences]}
 
 
 def sweep(masks, kernels: Sequence[tuple] = SWEEP_KERNELS, windows: Sequence[int] = SWEEP_WINDOWS,

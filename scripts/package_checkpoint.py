@@ -2,20 +2,23 @@
 
     python scripts/package_checkpoint.py TRAINED.safetensors VAL_SWEEP.json NAME
 VAL_SWEEP.json is `ascsw-eval --sweep --format json` on validation sequences (not the test sequences): the
-best 2-class mIoU there becomes the checkpoint's recommended SW setting.
+setting whose gain in 2-class mIoU there is surest across sequences (`evaluation.most_consistent`) becomes the
+checkpoint's recommended SW setting.
 """
 import json
 import sys
 
 from ascsw import checkpoint
+from ascsw.evaluation import most_consistent, sw_effect
 
 
 def main(trained: str, sweep_json: str, name: str) -> None:
     model = checkpoint.load(trained)
     report = json.loads(open(sweep_json).read())
     rows = report["sweep"][model.config.architecture]
-    best = max(rows, key=lambda r: (r["miou"], -r["window"]))
     raw = next(r for r in report["rows"] if r["model"] == model.config.architecture and not r["sw"])
+    best = most_consistent(rows, raw)
+    effect = sw_effect(raw, best)
     sw = {"kernel": best["kernel"], "window": best["window"], "tolerance": best["tolerance"]}
     if best.get("match_distance") is not None:
         sw["match_distance"] = best["match_distance"]
@@ -23,13 +26,17 @@ def main(trained: str, sweep_json: str, name: str) -> None:
     distances = ["default" if d == 0.0 else d for d in distances]
     tuning = {"data": report["data"], "sequences": report["sequences"], "frames": report["frames"], "chosen": sw,
               "chosen_miou": best["miou"], "no_sw_miou": raw["miou"],
+              "rule": "highest lower end of the 95% interval of the mean per-sequence mIoU change",
+              "sequences_improved": effect["sequences_improved"], "interval_95": effect["interval_95"],
               "grid": "kernels (1,1) (1,2) (2,1) (2,2) x windows x tolerances x match distances "
                       f"{distances} px"}
     out = checkpoint.BUNDLED_DIR / f"{name}.safetensors"
     # re-packaging a bundled checkpoint replaces its earlier tuning record
     kept = {k: v for k, v in model.metadata.items() if k not in ("format", "format_version", "sw_tuning")}
     checkpoint.save(model, out, half=True, sw=sw, sw_tuning=tuning, **kept)
-    print(f"wrote {out}: recommended SW {sw} (validation mIoU {best['miou']:.4f} vs {raw['miou']:.4f} without SW)")
+    lo, hi = effect["interval_95"]
+    print(f"wrote {out}: recommended SW {sw} (validation mIoU {best['miou']:.4f} vs {raw['miou']:.4f} without SW, "
+          f"better on {effect['sequences_improved']} of {effect['sequences']} sequences, [{lo:+.4f}, {hi:+.4f}])")
 
 
 if __name__ == "__main__":

@@ -96,7 +96,9 @@ def test_sweep_points_equal_direct_scores_serial_and_parallel(monkeypatch):
         sw = {"kernel": tuple(r["kernel"]), "window": r["window"], "tolerance": r["tolerance"]}
         if r["match_distance"] is not None:
             sw["match_distance"] = r["match_distance"]
-        assert r["miou"] == pytest.approx(ev.score(masks, sw)["miou"])
+        direct = ev.score(masks, sw, per_sequence=True)
+        assert r["miou"] == pytest.approx(direct["miou"])
+        assert [s["miou"] for s in r["per_sequence"]] == pytest.approx([s["miou"] for s in direct["per_sequence"]])
 
 
 def test_labelled_bag_scores_like_the_same_frames_as_a_folder(tiny_bundle, tmp_path, capsys):
@@ -142,3 +144,21 @@ def test_a_label_of_another_size_than_its_image_is_refused(tiny_bundle, tmp_path
     assert eval_cli.main(["--bundle", str(tiny_bundle), "--data", str(data), "-q"]) == 1
     err = capsys.readouterr().err
     assert "frame 1" in err and "80x60" in err and "160x120" in err and "Traceback" not in err
+
+
+def test_most_consistent_prefers_a_gain_on_most_sequences_to_a_larger_pooled_one():
+    def row(window, pooled, per):
+        return {"kernel": [1, 1], "window": window, "tolerance": 5, "match_distance": None, "miou": pooled,
+                "per_sequence": [{"miou": m, "frames": 10} for m in per]}
+
+    without = row(0, 0.60, [0.60] * 6)
+    lucky = row(25, 0.65, [0.90, 0.90, 0.55, 0.55, 0.55, 0.55])  # two sequences gain a lot, four lose
+    steady = row(35, 0.62, [0.62, 0.61, 0.62, 0.63, 0.62, 0.61])
+    rows = [lucky, steady]
+    assert max(rows, key=lambda r: r["miou"]) is lucky
+    assert ev.most_consistent(rows, without) is steady
+    text = eval_cli.markdown({"data": "d", "sequences": 6, "frames": 60, "rows": [{**without, "model": "m",
+                              "artifact": "a", "sw": False, "mean_frame_cable_iou": 0.3, "cable_iou": 0.3,
+                              "training_view": "t", "testing_view": "o"}], "sweep": {"m": rows}})
+    assert "best pooled 2-class mIoU 0.6500 at (1, 1), 25, 5" in text
+    assert "Surest gain across sequences at (1, 1), 35, 5: mIoU 0.6200, better on 6 of 6" in text

@@ -139,6 +139,8 @@ def describe_sw(params: Dict[str, Any]) -> str:
 
 
 def markdown(report: Dict[str, Any]) -> str:
+    from ascsw import evaluation as ev
+
     lines = [f"# ascsw-eval on {report['data']} ({report['sequences']} sequences, {report['frames']} frames)\n",
              "| model | artifact | SW (kernel, window, tolerance[, match distance]) | cable IoU | 2-class mIoU | mean per-frame cable IoU |", "|---|---|---|---|---|---|"]
     for r in report["rows"]:
@@ -163,9 +165,14 @@ def markdown(report: Dict[str, Any]) -> str:
                      f"{r['miou']:.4f} | ours (synthetic) |")
     for name, rows in report.get("sweep", {}).items():
         best = max(rows, key=lambda r: r["miou"])
-        lines.append(f"\nSW sweep for {name}: best 2-class mIoU {best['miou']:.4f} at kernel {tuple(best['kernel'])}, "
-                     f"window {best['window']}, tolerance {best['tolerance']}"
-                     + (f", match distance {best['match_distance']:g} px" if best.get("match_distance") else ""))
+        lines.append(f"\nSW sweep for {name}: best pooled 2-class mIoU {best['miou']:.4f} at {describe_sw(best)}")
+        without = next((r for r in report["rows"] if r["model"] == name and not r["sw"]), None)
+        if without is not None:
+            surest = ev.most_consistent(rows, without)
+            e = ev.sw_effect(without, surest)
+            lo, hi = e["interval_95"]
+            lines.append(f"Surest gain across sequences at {describe_sw(surest)}: mIoU {surest['miou']:.4f}, "
+                         f"better on {e['sequences_improved']} of {e['sequences']}, mean change in [{lo:+.4f}, {hi:+.4f}]")
     for p in report.get("plots", []):
         lines.append(f"\nPlot: {p}")
     return "\n".join(lines) + "\n"
