@@ -160,11 +160,21 @@ def most_consistent(sweep_rows: List[Dict[str, Any]], without: Dict[str, Any]) -
     """The sweep point whose gain over ``without`` is surest across sequences: the highest lower end of the 95%
     interval of the mean per-sequence change; ties by pooled mIoU, then the shorter window (less lag).
     The pooled maximum can be carried by a few sequences gaining a lot while most lose (it was, on the bundled
-    checkpoints' first tuning: chosen among 448, it helped 5 of 12 validation sequences and lost on the test)."""
+    checkpoints' first tuning: chosen among 448, it helped 5 of 12 validation sequences and lost on the test).
+    Settings whose vote can never drop a component (tolerance >= window - 1: every count is >= 1 >= n - K) are
+    the morphology alone, not SW, and are not chosen."""
     def key(row):
         return (sw_effect(without, row)["interval_95"][0], row["miou"], -row["window"])
 
-    return max(sweep_rows, key=key)
+    voting = [r for r in sweep_rows if votes(r)]
+    if not voting:
+        raise AscswError("no sweep point has a tolerance below its window - 1: none of them filters over time")
+    return max(voting, key=key)
+
+
+def votes(sw: Dict[str, Any]) -> bool:
+    """Whether the temporal vote can drop anything at these settings (else SW is its morphology alone)."""
+    return sw["tolerance"] < sw["window"] - 1
 
 
 SWEEP_UNPACKED_BYTES = 2 * 1024 ** 3  # per sweep process; longer recordings stay packed and unpack per use

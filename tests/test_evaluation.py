@@ -6,6 +6,7 @@ import pytest
 from ascsw import evaluation as ev
 from ascsw.cli import eval as eval_cli
 from ascsw.data.io import write_oblique
+from ascsw.errors import AscswError
 
 
 def test_counts_match_a_direct_computation():
@@ -30,7 +31,7 @@ def test_packing_round_trips():
     assert np.array_equal(ev.unpack(np.packbits(m), m.shape), m)
 
 
-def test_eval_json_has_rows_with_and_without_sw(tiny_bundle, tmp_path, capsys):
+def test_eval_json_has_rows_with_and_without_sw(tiny_bundle, tmp_path, capsys, monkeypatch):
     data = tmp_path / "seqs"
     write_oblique(data, 2, 5, seed=4, width=160, height=120)
     assert eval_cli.main(["--bundle", str(tiny_bundle), "--data", str(data), "--format", "json", "-q"]) == 0
@@ -43,6 +44,19 @@ def test_eval_json_has_rows_with_and_without_sw(tiny_bundle, tmp_path, capsys):
     (effect,) = report["sw_effect"]
     assert effect["sequences"] == 2
     assert effect["delta_miou"] == pytest.approx(rows["ascnet", True]["miou"] - rows["ascnet", False]["miou"])
+    # the morphology-alone share equals SW run with the same kernel and a one-frame window; the tiny model's
+    # masks are uniform, so predict from the image's own structure, which an erosion does change
+    monkeypatch.setattr(ev.BundlePredictor, "__call__", lambda self, rgb: rgb[..., 0] > 100)
+
+    def effect_with(*sw_args):
+        assert eval_cli.main(["--bundle", str(tiny_bundle), "--data", str(data), "--format", "json", "-q",
+                              *sw_args]) == 0
+        return json.loads(capsys.readouterr().out)["sw_effect"][0]
+
+    eroded = effect_with("--sw-kernel", "2", "2")
+    no_vote = effect_with("--sw-kernel", "2", "2", "--sw-window", "1", "--sw-tolerance", "0")
+    assert eroded["morphology_only_delta_miou"] == pytest.approx(no_vote["delta_miou"])
+    assert no_vote["delta_miou"] != 0  # a (2, 2) erosion changes these masks: the comparison can fail
 
 
 def test_sw_effect_counts_sequences_and_brackets_the_mean_change():
@@ -154,9 +168,12 @@ def test_most_consistent_prefers_a_gain_on_most_sequences_to_a_larger_pooled_one
     without = row(0, 0.60, [0.60] * 6)
     lucky = row(25, 0.65, [0.90, 0.90, 0.55, 0.55, 0.55, 0.55])  # two sequences gain a lot, four lose
     steady = row(35, 0.62, [0.62, 0.61, 0.62, 0.63, 0.62, 0.61])
-    rows = [lucky, steady]
+    morphology_only = {**row(5, 0.63, [0.63] * 6), "tolerance": 4}  # the vote can never drop a component
+    rows = [lucky, steady, morphology_only]
     assert max(rows, key=lambda r: r["miou"]) is lucky
     assert ev.most_consistent(rows, without) is steady
+    with pytest.raises(AscswError, match="filters over time"):
+        ev.most_consistent([morphology_only], without)
     text = eval_cli.markdown({"data": "d", "sequences": 6, "frames": 60, "rows": [{**without, "model": "m",
                               "artifact": "a", "sw": False, "mean_frame_cable_iou": 0.3, "cable_iou": 0.3,
                               "training_view": "t", "testing_view": "o"}], "sweep": {"m": rows}})

@@ -102,7 +102,10 @@ def body(argv: Optional[List[str]]) -> int:
             own.append({"model": m.name, "artifact": m.label, "sw": sw, "sw_params": sw_cfg if sw else None,
                         "training_view": m.training_view, "testing_view": "mobile robot (oblique)", **s})
         if len(own) == 2:
-            effects.append({"model": m.name, "artifact": m.label, **ev.sw_effect(own[0], own[1])})
+            # how much of the change is the morphology alone (the same kernel, a one-frame window: no vote)
+            morph_only = ev.score(masks, {**sw_cfg, "window": 1, "tolerance": 0})
+            effects.append({"model": m.name, "artifact": m.label, **ev.sw_effect(own[0], own[1]),
+                            "morphology_only_delta_miou": morph_only["miou"] - own[0]["miou"]})
         rows += own
         if args.sweep:
             raw_miou[m.name] = ev.score(masks, None)["miou"]
@@ -151,7 +154,8 @@ def markdown(report: Dict[str, Any]) -> str:
         lo, hi = e["interval_95"]
         lines.append(f"\nSW effect on {e['artifact']}: 2-class mIoU {e['delta_miou']:+.4f} pooled; better on "
                      f"{e['sequences_improved']} of {e['sequences']} sequences; mean per-sequence change "
-                     f"{e['mean_sequence_delta']:+.4f}, 95% interval over sequences [{lo:+.4f}, {hi:+.4f}]")
+                     f"{e['mean_sequence_delta']:+.4f}, 95% interval over sequences [{lo:+.4f}, {hi:+.4f}]; "
+                     f"the morphology alone, without the vote: {e['morphology_only_delta_miou']:+.4f}")
     lines += ["\nThe paper's \"Mean IoU\" is most likely the mean per-frame cable IoU: its Table I has values below "
               "0.5, which a 2-class mIoU cannot reach on thin cables.\n",
               "## Cross-view (Table III): trained on the manipulator view, tested on the mobile view\n",
