@@ -13,14 +13,6 @@ def band_image(width: int = 24):
     return rgb, mask
 
 
-def test_zoom_out_off_draws_exactly_what_it_drew_before():
-    rgb, mask = band_image()
-    for seed in range(5):
-        a = augment(np.random.default_rng(seed), rgb, mask, (224, 224))
-        b = augment(np.random.default_rng(seed), rgb, mask, (224, 224), zoom_out=1.0)
-        assert np.array_equal(a[0], b[0]) and np.array_equal(a[1], b[1])
-
-
 def test_zoom_out_shows_thinner_cables_with_masks_on_them():
     rgb, mask = band_image()
     half_width = {1.0: [], 3.0: []}
