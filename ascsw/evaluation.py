@@ -39,6 +39,16 @@ class Counts:
         self.bg_union += n - i
         self.frame_ious.append(i / u if u else 1.0)
 
+    @classmethod
+    def pooled(cls, parts: Sequence["Counts"]) -> "Counts":
+        """The counts of all parts' frames together (each frame is counted once, in its part)."""
+        out = cls()
+        for c in parts:
+            out.inter, out.union = out.inter + c.inter, out.union + c.union
+            out.bg_inter, out.bg_union = out.bg_inter + c.bg_inter, out.bg_union + c.bg_union
+            out.frame_ious.extend(c.frame_ious)
+        return out
+
     def scores(self) -> Dict[str, float]:
         cable = self.inter / self.union if self.union else 1.0
         bg = self.bg_inter / self.bg_union if self.bg_union else 1.0
@@ -115,25 +125,23 @@ def unpack(packed: np.ndarray, shape) -> np.ndarray:
 
 def score(masks, sw: Optional[Dict[str, Any]], per_sequence: bool = False) -> Dict[str, Any]:
     """Dataset-level scores; with ``per_sequence`` also each sequence's 2-class mIoU and cable IoU, because
-    whether SW helps varies from sequence to sequence and a handful of them decide a pooled figure."""
-    counts = Counts()
+    whether SW helps varies from sequence to sequence and a handful of them decide a pooled figure.
+    Frames are (packed mask, packed label or None, shape), or already unpacked with shape None."""
     sequences = []
     for seq in masks:
         filt = SlidingWindowFilter(**sw) if sw is not None else None
         own = Counts()
         for pred, gt, shape in seq:
-            p = unpack(pred, shape)
+            if shape is not None:
+                pred, gt = unpack(pred, shape), None if gt is None else unpack(gt, shape)
             if filt is not None:
-                p = filt.update(p)
-            if gt is None:  # unlabelled: filtered, so SW keeps its history, but not scored
-                continue
-            g = unpack(gt, shape)
-            counts.add(p, g)
-            own.add(p, g)
-        sequences.append(own.scores())
-    out: Dict[str, Any] = counts.scores()
+                pred = filt.update(pred)
+            if gt is not None:  # unlabelled: filtered, so SW keeps its history, but not scored
+                own.add(pred, gt)
+        sequences.append(own)
+    out: Dict[str, Any] = Counts.pooled(sequences).scores()
     if per_sequence:
-        out["per_sequence"] = [_sequence_row(s) for s in sequences]
+        out["per_sequence"] = [_sequence_row(c.scores()) for c in sequences]
     return out
 
 
@@ -193,21 +201,8 @@ def _unpack_for_sweep(masks) -> None:
 
 
 def _sweep_point(sw: Dict[str, Any]) -> Dict[str, Any]:
-    counts = Counts()
-    sequences = []
-    for seq in _SWEEP_MASKS:
-        filt = SlidingWindowFilter(**sw)
-        own = Counts()
-        for p, g, packed_shape in seq:
-            if packed_shape is not None:
-                p, g = unpack(p, packed_shape), None if g is None else unpack(g, packed_shape)
-            out = filt.update(p)
-            if g is not None:
-                counts.add(out, g)
-                own.add(out, g)
-        sequences.append(own.scores())
     # per sequence too, so that a setting can be chosen for helping most sequences, not a few by a lot
-    return {**counts.scores(), "per_sequence": [_sequence_row(s) for s in sequences]}
+    return score(_SWEEP_MASKS, sw, per_sequence=True)
 
 
 def sweep(masks, kernels: Sequence[tuple] = SWEEP_KERNELS, windows: Sequence[int] = SWEEP_WINDOWS,

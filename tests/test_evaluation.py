@@ -82,6 +82,12 @@ def test_per_sequence_scores_pool_to_the_dataset_score():
     assert len(s["per_sequence"]) == 3
     one = ev.score(masks[1:2], None)
     assert s["per_sequence"][1]["miou"] == pytest.approx(one["miou"])
+    # the pooled scores are those of every frame counted together
+    together = ev.Counts()
+    for seq in masks:
+        for p, g, shape in seq:
+            together.add(ev.unpack(p, shape), ev.unpack(g, shape))
+    assert {k: s[k] for k in together.scores()} == pytest.approx(together.scores())
 
 
 def _random_sequences(seed, sequences=2, frames=6, shape=(24, 32)):
