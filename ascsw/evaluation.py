@@ -9,7 +9,7 @@ Raw masks are computed once per model and kept bit-packed, so the SW sweep re-ru
 from __future__ import annotations
 
 import dataclasses
-from typing import Any, Dict, Iterable, List, Optional, Sequence, Tuple
+from typing import Any, Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 
@@ -19,6 +19,12 @@ from ascsw.runtime.filter import SlidingWindowFilter
 SWEEP_KERNELS = ((1, 1), (1, 2), (2, 1), (2, 2))
 SWEEP_WINDOWS = (5, 15, 25, 35, 45, 55, 65)
 SWEEP_TOLERANCES = (2, 5, 10, 20)
+
+
+def iou(pred: np.ndarray, gt: np.ndarray) -> float:
+    """IoU of two boolean masks (or stacks of them); 1 when both are empty."""
+    union = np.logical_or(pred, gt).sum()
+    return float(np.logical_and(pred, gt).sum() / union) if union else 1.0
 
 
 @dataclasses.dataclass
@@ -60,15 +66,17 @@ class Counts:
 class BundlePredictor:
     """An exported ONNX artifact through the torch-free runtime."""
 
-    def __init__(self, bundle: str, precision: str = "auto", threads: Optional[int] = None):
-        from ascsw.runtime.segmenter import Segmenter
+    def __init__(self, bundle: str, precision: str = "auto", threads: Optional[int] = None, backend: str = "auto"):
+        from ascsw.runtime.pipeline import Pipeline
 
-        self.seg = Segmenter(bundle, precision=precision, threads=threads)
+        # SW runs here per setting over the stored raw masks (the sweep re-runs it hundreds of times), so the
+        # pipeline is built without it
+        self.seg = Pipeline.from_bundle(bundle, precision=precision, threads=threads, backend=backend, sw=False).segmenter
         meta = self.seg.metadata
-        self.sw = meta.get("sw")
-        self.name = meta["architecture"]
-        self.label = f"{self.name} ({self.seg.model_file}, {self.seg.precision})"
-        self.training_view = "manipulator (synthetic top-down)" if meta["source_checkpoint"]["name"] in (
+        self.sw = meta.sw
+        self.name = meta.architecture
+        self.label = f"{self.name} ({self.seg.model_file}, {self.seg.precision}, {self.seg.backend})"
+        self.training_view = "manipulator (synthetic top-down)" if meta.source_checkpoint.get("name") in (
             "ascnet", "deeplabv3plus_mobilenetv2") else "unknown"
 
     def __call__(self, rgb: np.ndarray) -> np.ndarray:
@@ -81,9 +89,12 @@ class CheckpointPredictor:
     def __init__(self, path: str):
         from ascsw import checkpoint
 
+        from ascsw.runtime.contract import SWSettings
+
         self.model = checkpoint.load(path)
         self.name = self.model.config.architecture
-        self.sw = self.model.config.sw
+        sw = self.model.config.sw
+        self.sw = None if sw is None else SWSettings.from_dict(sw, f"{path}: sw")
         self.label = f"{self.name} (PyTorch, {path})"
         prov = self.model.metadata.get("provenance", {})
         view = prov.get("data_info", {}).get("view")
@@ -93,12 +104,13 @@ class CheckpointPredictor:
         import torch
 
         from ascsw.export.reference import reference_preprocess
-        from ascsw.runtime.preprocess import cable_score, mask_from_score, score_threshold
+        from ascsw.runtime.preprocess import Preprocessor, cable_score, score_threshold
 
         with torch.no_grad():
             logits = self.model(torch.from_numpy(reference_preprocess(rgb, self.model.config))).numpy()
         cfg = self.model.config
-        return mask_from_score(cable_score(logits, cfg.cable_channel), rgb.shape[:2], score_threshold(cfg.threshold)) > 0
+        post = Preprocessor(cfg.input_size, cfg.mean, cfg.std, cfg.colour_order, cfg.resize)
+        return post.mask(cable_score(logits, cfg.cable_channel), rgb.shape[:2], score_threshold(cfg.threshold)) > 0
 
 
 def raw_masks(predictor, sequences, progress=None) -> List[List[Tuple[np.ndarray, np.ndarray, tuple]]]:

@@ -22,8 +22,8 @@ def rss_mb():
 def main():
     bundle = sys.argv[1] if len(sys.argv) > 1 else "out/bundle"
     n = int(sys.argv[2]) if len(sys.argv) > 2 else 20000
-    frames = list(render_sequence(5, 0, frames=40))
-    k = render_sequence.last_info["intrinsics"]
+    seq = render_sequence(5, 0, frames=40)
+    frames, k = list(seq), seq.info["intrinsics"]
     pipe = Pipeline(Segmenter(bundle, precision="int8", threads=2), SlidingWindowFilter(),
                     DepthProjector(k["fx"], k["fy"], k["cx"], k["cy"]))
     trace = []

@@ -63,8 +63,8 @@ def naive_projection(mask, depth, fx, fy, cx, cy, voxel=0.02):
 
 def main():
     bundle = sys.argv[1] if len(sys.argv) > 1 else "out/bundle"
-    frames = list(render_sequence(42, 0, frames=60))
-    k = render_sequence.last_info["intrinsics"]
+    seq = render_sequence(42, 0, frames=60)
+    frames, k = list(seq), seq.info["intrinsics"]
     segs = {p: Segmenter(bundle, precision=p, threads=2) for p in ("fp32", "int8")}
     masks = [segs["int8"].segment(f.rgb) for f in frames]
     proj = DepthProjector(k["fx"], k["fy"], k["cx"], k["cy"], voxel_size=0.02)

@@ -54,8 +54,8 @@ def run_mode(bundle, mode):
     from ascsw.runtime import DepthProjector, Pipeline, SlidingWindowFilter
     from ascsw.runtime.segmenter import Segmenter
 
-    frames = list(render_sequence(42, 0, frames=60))
-    k = render_sequence.last_info["intrinsics"]
+    seq = render_sequence(42, 0, frames=60)
+    frames, k = list(seq), seq.info["intrinsics"]
     proj = DepthProjector(k["fx"], k["fy"], k["cx"], k["cy"], voxel_size=0.02)
     sw = SlidingWindowFilter()
     latencies = []

@@ -1,22 +1,27 @@
-"""The export job: checkpoint -> artifacts -> parity -> bundle, written atomically.
+"""The export job as stages: plan -> fold -> artifacts -> parity -> bundle files -> manifest, written atomically.
 
-Order matters for the user: every option is validated (profile, formats, precisions, opset, sources,
-output path) before the first artifact is made, so a mistake costs seconds and leaves nothing behind.
+Each stage is a function that returns what it made, so each can be run and tested alone. :func:`plan_export`
+validates every option (profile, formats, precisions, opset, sources, output path) and loads the checkpoint
+and the frames before the first artifact is made, so a mistake costs seconds and leaves nothing behind.
+Parity is the one stage ``--verify`` shares (:func:`ascsw.export.parity.check`).
 """
 from __future__ import annotations
 
+import dataclasses
 import datetime
 import json
 import platform
+import sys
 import tarfile
 import time
 from pathlib import Path
-from typing import Any, Callable, Dict, List, Optional
+from typing import Any, Callable, Dict, List, Optional, Tuple
 
 import numpy as np
 
 from ascsw.errors import AscswError
 from ascsw.export.options import ExportOptions, resolve
+from ascsw.runtime.contract import ArtifactEntry, FileEntry, Manifest, ModelMetadata
 
 ARTIFACT_FILES = {
     ("onnx", "fp32"): "model.onnx", ("onnx", "fp16"): "model.fp16.onnx", ("onnx", "int8"): "model.int8.onnx",
@@ -51,41 +56,81 @@ def load_source(spec: Optional[str]):
 
 
 def _say(quiet: bool) -> Callable[[str], None]:
-    import sys
-
     return (lambda msg: None) if quiet else (lambda msg: print(msg, file=sys.stderr, flush=True))
 
 
-def build(opts: ExportOptions) -> Dict[str, Any]:
-    import onnx
-    import onnxruntime as ort
-    import torch
+@dataclasses.dataclass
+class ExportPlan:
+    """Everything the stages need, checked: options, profile, model, metadata, frames."""
 
-    from ascsw.export import graph_cost, onnx_export, parity, quantize, reference, sources
-    from ascsw.export.fp16 import to_fp16
-    from ascsw.export.fuse import check_folding, count_batchnorm, fold_batchnorm
-    from ascsw.export.runners import runner_for
-    from ascsw.fsutil import atomic_dir, check_writable, sha256_file
+    opts: ExportOptions
+    profile: Dict[str, Any]
+    model: Any
+    source: Dict[str, Any]
+    metadata: ModelMetadata
+    tolerances: Dict[str, Dict[str, float]]
+    parity_frames: Any  # parity.ParityFrames
+    calibration: Optional[Tuple[List[np.ndarray], str]]
+    complexity: Dict[str, Any]
+    say: Callable[[str], None]
+    timings: Dict[str, float] = dataclasses.field(default_factory=dict)
+    started: float = dataclasses.field(default_factory=time.perf_counter)
+
+    @property
+    def input_size(self) -> Tuple[int, int]:
+        return self.metadata.input_size
+
+
+@dataclasses.dataclass
+class Made:
+    """An artifact written into the staging folder, with what later stages need from it."""
+
+    entry: ArtifactEntry
+    path: Path
+    proto: Any = None  # the onnx.ModelProto, for the fp32 graph
+    cost: Optional[List[Dict[str, Any]]] = None  # per-node FLOPs and bytes, for the fp32 graph
+
+
+def plan_export(opts: ExportOptions) -> ExportPlan:
+    from ascsw.export import parity, reference, sources
+    from ascsw.fsutil import check_writable
     from ascsw.models.complexity import summarize
     from ascsw.profiles import load_profile
-    from ascsw.progress import progress_bar
 
-    ort.set_default_logger_severity(3)
     say = _say(opts.quiet)
-    t_all = time.perf_counter()
     profile = load_profile(opts.profile)
     opts = resolve(opts, profile)
     if not opts.out:
         raise AscswError("-o/--out DIR is required: the bundle folder to write")
-    check_writable(opts.out, opts.force)
+    inputs = [opts.checkpoint if opts.checkpoint and Path(opts.checkpoint).exists() else None,
+              opts.calib if opts.calib not in (None, "synthetic") else None,
+              opts.parity_data if opts.parity_data not in (None, "synthetic") else None]
+    check_writable(opts.out, opts.force, inputs=inputs)
     if opts.archive:
-        check_writable(opts.out.rstrip("/") + ".tar.gz", opts.force)
+        check_writable(opts.out.rstrip("/") + ".tar.gz", opts.force, inputs=inputs)
     tol = parity.tolerances(opts.tolerance_overrides)
     model, source = load_source(opts.checkpoint)  # a bad checkpoint fails here, before any artifact
     config = model.config
+    point = operating_point_for(source, profile, opts)
     if opts.input_size:
         config.input_size = tuple(opts.input_size)
-    hw = tuple(config.input_size)
+    elif point is not None:
+        config.input_size = tuple(point["input_size"])
+        say(f"input size {config.input_size[0]}x{config.input_size[1]}: the operating point chosen for profile "
+            f"{profile['name']} ({point['provenance']['command']})")
+    if opts.resize:
+        config.resize = opts.resize
+    sw = config.sw
+    if point is not None and point.get("sw") is not None and not opts.input_size:
+        sw = point["sw"]
+    metadata = ModelMetadata.from_dict({
+        **reference.config_metadata(config), "sw": sw, "architecture": config.architecture, "options": config.options,
+        "input_name": "input", "output_name": "logits", "layout": "NCHW",
+        "source_checkpoint": {"name": source["name"], "sha256": source["sha256"]},
+        "toolchain": versions(), "profile": profile["name"],
+        "operating_point": point["provenance"] if point is not None and not opts.input_size else None,
+    }, f"checkpoint {source['path']}")
+    config.input_size, config.sw = metadata.input_size, None if metadata.sw is None else metadata.sw.to_dict()
     # sources are read up front too: an empty or unreadable folder must not cost an export
     p_rgb, p_gt, p_desc = sources.load_frames(opts.parity_data, opts.parity_frames, sources.PARITY_SEED,
                                               "--parity-data", need=16)
@@ -93,177 +138,253 @@ def build(opts: ExportOptions) -> Dict[str, Any]:
     if "int8" in opts.precisions:
         c_rgb, _, c_desc = sources.load_frames(opts.calib, opts.calib_frames, sources.CALIB_SEED, "--calib")
         calib = (c_rgb, c_desc)
-    cx = summarize(model, hw)
-    complexity = {k: cx[k] for k in ("params_used", "params_paper", "macs", "flops", "input_size")}
-    timings: Dict[str, float] = {}
-    artifacts: List[Dict[str, Any]] = []
-    base_meta = {
-        "format_version": 1, "architecture": config.architecture, "options": config.options, "layout": "NCHW",
-        "input_name": onnx_export.INPUT_NAME, "output_name": onnx_export.OUTPUT_NAME,
-        **reference.config_metadata(config), "source_checkpoint": {"name": source["name"], "sha256": source["sha256"]},
-        "toolchain": versions(), "profile": profile["name"],
-    }
+    cx = summarize(model, metadata.input_size)
+    return ExportPlan(opts=opts, profile=profile, model=model, source=source, metadata=metadata, tolerances=tol,
+                      parity_frames=parity.ParityFrames(p_rgb, p_gt, p_desc), calibration=calib,
+                      complexity={k: cx[k] for k in ("params_used", "params_paper", "macs", "flops", "input_size")},
+                      say=say)
+
+
+def operating_point_for(source: Dict[str, Any], profile: Dict[str, Any], opts: ExportOptions) -> Optional[Dict[str, Any]]:
+    """The input size (and SW) ascsw-frontier chose for this bundled checkpoint on this profile, if any."""
+    if not source.get("bundled"):
+        return None
+    from ascsw.checkpoint import operating_points
+
+    return operating_points(source["name"]).get(profile["name"])
+
+
+def fold(plan: ExportPlan):
+    """The model with BatchNorm folded into its convs, checked against the original on real frames."""
+    import torch
+
+    from ascsw.export import reference
+    from ascsw.export.fuse import check_folding, count_batchnorm, fold_batchnorm
 
     t = time.perf_counter()
-    fused = fold_batchnorm(model)
-    probe = np.stack([reference.reference_preprocess(f, config)[0] for f in p_rgb[:2]])
-    fold_err = check_folding(model, fused, torch.from_numpy(probe))
-    if fold_err > 1e-3:
-        raise RuntimeError(f"BatchNorm folding changed the logits by {fold_err}")  # a bug, not a user error
-    timings["fold_batchnorm"] = time.perf_counter() - t
-    say(f"folded {count_batchnorm(model)} BatchNorms into convs (max logit change {fold_err:.2e})")
+    fused = fold_batchnorm(plan.model)
+    probe = np.stack([reference.reference_preprocess(f, plan.model.config)[0] for f in plan.parity_frames.rgb[:2]])
+    err = check_folding(plan.model, fused, torch.from_numpy(probe))
+    if err > 1e-3:
+        raise RuntimeError(f"BatchNorm folding changed the logits by {err}")  # a bug, not a user error
+    plan.timings["fold_batchnorm"] = time.perf_counter() - t
+    plan.say(f"folded {count_batchnorm(plan.model)} BatchNorms into convs (max logit change {err:.2e})")
+    return fused
 
-    with atomic_dir(opts.out, opts.force) as tmp:
-        (tmp / "parity").mkdir()
 
-        def add(fmt: str, precision: str, info: Dict[str, Any]) -> Dict[str, Any]:
-            entry = {"file": ARTIFACT_FILES[(fmt, precision)], "format": fmt, "precision": precision, **info}
-            artifacts.append(entry)
-            return entry
+def _save_onnx(proto, path: Path, meta: ModelMetadata) -> None:
+    import onnx
 
-        if "onnx" in opts.formats:
+    from ascsw.export import onnx_export
+
+    onnx_export.embed_metadata(proto, meta.to_dict())
+    onnx_export.portable_ir(proto)
+    onnx.save(proto, str(path))
+    onnx_export.check_model(str(path))
+
+
+def export_fp32_onnx(plan: ExportPlan, fused, tmp: Path) -> Made:
+    from ascsw.export import graph_cost, onnx_export
+
+    t = time.perf_counter()
+    raw = onnx_export.export_onnx(fused, plan.input_size, plan.opts.opset, plan.opts.exporter, plan.opts.dynamic_batch)
+    nodes_raw = len(raw.graph.node)
+    pools = onnx_export.reduce_mean_to_global_pool(raw)
+    slim = onnx_export.simplify(raw)
+    path = tmp / ARTIFACT_FILES[("onnx", "fp32")]
+    _save_onnx(slim, path, plan.metadata.for_artifact("fp32"))
+    plan.timings["onnx_fp32"] = time.perf_counter() - t
+    cost = graph_cost.node_costs(slim)
+    entry = ArtifactEntry(file=path.name, format="onnx", precision="fp32", details={
+        "opset": onnx_export.opset_of(slim), "ir_version": slim.ir_version, "exporter": plan.opts.exporter,
+        **onnx_export.input_output_spec(slim),
+        "nodes": {"exported": nodes_raw, "simplified": len(slim.graph.node), "ops": onnx_export.op_counts(slim),
+                  "pools_rewritten": pools},
+        "macs": sum(c["macs"] for c in cost)})
+    plan.say(f"model.onnx: opset {plan.opts.opset} ({plan.opts.exporter} exporter), {nodes_raw} -> "
+             f"{len(slim.graph.node)} nodes, {plan.timings['onnx_fp32']:.1f} s")
+    return Made(entry, path, slim, cost)
+
+
+def export_fp16_onnx(plan: ExportPlan, fp32: Made, tmp: Path) -> Made:
+    from ascsw.export import onnx_export
+    from ascsw.export.fp16 import to_fp16
+
+    t = time.perf_counter()
+    half = to_fp16(fp32.proto)
+    path = tmp / ARTIFACT_FILES[("onnx", "fp16")]
+    _save_onnx(half, path, plan.metadata.for_artifact("fp16"))
+    plan.timings["onnx_fp16"] = time.perf_counter() - t
+    return Made(ArtifactEntry(file=path.name, format="onnx", precision="fp16", details={
+        "opset": onnx_export.opset_of(half), **onnx_export.input_output_spec(half),
+        "nodes": {"simplified": len(half.graph.node), "ops": onnx_export.op_counts(half)}, "io_types": "fp32"}), path)
+
+
+def export_int8_onnx(plan: ExportPlan, fp32: Made, tmp: Path, keep_fp32: List[str]) -> Made:
+    import onnx
+
+    from ascsw.export import onnx_export, quantize, reference
+    from ascsw.progress import progress_bar
+
+    t = time.perf_counter()
+    c_rgb, c_desc = plan.calibration
+    x_cal = [reference.reference_preprocess(f, plan.model.config) for f in c_rgb]
+    path = tmp / ARTIFACT_FILES[("onnx", "int8")]
+    with progress_bar(len(x_cal), f"calibrate int8 ({plan.opts.calib_method})", disable=plan.opts.quiet) as bar:
+        qinfo = quantize.quantize_int8(fp32.path, path, x_cal, plan.metadata.input_name, plan.opts.calib_method,
+                                       plan.opts.int8_activations, keep_fp32, tick=bar.update)
+    qmodel = onnx.load(str(path))
+    _save_onnx(qmodel, path, plan.metadata.for_artifact("int8", int8=qinfo))
+    structure = quantize.int8_structure(path)
+    plan.timings["onnx_int8"] = time.perf_counter() - t
+    plan.say(f"model.int8.onnx: {structure['int8_convs']} int8 convs, {structure['fp32_convs']} fp32 convs, "
+             f"{structure['inner_quantize']}/{structure['inner_dequantize']} inner Q/DQ left, "
+             f"{plan.timings['onnx_int8']:.1f} s")
+    return Made(ArtifactEntry(file=path.name, format="onnx", precision="int8", details={
+        "opset": onnx_export.opset_of(qmodel), **onnx_export.input_output_spec(qmodel),
+        "nodes": {"quantized": len(qmodel.graph.node), "ops": onnx_export.op_counts(qmodel)},
+        "quantization": {**qinfo, "calibration": {"source": c_desc, "frames": len(x_cal)}},
+        "cpu_structure": structure}), path)
+
+
+def export_torch_artifacts(plan: ExportPlan, fused, tmp: Path) -> List[Made]:
+    from ascsw.export import torch_artifacts
+
+    meta = plan.metadata.for_artifact("fp32").to_dict()
+    made = []
+    for fmt, save in (("torchscript", torch_artifacts.save_torchscript), ("torch_export", torch_artifacts.save_torch_export)):
+        if fmt in plan.opts.formats:
             t = time.perf_counter()
-            raw = onnx_export.export_onnx(fused, hw, opts.opset, opts.exporter, opts.dynamic_batch)
-            nodes_raw = len(raw.graph.node)
-            pools = onnx_export.reduce_mean_to_global_pool(raw)
-            slim = onnx_export.simplify(raw)
-            meta = dict(base_meta, precision="fp32")
-            onnx_export.embed_metadata(slim, meta)
-            onnx_export.portable_ir(slim)
-            fp32_path = tmp / ARTIFACT_FILES[("onnx", "fp32")]
-            onnx.save(slim, str(fp32_path))
-            onnx_export.check_model(str(fp32_path))
-            timings["onnx_fp32"] = time.perf_counter() - t
-            cost = graph_cost.node_costs(slim)
-            add("onnx", "fp32", {"opset": onnx_export.opset_of(slim), "ir_version": slim.ir_version,
-                                 "exporter": opts.exporter,
-                                 **onnx_export.input_output_spec(slim),
-                                 "nodes": {"exported": nodes_raw, "simplified": len(slim.graph.node),
-                                           "ops": onnx_export.op_counts(slim), "pools_rewritten": pools},
-                                 "macs": sum(c["macs"] for c in cost)})
-            say(f"model.onnx: opset {opts.opset} ({opts.exporter} exporter), {nodes_raw} -> {len(slim.graph.node)} "
-                f"nodes, {timings['onnx_fp32']:.1f} s")
-            if "fp16" in opts.precisions:
-                t = time.perf_counter()
-                half = to_fp16(slim)
-                onnx_export.embed_metadata(half, dict(base_meta, precision="fp16"))
-                onnx_export.portable_ir(half)
-                path = tmp / ARTIFACT_FILES[("onnx", "fp16")]
-                onnx.save(half, str(path))
-                onnx_export.check_model(str(path))
-                timings["onnx_fp16"] = time.perf_counter() - t
-                add("onnx", "fp16", {"opset": onnx_export.opset_of(half), **onnx_export.input_output_spec(half),
-                                     "nodes": {"simplified": len(half.graph.node), "ops": onnx_export.op_counts(half)},
-                                     "io_types": "fp32"})
-            if "int8" in opts.precisions:
-                t = time.perf_counter()
-                c_rgb, c_desc = calib
-                x_cal = [reference.reference_preprocess(f, config) for f in c_rgb]
+            path = tmp / ARTIFACT_FILES[(fmt, "fp32")]
+            info = save(fused, path, plan.input_size, meta)
+            plan.timings[fmt] = time.perf_counter() - t
+            made.append(Made(ArtifactEntry(file=path.name, format=fmt, precision="fp32", details=info), path))
+    return made
 
-                def make_int8(keep: List[str]) -> Dict[str, Any]:
-                    path = tmp / ARTIFACT_FILES[("onnx", "int8")]
-                    with progress_bar(len(x_cal), f"calibrate int8 ({opts.calib_method})", disable=opts.quiet) as bar:
-                        qinfo = quantize.quantize_int8(fp32_path, path, x_cal, onnx_export.INPUT_NAME,
-                                                       opts.calib_method, opts.int8_activations, keep, tick=bar.update)
-                    qmodel = onnx.load(str(path))
-                    onnx_export.embed_metadata(qmodel, dict(base_meta, precision="int8", int8=qinfo))
-                    onnx_export.portable_ir(qmodel)
-                    onnx.save(qmodel, str(path))
-                    onnx_export.check_model(str(path))
-                    return {"opset": onnx_export.opset_of(qmodel), **onnx_export.input_output_spec(qmodel),
-                            "nodes": {"quantized": len(qmodel.graph.node), "ops": onnx_export.op_counts(qmodel)},
-                            "quantization": {**qinfo, "calibration": {"source": c_desc, "frames": len(x_cal)}},
-                            "cpu_structure": quantize.int8_structure(path)}
 
-                int8_entry = add("onnx", "int8", make_int8(list(opts.keep_fp32)))
-                timings["onnx_int8"] = time.perf_counter() - t
-                structure = int8_entry["cpu_structure"]
-                say(f"model.int8.onnx: {structure['int8_convs']} int8 convs, {structure['fp32_convs']} fp32 convs, "
-                    f"{structure['inner_quantize']}/{structure['inner_dequantize']} inner Q/DQ left, "
-                    f"{timings['onnx_int8']:.1f} s")
-        torch_meta = dict(base_meta, precision="fp32")
-        from ascsw.export import torch_artifacts
+def reference_outputs(plan: ExportPlan):
+    """The unfused eager model's logits on the parity frames (the reference every artifact is held to)."""
+    from ascsw.export import parity, reference
 
-        if "torchscript" in opts.formats:
-            t = time.perf_counter()
-            info = torch_artifacts.save_torchscript(fused, tmp / ARTIFACT_FILES[("torchscript", "fp32")], hw, torch_meta)
-            timings["torchscript"] = time.perf_counter() - t
-            add("torchscript", "fp32", info)
-        if "torch_export" in opts.formats:
-            t = time.perf_counter()
-            info = torch_artifacts.save_torch_export(fused, tmp / ARTIFACT_FILES[("torch_export", "fp32")], hw, torch_meta)
-            timings["torch_export"] = time.perf_counter() - t
-            add("torch_export", "fp32", info)
+    x_ref = reference.preprocess_all(plan.parity_frames.rgb, plan.model.config)
+    return parity.Reference(x_ref, reference.reference_logits(plan.model, x_ref), plan.metadata)
 
-        # parity against the unfused eager model
+
+def make_artifacts(plan: ExportPlan, fused, tmp: Path) -> List[Made]:
+    made: List[Made] = []
+    if "onnx" in plan.opts.formats:
+        fp32 = export_fp32_onnx(plan, fused, tmp)
+        made.append(fp32)
+        if "fp16" in plan.opts.precisions:
+            made.append(export_fp16_onnx(plan, fp32, tmp))
+        if "int8" in plan.opts.precisions:
+            made.append(export_int8_onnx(plan, fp32, tmp, list(plan.opts.keep_fp32)))
+    return made + export_torch_artifacts(plan, fused, tmp)
+
+
+def int8_fallback(plan: ExportPlan, made: List[Made], results: List[Dict[str, Any]], ref, tmp: Path):
+    """Accuracy-aware fallback (NNCF's max_drop in spirit): when int8 misses its tolerance, keep the decoder's
+    last convs in fp32, one more each try, until it holds. Returns (made, results, suggestion or None)."""
+    from ascsw.export import parity
+    from ascsw.export.runners import StagedFiles
+
+    i = next((k for k, m in enumerate(made) if m.entry.precision == "int8"), None)
+    if i is None or results[i]["passed"]:
+        return made, results, None
+    fp32 = next(m for m in made if m.entry.format == "onnx" and m.entry.precision == "fp32")
+    candidates = suggest_keep_fp32(fp32.path, count=4)
+    if plan.opts.auto_fallback and not plan.opts.keep_fp32:
+        fallback: Dict[str, Any] = {}
+        for k in range(1, len(candidates) + 1):
+            keep = candidates[-k:]
+            plan.say(f"int8 outside tolerance; retrying with {', '.join(keep)} in fp32")
+            made[i] = export_int8_onnx(plan, fp32, tmp, keep)
+            results[i] = parity.check([made[i].entry], StagedFiles(tmp), plan.parity_frames, ref,
+                                      plan.tolerances)[0]
+            fallback = {"kept_fp32": keep, "tries": k, "passed": results[i]["passed"]}
+            if results[i]["passed"]:
+                break
+        made[i].entry = dataclasses.replace(made[i].entry, details={**made[i].entry.details, "fallback": fallback})
+    return made, results, None if results[i]["passed"] else candidates
+
+
+def write_parity_files(plan: ExportPlan, tmp: Path, ref, results, advice: Optional[List[str]]) -> None:
+    from ascsw.export import parity
+
+    frames = plan.parity_frames
+    (tmp / "parity").mkdir(exist_ok=True)
+    np.savez_compressed(tmp / REFERENCE_FILE, frames=np.stack(frames.rgb), x=ref.x, logits=ref.logits,
+                        gt=np.stack(frames.gt) if frames.gt is not None else np.zeros(0, bool))
+    (tmp / "parity" / "parity.json").write_text(json.dumps(
+        {"frames": len(frames.rgb), "source": frames.source, "tolerances": plan.tolerances, "results": results,
+         "int8_keep_fp32_suggestion": advice}, indent=2))
+    (tmp / "parity" / "parity.md").write_text(parity.markdown(results, frames, plan.tolerances)
+                                              + (f"\nint8 outside tolerance: try `--keep-fp32 {' '.join(advice)}`\n"
+                                                 if advice else ""))
+
+
+def parity_summary(result: Dict[str, Any]) -> Dict[str, Any]:
+    """What an artifact's manifest entry records of its parity result."""
+    m = result["measures"]
+    return {"passed": result["passed"], "backend": result["backend"], "inference_precision": result["inference_precision"],
+            **{k: m[k] for k in ("logits_max_abs", "mask_agreement", "mask_iou", "cable_iou", "cable_iou_drop") if k in m}}
+
+
+def write_manifest(plan: ExportPlan, tmp: Path, made: List[Made], results, advice) -> Manifest:
+    from ascsw.export import parity
+    from ascsw.fsutil import sha256_file
+
+    artifacts = [dataclasses.replace(m.entry, parity=parity_summary(r)) for m, r in zip(made, results)]
+    cost = next((m.cost for m in made if m.cost is not None), [])
+    (tmp / "README.md").write_text(robot_readme(plan.profile, artifacts, plan.metadata))
+    files = {str(p.relative_to(tmp).as_posix()): FileEntry(sha256_file(p), p.stat().st_size)
+             for p in sorted(tmp.rglob("*")) if p.is_file()}
+    plan.timings["total"] = time.perf_counter() - plan.started
+    manifest = Manifest(
+        metadata=plan.metadata, artifacts=tuple(artifacts), files=files, reference=REFERENCE_FILE,
+        profile=plan.profile["name"], source_checkpoint=plan.source, graph_cost=tuple(cost),
+        complexity=plan.complexity,
+        int8_activations=plan.opts.int8_activations if "int8" in plan.opts.precisions else None,
+        parity={"passed": all(r["passed"] for r in results), "frames": len(plan.parity_frames.rgb),
+                "source": plan.parity_frames.source, "tolerances": plan.tolerances,
+                "failures": parity.failures(results), "report": "parity/parity.md"},
+        extra={"created": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
+               "command": plan.opts.command, "opset": plan.opts.opset, "exporter": plan.opts.exporter,
+               "versions": plan.metadata.toolchain, "int8_keep_fp32_suggestion": advice,
+               "timings_s": {k: round(v, 3) for k, v in plan.timings.items()},
+               "machine": {"platform": platform.platform(), "processor": platform.processor() or platform.machine()}})
+    # the manifest is checked like any reader would check it before it is written
+    Manifest.from_dict(json.loads(json.dumps(manifest.to_dict())), "the manifest being written")
+    (tmp / "manifest.json").write_text(json.dumps(manifest.to_dict(), indent=2))
+    return manifest
+
+
+def build(opts: ExportOptions) -> Manifest:
+    """Run every stage; the bundle appears at ``opts.out`` only when all of them succeeded."""
+    import onnxruntime as ort
+
+    from ascsw.export import parity
+    from ascsw.export.runners import StagedFiles
+    from ascsw.fsutil import atomic_dir
+
+    ort.set_default_logger_severity(3)
+    plan = plan_export(opts)
+    fused = fold(plan)
+    with atomic_dir(plan.opts.out, plan.opts.force) as tmp:
+        made = make_artifacts(plan, fused, tmp)
         t = time.perf_counter()
-        frames = parity.ParityFrames(p_rgb, p_gt, p_desc)
-        x_ref = reference.preprocess_all(p_rgb, config)
-        ref = parity.Reference(x_ref, reference.reference_logits(model, x_ref), reference.config_metadata(config))
-        results = []
-        for a in artifacts:
-            results.append(parity.compare(a, runner_for(a, tmp), frames, ref, tol[a["precision"]]))
-        timings["parity"] = time.perf_counter() - t
-        int8_index = next((i for i, r in enumerate(results) if r["precision"] == "int8"), None)
-        advice, fallback = None, None
-        if int8_index is not None and not results[int8_index]["passed"]:
-            candidates = suggest_keep_fp32(fp32_path, count=4)
-            if opts.auto_fallback and not opts.keep_fp32:
-                # accuracy-aware fallback (NNCF's max_drop in spirit): keep the decoder's last convs in fp32,
-                # one more each try, until the int8 tolerance holds
-                for k in range(1, len(candidates) + 1):
-                    keep = candidates[-k:]
-                    say(f"int8 outside tolerance; retrying with {', '.join(keep)} in fp32")
-                    entry = {"file": ARTIFACT_FILES[("onnx", "int8")], "format": "onnx", "precision": "int8",
-                             **make_int8(keep)}
-                    retry = parity.compare(entry, runner_for(entry, tmp), frames, ref, tol["int8"])
-                    artifacts[artifacts.index(next(a for a in artifacts if a["precision"] == "int8"))] = entry
-                    results[int8_index] = retry
-                    fallback = {"kept_fp32": keep, "tries": k, "passed": retry["passed"]}
-                    if retry["passed"]:
-                        break
-                next(a for a in artifacts if a["precision"] == "int8")["fallback"] = fallback
-            if not results[int8_index]["passed"]:
-                advice = candidates
-        np.savez_compressed(tmp / REFERENCE_FILE, frames=np.stack(p_rgb), x=x_ref, logits=ref.logits,
-                            gt=np.stack(p_gt) if p_gt is not None else np.zeros(0, bool))
-        (tmp / "parity" / "parity.json").write_text(json.dumps(
-            {"frames": len(p_rgb), "source": p_desc, "tolerances": tol, "results": results,
-             "int8_keep_fp32_suggestion": advice}, indent=2))
-        (tmp / "parity" / "parity.md").write_text(parity.markdown(results, frames)
-                                                  + (f"\nint8 outside tolerance: try `--keep-fp32 {' '.join(advice)}`\n"
-                                                     if advice else ""))
-        (tmp / "README.md").write_text(robot_readme(profile, artifacts, base_meta))
-        for a, r in zip(artifacts, results):
-            a["parity"] = {"passed": r["passed"], **{k: r["measures"][k] for k in
-                                                     ("logits_max_abs", "mask_agreement", "mask_iou") if k in r["measures"]}}
-            if "cable_iou" in r["measures"]:
-                a["parity"].update(cable_iou=r["measures"]["cable_iou"], cable_iou_drop=r["measures"]["cable_iou_drop"])
-        timings["total"] = time.perf_counter() - t_all
-        files = {}
-        for p in sorted(tmp.rglob("*")):
-            if p.is_file():
-                files[str(p.relative_to(tmp))] = {"sha256": sha256_file(p), "size": p.stat().st_size}
-        manifest = {
-            "format": "ascsw-bundle", "format_version": 1,
-            "created": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
-            "command": opts.command, "profile": profile["name"], "opset": opts.opset, "exporter": opts.exporter,
-            "int8_activations": opts.int8_activations if "int8" in opts.precisions else None,
-            "source_checkpoint": source, "metadata": base_meta, "versions": base_meta["toolchain"],
-            "artifacts": artifacts, "parity": {"passed": all(r["passed"] for r in results), "frames": len(p_rgb),
-                                               "source": p_desc, "tolerances": tol,
-                                               "failures": parity.failures(results), "report": "parity/parity.md"},
-            "int8_keep_fp32_suggestion": advice, "complexity": complexity, "reference": REFERENCE_FILE, "graph_cost": cost if "onnx" in opts.formats else [],
-            "timings_s": {k: round(v, 3) for k, v in timings.items()}, "files": files,
-            "machine": {"platform": platform.platform(), "processor": platform.processor() or platform.machine()},
-        }
-        (tmp / "manifest.json").write_text(json.dumps(manifest, indent=2))
-    if opts.archive:
+        ref = reference_outputs(plan)
+        results = parity.check([m.entry for m in made], StagedFiles(tmp), plan.parity_frames, ref, plan.tolerances)
+        made, results, advice = int8_fallback(plan, made, results, ref, tmp)
+        plan.timings["parity"] = time.perf_counter() - t
+        write_parity_files(plan, tmp, ref, results, advice)
+        manifest = write_manifest(plan, tmp, made, results, advice)
+    if plan.opts.archive:
         from ascsw.fsutil import atomic_file
 
-        with atomic_file(opts.out.rstrip("/") + ".tar.gz", force=True) as arch:
+        with atomic_file(plan.opts.out.rstrip("/") + ".tar.gz", force=True) as arch:
             with tarfile.open(arch, "w:gz") as tar:
-                tar.add(opts.out, arcname=Path(opts.out).name)
+                tar.add(plan.opts.out, arcname=Path(plan.opts.out).name)
     return manifest
 
 
@@ -275,23 +396,26 @@ def suggest_keep_fp32(fp32_path: Path, count: int = 3) -> List[str]:
     return convs[-count:]
 
 
-def robot_readme(profile: Dict[str, Any], artifacts: List[Dict[str, Any]], meta: Dict[str, Any]) -> str:
-    rows = "\n".join(f"- `{a['file']}`: {a['format']} {a['precision']}" for a in artifacts)
-    return f"""# ascsw bundle ({meta['architecture']}, profile {profile['name']})
+def robot_readme(profile: Dict[str, Any], artifacts: List[ArtifactEntry], meta: ModelMetadata) -> str:
+    rows = "\n".join(f"- `{a.file}`: {a.format} {a.precision}" for a in artifacts)
+    resize = "resized (bilinear, whole frame)" if meta.resize == "stretch" else \
+        "letterboxed (aspect kept, bilinear, padded with the mean colour)"
+    return f"""# ascsw bundle ({meta.architecture}, profile {profile['name']})
 
 {rows}
 
-Input: RGB camera frame, resized (bilinear, whole frame) to {meta['input_size'][0]}x{meta['input_size'][1]},
-{meta['colour_order'].upper()} order, (pixel / 255 - mean) / std with mean {meta['mean']} and std {meta['std']},
-NCHW float32. Output `logits` (1, {len(meta['classes'])}, H, W): classes {meta['classes']}, cable channel
-{meta['cable_channel']}, cable where softmax probability > {meta['threshold']}.
+Input: RGB camera frame, {resize} to {meta.input_size[0]}x{meta.input_size[1]},
+{meta.colour_order.upper()} order, (pixel / 255 - mean) / std with mean {list(meta.mean)} and std {list(meta.std)},
+NCHW float32. Output `logits` (1, {len(meta.classes)}, H, W): classes {list(meta.classes)}, cable channel
+{meta.cable_channel}, cable where softmax probability > {meta.threshold}.
 
-Every file's sha256 is in `manifest.json`; the runtime refuses a file that does not match. On the robot
-(no torch needed):
+Every file's sha256 is in `manifest.json` (format {".".join(map(str, meta.format_version))}, documented in
+`ascsw.runtime.contract`); the runtime refuses a file that does not match. On the robot (no torch needed):
 
     from ascsw.runtime import Pipeline
-    pipe = Pipeline.from_bundle("THIS_FOLDER")
+    pipe = Pipeline.from_bundle("THIS_FOLDER", expect_sha256="<sha256 of manifest.json>")
     result = pipe.process(rgb, depth)   # result.mask, result.filtered_mask, result.points, result.timings
 
-Check the bundle in CI with `ascsw-export --verify THIS_FOLDER`. Parity figures: `parity/parity.md`.
+Check the bundle in CI with `ascsw-export --verify THIS_FOLDER --expect-sha256 <sha256 of manifest.json>`.
+Parity figures: `parity/parity.md`.
 """

@@ -5,9 +5,7 @@ import dataclasses
 from typing import List, Optional, Tuple
 
 from ascsw.errors import AscswError
-
-FORMATS = ("onnx", "torchscript", "torch_export")
-PRECISIONS = ("fp32", "fp16", "int8")
+from ascsw.runtime.contract import ENCODER_STRIDE, FORMATS, PRECISIONS, RESIZE_POLICIES
 CALIB_METHODS = ("minmax", "entropy", "percentile")
 MIN_DYNAMO_OPSET = 18  # torch's new exporter starts here; below it the TorchScript-based exporter is used
 MIN_OPSET = 11
@@ -22,6 +20,7 @@ class ExportOptions:
     precisions: Optional[List[str]] = None  # None: the profile's precisions
     opset: Optional[int] = None  # None: the profile's highest, capped at 18 for the new exporter
     input_size: Optional[Tuple[int, int]] = None
+    resize: Optional[str] = None  # None: the checkpoint's (stretch)
     dynamic_batch: bool = False
     calib: Optional[str] = None
     calib_method: str = "minmax"
@@ -89,9 +88,11 @@ def resolve(opts: ExportOptions, profile: dict) -> ExportOptions:
         raise AscswError("--calib-frames must be at least 1")
     if opts.parity_frames < 16:
         raise AscswError("--parity-frames must be at least 16: fewer frames say too little about masks")
-    if opts.input_size is not None and (opts.input_size[0] % 16 or opts.input_size[1] % 16):
+    if opts.input_size is not None and (opts.input_size[0] % ENCODER_STRIDE or opts.input_size[1] % ENCODER_STRIDE):
         raise AscswError(f"--input-size {opts.input_size[0]}x{opts.input_size[1]}: both sides must be multiples "
-                         "of 16 (the encoder's output stride)")
+                         f"of {ENCODER_STRIDE} (the encoder's output stride)")
+    if opts.resize is not None and opts.resize not in RESIZE_POLICIES:
+        raise AscswError(f"--resize {opts.resize} is not one of {', '.join(RESIZE_POLICIES)}")
     if "onnx" not in formats and len(precisions) > 1:
         raise AscswError("fp16 and int8 artifacts are ONNX graphs: add onnx to --formats")
     opts.formats, opts.precisions, opts.opset = formats, precisions, opset

@@ -11,7 +11,8 @@ default, or the user's images):
   A wrong mean/std or colour order shows here.
 
 Runners (anything with ``metadata`` and ``infer(x) -> logits``) are kept apart from the comparator, which
-sees only arrays.
+sees only arrays. :func:`check` is the one parity stage: the export runs it on the files it just wrote and
+``--verify`` on a bundle's checked files, with the project's tolerances (a bundle cannot loosen them).
 """
 from __future__ import annotations
 
@@ -21,7 +22,10 @@ from typing import Any, Dict, List, Optional, Sequence
 
 import numpy as np
 
-from ascsw.runtime.preprocess import Preprocessor, cable_score, mask_from_score, score_threshold
+from ascsw.errors import AscswError
+from ascsw.evaluation import iou
+from ascsw.runtime.contract import ModelMetadata
+from ascsw.runtime.preprocess import Preprocessor, cable_score, score_threshold
 
 # Documented defaults (README "Parity"); override with --tol PRECISION.MEASURE=VALUE.
 DEFAULT_TOLERANCES: Dict[str, Dict[str, float]] = {
@@ -42,18 +46,13 @@ class ParityFrames:
 class Reference:
     x: np.ndarray  # (N, 3, h, w) reference-preprocessed inputs
     logits: np.ndarray  # (N, C, h, w)
-    metadata: Dict[str, Any]
+    metadata: ModelMetadata
 
 
-def iou(pred: np.ndarray, gt: np.ndarray) -> float:
-    union = np.logical_or(pred, gt).sum()
-    return float(np.logical_and(pred, gt).sum() / union) if union else 1.0
-
-
-def masks_from_logits(logits: np.ndarray, meta: Dict[str, Any], out_hw) -> List[np.ndarray]:
-    t = score_threshold(meta.get("threshold", 0.5))
-    ch = int(meta.get("cable_channel", 1))
-    return [mask_from_score(cable_score(l[None], ch), out_hw, t) > 0 for l in logits]
+def masks_from_logits(logits: np.ndarray, meta: ModelMetadata, out_hw) -> List[np.ndarray]:
+    t = score_threshold(meta.threshold)
+    post = Preprocessor.from_metadata(meta)
+    return [post.mask(cable_score(l[None], meta.cable_channel), out_hw, t) > 0 for l in logits]
 
 
 def gt_scores(masks: List[np.ndarray], gt: List[np.ndarray]) -> Dict[str, float]:
@@ -65,6 +64,8 @@ def gt_scores(masks: List[np.ndarray], gt: List[np.ndarray]) -> Dict[str, float]
 
 
 def tolerances(overrides: Optional[Dict[str, float]] = None) -> Dict[str, Dict[str, float]]:
+    """The project's tolerances with ``PRECISION.MEASURE`` overrides (given on the command line, never read from
+    a bundle: a bundle that could loosen its own tolerances could pass a wrong model)."""
     tol = copy.deepcopy(DEFAULT_TOLERANCES)
     for key, value in (overrides or {}).items():
         precision, measure = key.split(".", 1)
@@ -72,7 +73,24 @@ def tolerances(overrides: Optional[Dict[str, float]] = None) -> Dict[str, Dict[s
     return tol
 
 
-def compare(artifact: Dict[str, Any], runner, frames: ParityFrames, ref: Reference,
+def looser(recorded: Any, used: Dict[str, Dict[str, float]]) -> List[str]:
+    """Where a bundle's recorded tolerances are looser than the ones being applied (worth a warning)."""
+    notes = []
+    if not isinstance(recorded, dict):
+        return notes
+    for precision, limits in recorded.items():
+        if not isinstance(limits, dict) or precision not in used:
+            continue
+        for name, value in limits.items():
+            mine = used[precision].get(name)
+            if mine is None or not isinstance(value, (int, float)):
+                continue
+            if (name.endswith("_min") and value < mine) or (not name.endswith("_min") and value > mine):
+                notes.append(f"the bundle records {precision}.{name} = {value:g}, looser than the {mine:g} applied")
+    return notes
+
+
+def compare(artifact: Any, runner, frames: ParityFrames, ref: Reference,
             tol: Dict[str, float]) -> Dict[str, Any]:
     """Measures and verdicts for one artifact."""
     pre = Preprocessor.from_metadata(runner.metadata)
@@ -110,8 +128,20 @@ def compare(artifact: Dict[str, Any], runner, frames: ParityFrames, ref: Referen
                 ok = measures[measure] <= limit
                 checks.append({"measure": measure, "rule": f"<= {limit}", "value": measures[measure],
                                "passed": ok, "by": measures[measure] - limit})
-    return {"file": artifact["file"], "format": artifact["format"], "precision": artifact["precision"],
-            "measures": measures, "checks": checks, "passed": all(c["passed"] for c in checks)}
+    return {"file": artifact.file, "format": artifact.format, "precision": artifact.precision,
+            "backend": getattr(runner, "backend", "onnxruntime"), "device": getattr(runner, "device", "CPU"),
+            "inference_precision": getattr(runner, "inference_precision", None) or artifact.precision,
+            "measures": measures, "checks": checks, "passed": bool(checks) and all(c["passed"] for c in checks)}
+
+
+def check(artifacts: Sequence[Any], files, frames: ParityFrames, ref: Reference,
+          tol: Dict[str, Dict[str, float]], threads: int = 2) -> List[Dict[str, Any]]:
+    """The parity stage: one result per artifact (``files`` is a Bundle or the export's staged files)."""
+    from ascsw.export.runners import runner_for
+
+    if not artifacts:
+        raise AscswError("no artifact to check: the bundle lists none (re-export it)")
+    return [compare(a, runner_for(a, files, threads), frames, ref, tol[a.precision]) for a in artifacts]
 
 
 def failures(results: Sequence[Dict[str, Any]]) -> List[str]:
@@ -124,8 +154,9 @@ def failures(results: Sequence[Dict[str, Any]]) -> List[str]:
     return out
 
 
-def markdown(results: Sequence[Dict[str, Any]], frames: ParityFrames) -> str:
-    lines = [f"# Parity report\n", f"Frames: {len(frames.rgb)} ({frames.source}); reference: PyTorch fp32 eager.\n",
+def markdown(results: Sequence[Dict[str, Any]], frames: ParityFrames,
+             tol: Optional[Dict[str, Dict[str, float]]] = None) -> str:
+    lines = ["# Parity report\n", f"Frames: {len(frames.rgb)} ({frames.source}); reference: PyTorch fp32 eager.\n",
              "| artifact | precision | logits max abs | logits mean abs | preprocess max abs | mask agreement | "
              "mask IoU vs ref | cable IoU (ref) | mIoU (ref) | verdict |",
              "|---|---|---|---|---|---|---|---|---|---|"]
@@ -137,7 +168,7 @@ def markdown(results: Sequence[Dict[str, Any]], frames: ParityFrames) -> str:
                      f"{m['preprocess_max_abs']:.3g} | {100 * m['mask_agreement']:.3f}% | {m['mask_iou']:.4f} | "
                      f"{gt[0]} | {gt[1]} | {'pass' if r['passed'] else 'FAIL'} |")
     lines.append("\nTolerances (per precision): " + "; ".join(
-        f"{p}: " + ", ".join(f"{k} {v}" for k, v in t.items()) for p, t in DEFAULT_TOLERANCES.items()))
+        f"{p}: " + ", ".join(f"{k} {v}" for k, v in t.items()) for p, t in (tol or DEFAULT_TOLERANCES).items()))
     bad = failures(results)
     if bad:
         lines += ["\n## Failures\n"] + [f"- {b}" for b in bad]

@@ -21,10 +21,23 @@ def reference_preprocess(rgb: np.ndarray, config) -> np.ndarray:
     x = torch.from_numpy(np.ascontiguousarray(rgb)).permute(2, 0, 1)[None].float() / 255.0
     if config.colour_order == "bgr":
         x = x.flip(1)
-    if tuple(x.shape[-2:]) != tuple(config.input_size):
-        x = F.interpolate(x, size=tuple(config.input_size), mode="bilinear", align_corners=False, antialias=False)
     mean = torch.tensor(config.mean).view(1, 3, 1, 1)
     std = torch.tensor(config.std).view(1, 3, 1, 1)
+    h, w = (int(v) for v in config.input_size)
+    if config.resize == "letterbox":
+        # aspect kept, centred, padded with the mean colour (0 after normalising); the box is recomputed
+        # here rather than imported from the runtime, so that the two implementations check each other
+        fh, fw = x.shape[-2:]
+        scale = min(h / fh, w / fw)
+        nh, nw = max(1, int(round(fh * scale))), max(1, int(round(fw * scale)))
+        if (nh, nw) != (fh, fw):
+            x = F.interpolate(x, size=(nh, nw), mode="bilinear", align_corners=False, antialias=False)
+        out = torch.zeros(1, 3, h, w)
+        top, left = (h - nh) // 2, (w - nw) // 2
+        out[:, :, top:top + nh, left:left + nw] = (x - mean) / std
+        return out.numpy().astype(np.float32)
+    if tuple(x.shape[-2:]) != (h, w):
+        x = F.interpolate(x, size=(h, w), mode="bilinear", align_corners=False, antialias=False)
     return ((x - mean) / std).numpy().astype(np.float32)
 
 

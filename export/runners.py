@@ -1,24 +1,43 @@
-"""Runners: small objects with ``metadata`` and ``infer(x) -> logits``, one per artifact format."""
+"""Runners: small objects with ``metadata`` and ``infer(x) -> logits``, one per artifact format (loaders apart).
+
+A runner is made from an artifact's bytes, read by whoever holds them: the export's staging folder (files it
+just wrote) or a :class:`Bundle` (files checked against the manifest). Only the torch formats need torch, and
+they import it when asked, so ``--verify`` of ONNX artifacts runs on a robot-side install.
+"""
 from __future__ import annotations
 
+import io
+import json
 from pathlib import Path
-from typing import Any, Dict
+from typing import Any, Dict, Tuple
 
 import numpy as np
 
+from ascsw.errors import AscswError
+from ascsw.runtime.contract import ArtifactEntry, ModelMetadata
+
+TORCH_FORMATS = ("torchscript", "torch_export")
+
+
+class StagedFiles:
+    """The files of a bundle being written (not yet hashed into a manifest)."""
+
+    def __init__(self, root: Path):
+        self.path = Path(root)
+
+    def read_artifact(self, artifact: ArtifactEntry) -> Tuple[bytes, Dict[str, bytes]]:
+        return (self.path / artifact.file).read_bytes(), {n: (self.path / n).read_bytes() for n in artifact.external_data}
+
 
 class OnnxRunner:
-    def __init__(self, path: Path, threads: int = 2):
-        import onnxruntime as ort
-
+    def __init__(self, model: bytes, name: str, threads: int = 2, external: Dict[str, bytes] = None):
         from ascsw.runtime.segmenter import read_onnx_metadata
+        from ascsw.runtime.sessions import create_session
 
-        so = ort.SessionOptions()
-        so.intra_op_num_threads = threads
-        so.log_severity_level = 3
-        self.session = ort.InferenceSession(str(path), so, providers=["CPUExecutionProvider"])
-        self.metadata: Dict[str, Any] = read_onnx_metadata(self.session)
+        self.session, _ = create_session(model, name, ["CPUExecutionProvider"], threads, external=external)
+        self.metadata: ModelMetadata = read_onnx_metadata(self.session, name)
         self.input_name = self.session.get_inputs()[0].name
+        self.backend, self.device, self.inference_precision = "onnxruntime", "CPU", None
 
     def infer(self, x: np.ndarray) -> np.ndarray:
         return self.session.run(None, {self.input_name: x})[0]
@@ -26,7 +45,9 @@ class OnnxRunner:
 
 class TorchRunner:
     def __init__(self, module, metadata: Dict[str, Any]):
-        self.module, self.metadata = module, metadata
+        self.module = module
+        self.metadata = ModelMetadata.from_dict(metadata, "embedded metadata")
+        self.backend, self.device, self.inference_precision = "torch", "CPU", "fp32"
 
     def infer(self, x: np.ndarray) -> np.ndarray:
         import torch
@@ -35,14 +56,37 @@ class TorchRunner:
             return self.module(torch.from_numpy(np.ascontiguousarray(x))).numpy()
 
 
-def runner_for(artifact: Dict[str, Any], bundle_dir: Path, threads: int = 2):
-    from ascsw.export import torch_artifacts
+def torch_available() -> bool:
+    try:
+        import torch  # noqa: F401
+    except ImportError:
+        return False
+    return True
 
-    path = Path(bundle_dir) / artifact["file"]
-    if artifact["format"] == "onnx":
-        return OnnxRunner(path, threads)
-    if artifact["format"] == "torchscript":
-        return TorchRunner(*torch_artifacts.load_torchscript(path))
-    if artifact["format"] == "torch_export":
-        return TorchRunner(*torch_artifacts.load_torch_export(path))
-    raise ValueError(f"no runner for format {artifact['format']}")
+
+def load_torch_module(fmt: str, data: bytes):
+    """(module, metadata dict) of a TorchScript or torch.export artifact, from its bytes."""
+    import torch
+
+    from ascsw.export.torch_artifacts import META_FILE
+
+    extra = {META_FILE: ""}
+    if fmt == "torchscript":
+        module = torch.jit.load(io.BytesIO(data), map_location="cpu", _extra_files=extra)
+    else:
+        module = torch.export.load(io.BytesIO(data), extra_files=extra).module()
+    return module, json.loads(extra[META_FILE])
+
+
+def runner_for(artifact: ArtifactEntry, files, threads: int = 2):
+    """A runner for one artifact, from ``files`` (a Bundle or StagedFiles)."""
+    model, external = files.read_artifact(artifact)
+    name = f"{files.path}/{artifact.file}"
+    if artifact.format == "onnx":
+        return OnnxRunner(model, name, threads, external)
+    if artifact.format in TORCH_FORMATS:
+        if not torch_available():
+            raise AscswError(f"{name} is a {artifact.format} artifact: checking it needs torch "
+                             "(pip install torch==2.13.0, then pip install 'ascsw[export]')")
+        return TorchRunner(*load_torch_module(artifact.format, model))
+    raise AscswError(f"no runner for format {artifact.format}")

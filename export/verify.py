@@ -1,30 +1,49 @@
-"""`ascsw-export --verify BUNDLE`: hashes, then parity re-run against the reference, for CI on CPU.
+"""`ascsw-export --verify BUNDLE`: hashes, then the same parity stage as the export, for CI on CPU.
 
-The reference is the stored PyTorch output (hash-checked like every file). When torch is installed and the
-source checkpoint is at hand with the sha256 the manifest names, the reference is recomputed from PyTorch
-instead, and the stored one must agree with it.
+What cannot be talked out of failing: the tolerances are the project's (``--tol`` on the command line may
+change them; the bundle's recorded ones are only compared, and reported when looser), a bundle that lists
+no artifact fails, and ``--expect-sha256`` pins the manifest itself, so a tamperer who rewrites model,
+reference and manifest together is caught too. The reference is the stored PyTorch output (hash-checked like
+every file); when torch is installed and the source checkpoint is at hand with the sha256 the manifest names,
+it is recomputed from PyTorch instead, and the stored one must agree with it.
+
+Without torch (a robot-side install) the ONNX artifacts are checked and each TorchScript / torch.export
+artifact gets a line saying it was not checked and what to install. Exit status: 0 when every checked
+artifact passed (unchecked ones listed), 1 when anything failed or nothing could be checked.
 """
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
-from typing import Any, Dict, List, Tuple
+from typing import Any, Dict, List, Optional, Tuple
 
 import numpy as np
 
 from ascsw.errors import AscswError
 
 
-def _recompute_reference(manifest: Dict[str, Any], x: np.ndarray):
-    try:
-        import torch  # noqa: F401
-    except ImportError:
+@dataclasses.dataclass
+class VerifyReport:
+    ok: bool
+    problems: List[str]  # failures: hashes, parity, reference
+    results: List[Dict[str, Any]]  # parity results of the checked artifacts
+    note: str  # where the reference came from
+    skipped: List[str] = dataclasses.field(default_factory=list)  # artifacts not checked, and why
+    warnings: List[str] = dataclasses.field(default_factory=list)
+    manifest_sha256: str = ""
+
+
+def _recompute_reference(manifest, x: np.ndarray) -> Tuple[Optional[np.ndarray], str]:
+    from ascsw.export.runners import torch_available
+
+    if not torch_available():
         return None, "torch not installed: using the stored reference"
     from ascsw import checkpoint
     from ascsw.export.reference import reference_logits
     from ascsw.fsutil import sha256_file
 
-    src = manifest.get("source_checkpoint", {})
-    path = Path(src.get("path", ""))
+    src = manifest.source_checkpoint
+    path = Path(str(src.get("path", "")))
     if not path.is_file() and src.get("name") in checkpoint.list_bundled():
         path = checkpoint.bundled(src["name"])
     if not path.is_file() or sha256_file(path) != src.get("sha256"):
@@ -32,43 +51,56 @@ def _recompute_reference(manifest: Dict[str, Any], x: np.ndarray):
     return reference_logits(checkpoint.load(path), x), f"recomputed from {path}"
 
 
-def verify(bundle_dir: str, threads: int = 2) -> Tuple[bool, List[str], List[Dict[str, Any]], str]:
+def verify(bundle_dir: str, threads: int = 2, tolerance_overrides: Optional[Dict[str, float]] = None,
+           expect_sha256: Optional[str] = None) -> VerifyReport:
     import onnxruntime as ort
 
     from ascsw.export import parity
-    from ascsw.export.runners import runner_for
+    from ascsw.export.runners import TORCH_FORMATS, torch_available
     from ascsw.runtime.bundle import Bundle
 
     ort.set_default_logger_severity(3)
-    bundle = Bundle(bundle_dir)
+    bundle = Bundle(bundle_dir, expect_sha256=expect_sha256)
+    manifest = bundle.manifest
     problems = bundle.check_all()
-    for a in bundle.artifacts:
-        if a["file"] not in bundle.files:
-            problems.append(f"{bundle.path}: artifact {a['file']} is not listed in manifest.json files")
     if problems:
-        return False, problems, [], "hash check failed"
-    ref_path = bundle.check_file(bundle.manifest["reference"])
-    with np.load(ref_path) as z:
-        frames, x, logits, gt = z["frames"], z["x"], z["logits"], z["gt"]
-    recomputed, note = _recompute_reference(bundle.manifest, x)
+        return VerifyReport(False, problems, [], "hash check failed", manifest_sha256=bundle.manifest_sha256)
+    if not manifest.artifacts:
+        return VerifyReport(False, [f"{bundle.path}: the manifest lists no artifact: nothing to verify"], [],
+                            "nothing checked", manifest_sha256=bundle.manifest_sha256)
+    ref_data = bundle.reference()
+    x, logits, gt = ref_data["x"], ref_data["logits"], ref_data["gt"]
+    recomputed, note = _recompute_reference(manifest, x)
     if recomputed is not None:
         drift = float(np.abs(recomputed - logits).max())
         if drift > 1e-3:
-            return False, [f"stored reference differs from PyTorch by {drift:.3g} (max abs logit): "
-                           "parity/reference.npz does not belong to this checkpoint"], [], note
+            return VerifyReport(False, [f"stored reference differs from PyTorch by {drift:.3g} (max abs logit): "
+                                        f"{manifest.reference} does not belong to this checkpoint"], [], note,
+                                manifest_sha256=bundle.manifest_sha256)
         logits = recomputed
-    meta = bundle.manifest["metadata"]
-    ref = parity.Reference(x, logits, {k: meta[k] for k in ("threshold", "cable_channel")})
-    pf = parity.ParityFrames(list(frames), list(gt) if gt.size else None, bundle.manifest["parity"]["source"])
-    tol = bundle.manifest["parity"]["tolerances"]
-    results, skipped = [], []
-    for a in bundle.artifacts:
-        if a["format"] != "onnx":
-            try:
-                import torch  # noqa: F401
-            except ImportError:
-                skipped.append(f"{a['file']}: skipped (needs torch)")
-                continue
-        results.append(parity.compare(a, runner_for(a, bundle.path, threads), pf, ref, tol[a["precision"]]))
+    tol = parity.tolerances(tolerance_overrides)
+    warnings = parity.looser(manifest.parity.get("tolerances"), tol)
+    ref = parity.Reference(x, logits, manifest.metadata)
+    frames = parity.ParityFrames(list(ref_data["frames"]), list(gt) if gt.size else None,
+                                 str(manifest.parity.get("source", manifest.reference)))
+    can_torch = torch_available()
+    checked = [a for a in manifest.artifacts if a.format not in TORCH_FORMATS or can_torch]
+    skipped = [f"{a.file}: {a.format} artifact not checked: needs torch (pip install torch==2.13.0, then "
+               "pip install 'ascsw[export]')" for a in manifest.artifacts if a not in checked]
+    if not checked:
+        return VerifyReport(False, ["no artifact could be checked here"] + skipped, [], note, skipped, warnings,
+                            bundle.manifest_sha256)
+    results = parity.check(checked, bundle, frames, ref, tol, threads)
     bad = parity.failures(results)
-    return not bad, bad + skipped, results, note
+    return VerifyReport(not bad, bad, results, note, skipped, warnings, bundle.manifest_sha256)
+
+
+def expect_sha256_arg(value: Optional[str]) -> Optional[str]:
+    """Validate --expect-sha256 before any work."""
+    if value is None:
+        return None
+    v = value.strip().lower()
+    if len(v) != 64 or any(c not in "0123456789abcdef" for c in v):
+        raise AscswError(f"--expect-sha256 {value!r} is not a sha256 (64 hex digits); get it with "
+                         "`sha256sum BUNDLE/manifest.json`")
+    return v

@@ -1,16 +1,20 @@
 """Device profiles (TOML shipped as package data): hardware, software stack, protocol, reference points.
 
 Export reads the constraints (highest ONNX opset, exporter, precisions, int8 activation type); the benchmark
-reads the hardware peaks, the measurement protocol and the published reference points. The schema check is
-small and explicit so that a mistyped profile fails with the file and key named.
+reads the hardware peaks, the measurement protocol and the published reference points; ascsw-frontier the
+real-time budget. The schema check is small and explicit so that a mistyped profile fails with the file and
+key named, before any work. Profiles are named by file stem, by an alias (``orin`` = ``orin-nano``) or by an
+unambiguous prefix.
 """
 from __future__ import annotations
 
+import math
 import sys
 from pathlib import Path
 from typing import Any, Dict, List
 
 from ascsw.errors import AscswError
+from ascsw.runtime.contract import FORMATS, PRECISIONS
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -18,16 +22,18 @@ else:  # pragma: no cover - Python 3.8-3.10 on the robot
     import tomli as tomllib
 
 PROFILE_DIR = Path(__file__).resolve().parent
-PRECISIONS = ("fp32", "fp16", "int8")
-FORMATS = ("onnx", "torchscript", "torch_export")
+SCHEMA = 1
 INT8_ACTIVATIONS = ("uint8", "int8_symmetric", "none")
 STATUSES = ("measured", "derived", "unconfirmed")
+OPSET_RANGE = (11, 20)  # what the exporters here can write (ascsw.export.onnx_export.IR_FOR_OPSET)
 REQUIRED = {
     "schema": int, "name": str, "description": str, "hardware": dict, "software": dict, "execution": dict,
     "protocol": dict,
 }
 REQUIRED_SOFTWARE = {"max_onnx_opset": int, "onnx_exporter": str, "precisions": list, "formats": list,
                      "int8_activations": str}
+NONNEGATIVE_HARDWARE = ("peak_fp32_tflops", "peak_fp16_tflops", "peak_int8_tops")
+POSITIVE_HARDWARE = ("memory_bandwidth_gbs", "cpu_slowdown_vs_host")
 
 
 def list_profiles() -> List[str]:
@@ -38,13 +44,27 @@ def _fail(path: Path, message: str) -> None:
     raise AscswError(f"profile {path}: {message}")
 
 
+def _number(v: Any) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+
+
+def value(entry: Any) -> Any:
+    """A hardware figure's number, whether written plain or as {value, status, source}."""
+    return entry.get("value") if isinstance(entry, dict) else entry
+
+
 def validate(data: Dict[str, Any], path: Path) -> Dict[str, Any]:
+    if not isinstance(data.get("schema"), int) or isinstance(data.get("schema"), bool):
+        _fail(path, "needs `schema` (int)")
+    if data["schema"] != SCHEMA:
+        _fail(path, f"schema {data['schema']} is not the one this ascsw reads ({SCHEMA}); "
+                    + ("upgrade ascsw" if data["schema"] > SCHEMA else "update the profile"))
     for key, kind in REQUIRED.items():
         if not isinstance(data.get(key), kind):
             _fail(path, f"needs `{key}` ({kind.__name__})")
     sw = data["software"]
     for key, kind in REQUIRED_SOFTWARE.items():
-        if not isinstance(sw.get(key), kind):
+        if not isinstance(sw.get(key), kind) or isinstance(sw.get(key), bool):
             _fail(path, f"needs `software.{key}` ({kind.__name__})")
     bad = [p for p in sw["precisions"] if p not in PRECISIONS]
     if bad:
@@ -56,36 +76,83 @@ def validate(data: Dict[str, Any], path: Path) -> Dict[str, Any]:
         _fail(path, f"software.int8_activations must be one of {', '.join(INT8_ACTIVATIONS)}")
     if sw["onnx_exporter"] not in ("dynamo", "torchscript"):
         _fail(path, "software.onnx_exporter must be 'dynamo' or 'torchscript'")
-    for key, value in data["hardware"].items():
-        if isinstance(value, dict) and "value" in value and value.get("status") not in STATUSES:
+    if not OPSET_RANGE[0] <= sw["max_onnx_opset"] <= OPSET_RANGE[1]:
+        _fail(path, f"software.max_onnx_opset {sw['max_onnx_opset']} is outside what the exporter can write "
+                    f"({OPSET_RANGE[0]}..{OPSET_RANGE[1]})")
+    hw = data["hardware"]
+    for key, v in hw.items():
+        if isinstance(v, dict) and "value" in v and v.get("status") not in STATUSES:
             _fail(path, f"hardware.{key} needs status = one of {', '.join(STATUSES)}")
+    for key in NONNEGATIVE_HARDWARE + POSITIVE_HARDWARE:
+        if key in hw:
+            v = value(hw[key])
+            if not _number(v) or v < 0 or (key in POSITIVE_HARDWARE and v <= 0):
+                _fail(path, f"hardware.{key} must be a finite number {'> 0' if key in POSITIVE_HARDWARE else '>= 0'}, "
+                            f"got {v!r}")
+    threads = data["execution"].get("intra_op_threads")
+    if threads is not None and (not isinstance(threads, int) or isinstance(threads, bool) or threads < 1):
+        _fail(path, f"execution.intra_op_threads must be a positive integer, got {threads!r}")
+    for key, v in data["protocol"].items():
+        if key != "pin_clocks" and (not _number(v) or v < 0):
+            _fail(path, f"protocol.{key} must be a finite number >= 0, got {v!r}")
+    dep = data.get("deployment", {})
+    if not isinstance(dep, dict) or any(not _number(dep[k]) or dep[k] <= 0 for k in ("budget_ms", "realtime_fps")
+                                        if k in dep):
+        _fail(path, "deployment.budget_ms and deployment.realtime_fps must be positive numbers")
+    for key in ("detect", "aliases"):
+        if not isinstance(data.get(key, []), list) or not all(isinstance(x, str) for x in data.get(key, [])):
+            _fail(path, f"`{key}` must be a list of strings")
     for i, ref in enumerate(data.get("reference", [])):
         for key in ("model", "resolution", "latency_ms", "precision", "status", "source"):
             if key not in ref:
                 _fail(path, f"reference #{i + 1} needs `{key}`")
         if ref["status"] not in STATUSES:
             _fail(path, f"reference #{i + 1} status must be one of {', '.join(STATUSES)}")
+        if not _number(ref["latency_ms"]) or ref["latency_ms"] <= 0:
+            _fail(path, f"reference #{i + 1} latency_ms must be a positive number")
     return data
+
+
+def _read(path: Path) -> Dict[str, Any]:
+    try:
+        data = tomllib.loads(path.read_text())
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+        raise AscswError(f"profile {path} is not valid TOML: {exc}") from None
+    return data
+
+
+def resolve_name(name: str) -> str:
+    """A shipped profile's file stem from its name, an alias or an unambiguous prefix."""
+    names = list_profiles()
+    if name in names:
+        return name
+    aliases = {}
+    for n in names:
+        for a in _read(PROFILE_DIR / f"{n}.toml").get("aliases", []) or []:
+            aliases[a] = n
+    if name in aliases:
+        return aliases[name]
+    matches = sorted({n for n in names if n.startswith(name)} | {n for a, n in aliases.items() if a.startswith(name)})
+    if len(matches) == 1 and name:
+        return matches[0]
+    if matches:
+        raise AscswError(f"profile {name!r} is ambiguous: it could be {', '.join(matches)}")
+    shown = ", ".join(n + (f" ({', '.join(a for a, m in aliases.items() if m == n)})" if n in aliases.values() else "")
+                      for n in names)
+    raise AscswError(f"unknown profile {name!r}; available: {shown}")
+
+
+def aliases_of(name: str) -> List[str]:
+    return list(_read(PROFILE_DIR / f"{name}.toml").get("aliases", []) or [])
 
 
 def load_profile(name_or_path: str) -> Dict[str, Any]:
-    """A shipped profile by name, or a TOML file of the same schema."""
+    """A shipped profile by name, alias or prefix, or a TOML file of the same schema."""
     path = Path(name_or_path)
     if not path.suffix == ".toml":
-        path = PROFILE_DIR / f"{name_or_path}.toml"
-        if not path.is_file():
-            raise AscswError(f"unknown profile {name_or_path!r}; available: {', '.join(list_profiles())}")
+        path = PROFILE_DIR / f"{resolve_name(name_or_path)}.toml"
     elif not path.is_file():
         raise AscswError(f"profile file {path} does not exist")
-    try:
-        data = tomllib.loads(path.read_text())
-    except tomllib.TOMLDecodeError as exc:
-        raise AscswError(f"profile {path} is not valid TOML: {exc}") from None
-    data = validate(data, path)
+    data = validate(_read(path), path)
     data["path"] = str(path)
     return data
-
-
-def value(entry: Any) -> Any:
-    """A hardware figure's number, whether written plain or as {value, status, source}."""
-    return entry.get("value") if isinstance(entry, dict) else entry

@@ -1,62 +1,136 @@
-"""Reading a bundle: manifest, hash checks, artifact choice. No torch, no onnx package."""
+"""A bundle on disk: its manifest read through the contract, its files confined, hashed and read once.
+
+What the runtime trusts is exactly what the manifest lists: every file is read into memory once, its size and
+sha256 checked on those bytes, and those same bytes are what gets loaded (no second open that a swapped file
+could slip into). Names must stay inside the bundle: absolute names, `..` and symlinks are refused. Pin a
+bundle with ``expect_sha256`` (the manifest's own sha256, which a robot's config or a CI job keeps), and a
+rewritten manifest is caught too. The TensorRT engine cache is not part of the bundle: it lives in the user's
+cache folder (ascsw.runtime.segmenter), outside the trusted set.
+"""
 from __future__ import annotations
 
+import hashlib
 import json
+import os
+import stat
 from pathlib import Path
-from typing import Any, Dict, List, Optional
+from typing import Dict, List, Optional, Union
 
 from ascsw.errors import AscswError
-from ascsw.fsutil import sha256_file
+from ascsw.runtime.contract import ArtifactEntry, BundleFormatError, Manifest, safe_name
 
 MANIFEST = "manifest.json"
 
 
-class Bundle:
-    """A directory made by ascsw-export: artifacts + manifest.json listing every file's sha256 and size."""
+def sha256_bytes(data: bytes) -> str:
+    return hashlib.sha256(data).hexdigest()
 
-    def __init__(self, path: Path | str):
+
+class Bundle:
+    """A folder made by ascsw-export. ``manifest`` is the validated :class:`Manifest`."""
+
+    def __init__(self, path: Union[Path, str], expect_sha256: Optional[str] = None):
         self.path = Path(path)
-        mf = self.path / MANIFEST
         if not self.path.is_dir():
             raise AscswError(f"bundle {self.path} is not a folder; make one with `ascsw-export -o {self.path}`")
-        if not mf.is_file():
+        self.root = self.path.resolve()
+        if not (self.path / MANIFEST).exists() and not (self.path / MANIFEST).is_symlink():
             raise AscswError(f"{self.path} has no {MANIFEST}: not a bundle, or an incomplete copy")
+        raw = self._read_confined(MANIFEST)
+        self.manifest_sha256 = sha256_bytes(raw)
+        if expect_sha256 is not None and self.manifest_sha256 != expect_sha256.strip().lower():
+            raise AscswError(f"{self.path}/{MANIFEST} has sha256 {self.manifest_sha256}, not the expected "
+                             f"{expect_sha256}: the bundle was rewritten or is another one; refusing it")
         try:
-            self.manifest: Dict[str, Any] = json.loads(mf.read_text())
-        except ValueError as exc:
-            raise AscswError(f"{mf} is not valid JSON ({exc}); the bundle is damaged") from None
-        self.files: Dict[str, Dict[str, Any]] = self.manifest.get("files", {})
-        self.artifacts: List[Dict[str, Any]] = self.manifest.get("artifacts", [])
+            data = json.loads(raw.decode("utf-8"))
+        except (ValueError, UnicodeDecodeError) as exc:
+            raise AscswError(f"{self.path}/{MANIFEST} is not valid JSON ({exc}); the bundle is damaged") from None
+        self.manifest: Manifest = Manifest.from_dict(data, f"{self.path}/{MANIFEST}")
 
-    def check_file(self, name: str) -> Path:
-        """Path of a listed file after checking its size and sha256 against the manifest."""
+    @property
+    def artifacts(self):
+        return self.manifest.artifacts
+
+    @property
+    def files(self):
+        return self.manifest.files
+
+    def _read_confined(self, name: str) -> bytes:
+        """Bytes of a bundle file, refusing names and links that lead outside the bundle."""
+        safe_name(name, str(self.path))
+        probe = self.root
+        for part in Path(name).parts:
+            probe = probe / part
+            if probe.is_symlink():
+                raise AscswError(f"{self.path}: {name} is (or lies under) a symbolic link; a bundle must hold its "
+                                 "files itself (copy the bundle with its files, not links)")
+        if not probe.exists():
+            raise AscswError(f"{self.path}: incomplete bundle, {name} is missing; copy the whole bundle again")
+        flags = os.O_RDONLY | getattr(os, "O_NOFOLLOW", 0) | getattr(os, "O_BINARY", 0)
+        try:
+            fd = os.open(str(probe), flags)
+        except OSError as exc:
+            raise AscswError(f"{self.path}: cannot read {name}: {exc.strerror}") from None
+        try:
+            if not stat.S_ISREG(os.fstat(fd).st_mode):
+                raise AscswError(f"{self.path}: {name} is not a regular file")
+            chunks = []
+            while True:
+                block = os.read(fd, 1 << 22)
+                if not block:
+                    break
+                chunks.append(block)
+        finally:
+            os.close(fd)
+        return b"".join(chunks)
+
+    def read(self, name: str) -> bytes:
+        """A listed file's bytes, after checking that those very bytes have the manifest's size and sha256."""
         entry = self.files.get(name)
         if entry is None:
             raise AscswError(f"{self.path}: {name} is not listed in {MANIFEST}; refusing an unlisted file")
-        path = self.path / name
-        if not path.is_file():
-            raise AscswError(f"{self.path}: incomplete bundle, {name} is missing; copy the whole bundle again")
-        if path.stat().st_size != entry["size"] or sha256_file(path) != entry["sha256"]:
+        data = self._read_confined(name)
+        if len(data) != entry.size or sha256_bytes(data) != entry.sha256:
             raise AscswError(f"{self.path}: {name} does not match its sha256 in {MANIFEST}: the file was changed "
                              "or damaged; re-export or copy the bundle again")
-        return path
+        return data
+
+    def read_artifact(self, artifact: ArtifactEntry):
+        """(model bytes, {external-data location: bytes}), every one of them checked."""
+        external = {}
+        for name in artifact.external_data:
+            rel = os.path.relpath(name, os.path.dirname(artifact.file) or ".").replace(os.sep, "/")
+            external[rel] = self.read(name)
+        return self.read(artifact.file), external
 
     def check_all(self) -> List[str]:
-        """Problems with any listed file (missing, size or hash), as messages; empty when all is well."""
+        """Problems with any listed file (missing, link, size or hash), as messages; empty when all is well."""
         problems = []
         for name in self.files:
             try:
-                self.check_file(name)
+                self.read(name)
             except AscswError as exc:
                 problems.append(str(exc))
         return problems
 
-    def artifact(self, fmt: str = "onnx", precision: Optional[str] = None) -> Dict[str, Any]:
-        for a in self.artifacts:
-            if a["format"] == fmt and (precision is None or a["precision"] == precision):
-                return a
-        have = ", ".join(f"{a['format']}/{a['precision']}" for a in self.artifacts)
-        raise AscswError(f"{self.path} has no {fmt} artifact in {precision or 'any precision'}; it has: {have}")
+    def artifact(self, fmt: str = "onnx", precision: Optional[str] = None) -> ArtifactEntry:
+        try:
+            return self.manifest.artifact(fmt, precision)
+        except AscswError as exc:
+            raise AscswError(f"{self.path}: {exc}") from None
 
     def precisions(self, fmt: str = "onnx") -> List[str]:
-        return [a["precision"] for a in self.artifacts if a["format"] == fmt]
+        return self.manifest.precisions(fmt)
+
+    def reference(self) -> Dict[str, object]:
+        """The stored PyTorch reference (frames, x, logits, gt), from checked bytes."""
+        import io
+
+        import numpy as np
+
+        data = self.read(self.manifest.reference)
+        try:
+            with np.load(io.BytesIO(data), allow_pickle=False) as z:
+                return {k: z[k] for k in ("frames", "x", "logits", "gt")}
+        except (ValueError, KeyError, OSError) as exc:
+            raise BundleFormatError(f"{self.path}: {self.manifest.reference} is not a parity reference ({exc})") from None

@@ -10,6 +10,7 @@ runs over components (tens per frame), never over pixels. Memory is bounded by `
 """
 from __future__ import annotations
 
+import math
 from collections import Counter, deque
 from typing import Deque, FrozenSet, Optional, Tuple
 
@@ -17,8 +18,8 @@ import cv2
 import numpy as np
 
 from ascsw.errors import AscswError
+from ascsw.runtime.contract import MORPHS, SWSettings
 
-MORPHS = ("erode", "dilate", "close")
 
 
 class SlidingWindowFilter:
@@ -33,11 +34,16 @@ class SlidingWindowFilter:
             raise AscswError(f"connectivity must be 4 or 8, got {connectivity}")
         if window < 1 or tolerance < 0:
             raise AscswError("window must be >= 1 and tolerance >= 0")
+        if match_distance is not None and not (math.isfinite(match_distance) and match_distance > 0):
+            raise AscswError(f"match_distance must be a finite number of pixels > 0 (or None), got {match_distance}")
         self.kernel = (kh, kw)
         self.window, self.tolerance, self.morph, self.connectivity = int(window), int(tolerance), morph, connectivity
         self.match_distance = match_distance
         self._element = np.ones((kh, kw), np.uint8)
         self.reset()
+
+    def settings(self) -> SWSettings:
+        return SWSettings(self.kernel, self.window, self.tolerance, self.match_distance, self.morph, self.connectivity)
 
     def reset(self) -> None:
         """Back to the initial state (use between sequences)."""
@@ -59,8 +65,8 @@ class SlidingWindowFilter:
 
     def update(self, mask: np.ndarray) -> np.ndarray:
         """Filter one frame's binary mask (nonzero = cable); same shape and dtype back."""
-        if mask.ndim != 2:
-            raise AscswError(f"SW expects a 2-D mask, got shape {mask.shape}")
+        if not isinstance(mask, np.ndarray) or mask.ndim != 2 or 0 in mask.shape:
+            raise AscswError(f"SW expects a non-empty 2-D mask, got shape {getattr(mask, 'shape', type(mask))}")
         if self._shape is not None and mask.shape != self._shape:
             raise AscswError(f"mask shape {mask.shape} differs from the previous frame's {self._shape}; "
                              "call reset() between sequences of different sizes")

@@ -1,4 +1,9 @@
-"""Pipeline: segmenter -> SW filter -> depth projector, with per-stage timings. Built once, called per frame."""
+"""Pipeline: segmenter -> SW filter -> depth projector, with per-stage timings. Built once, called per frame.
+
+:meth:`Pipeline.from_bundle` is the one way a pipeline is made, for applications and for ascsw-run,
+ascsw-eval and ascsw-bench alike: the bundle's recommended SW setting with any overrides, and a projector from
+a camera_info (or given outright).
+"""
 from __future__ import annotations
 
 import dataclasses
@@ -8,6 +13,7 @@ from typing import Any, Dict, Optional, Sequence, Union
 
 import numpy as np
 
+from ascsw.runtime.contract import PAPER_SW, SWSettings
 from ascsw.runtime.filter import SlidingWindowFilter
 from ascsw.runtime.projector import DepthProjector
 from ascsw.runtime.segmenter import Segmenter
@@ -24,21 +30,17 @@ class PipelineResult:
     stamp: Optional[float] = None
 
 
-PAPER_SW = {"kernel": (1, 1), "window": 55, "tolerance": 10}
-
-
-def sw_parameters(metadata: Dict[str, Any]) -> Dict[str, Any]:
-    """The bundle's recommended SW parameters (tuned on validation sequences at export), else the paper's."""
-    rec = metadata.get("sw") or {}
-    params = {k: rec[k] for k in ("kernel", "window", "tolerance", "match_distance", "morph", "connectivity")
-              if k in rec}
-    if "kernel" in params:
-        params["kernel"] = tuple(params["kernel"])
-    return params or dict(PAPER_SW)
-
-
-def recommended_filter(metadata: Dict[str, Any]) -> SlidingWindowFilter:
-    return SlidingWindowFilter(**sw_parameters(metadata))
+def sw_settings(recommended: Optional[SWSettings], sw: Union[bool, Dict[str, Any], SWSettings] = True) -> Optional[SWSettings]:
+    """The SW setting to run: None for off; the recommended one (the paper's when there is none) for True;
+    the recommended one with the given keys replaced for a dict; a SWSettings as it is."""
+    if sw is False or sw is None:
+        return None
+    if isinstance(sw, SWSettings):
+        return sw
+    base = recommended if recommended is not None else PAPER_SW
+    if sw is True:
+        return base
+    return base.replace(**sw)
 
 
 class Pipeline:
@@ -47,15 +49,19 @@ class Pipeline:
         self.segmenter, self.sw, self.projector = segmenter, sw, projector
 
     @classmethod
-    def from_bundle(cls, path: Union[str, Path], precision: str = "auto", providers: Optional[Sequence[str]] = None,
-                    threads: Optional[int] = None, sw: Union[bool, Dict[str, Any]] = True,
-                    projector: Optional[DepthProjector] = None, camera_info: Any = None,
+    def from_bundle(cls, path: Union[str, Path], precision: str = "auto", backend: str = "auto",
+                    providers: Optional[Sequence[str]] = None, threads: Optional[int] = None,
+                    expect_sha256: Optional[str] = None, sw: Union[bool, Dict[str, Any], SWSettings] = True,
+                    projector: Optional[DepthProjector] = None, camera_info: Any = None, spin: bool = False,
                     **projector_options: Any) -> "Pipeline":
         """``sw``: True for the bundle's recommended settings (the paper's when it has none), a dict of
-        SlidingWindowFilter options, or False.
+        overrides on top of them (e.g. ``{"window": 25}``), a SWSettings, or False.
+        ``expect_sha256``: the manifest's sha256 this application was configured with; anything else is refused.
         Give a projector, or a camera_info (CameraInfo message or dict with K) and projector options."""
-        seg = Segmenter(path, precision=precision, providers=providers, threads=threads)
-        filt = SlidingWindowFilter(**sw) if isinstance(sw, dict) else (recommended_filter(seg.metadata) if sw else None)
+        seg = Segmenter(path, precision=precision, providers=providers, threads=threads, spin=spin,
+                        expect_sha256=expect_sha256, backend=backend)
+        chosen = sw_settings(seg.metadata.sw, sw)
+        filt = SlidingWindowFilter(**chosen.filter_options()) if chosen is not None else None
         if projector is None and camera_info is not None:
             projector = DepthProjector.from_camera_info(camera_info, **projector_options)
         return cls(seg, filt, projector)

@@ -1,53 +1,81 @@
 """Pre- and post-processing exactly as a bundle's metadata says (resize policy, colour order, mean/std).
 
-The export's parity check runs artifacts through this same code with each artifact's own embedded metadata,
-so a wrong mean/std or colour order in an artifact shows up as a parity failure, not on the robot.
+Resize policies: ``stretch`` resizes the whole frame to the input size (aspect ratio not kept); ``letterbox``
+keeps the aspect ratio, fits the frame inside the input and pads the rest with the mean colour (0 after
+normalisation), centred; the score map is cropped back to the frame's region before it is resized to the
+camera's resolution. The export's parity check runs artifacts through this same code with each artifact's own
+embedded metadata, so a wrong mean/std, colour order or policy shows up as a parity failure, not on the robot.
 """
 from __future__ import annotations
 
 import math
-from typing import Any, Dict, Sequence, Tuple
+from typing import Tuple
 
 import cv2
 import numpy as np
 
 from ascsw.errors import AscswError
+from ascsw.runtime.contract import RESIZE_POLICIES, ModelMetadata
 
-RESIZE_POLICIES = ("stretch",)
+
+def letterbox_box(frame_hw: Tuple[int, int], input_hw: Tuple[int, int]) -> Tuple[int, int, int, int]:
+    """(top, left, height, width) of the frame's image inside the network input under ``letterbox``."""
+    fh, fw = frame_hw
+    h, w = input_hw
+    scale = min(h / fh, w / fw)
+    nh, nw = max(1, int(round(fh * scale))), max(1, int(round(fw * scale)))
+    return (h - nh) // 2, (w - nw) // 2, nh, nw
 
 
 class Preprocessor:
-    """RGB uint8 camera frame (H, W, 3) -> float32 (1, 3, h, w) network input."""
+    """RGB uint8 camera frame (H, W, 3) -> float32 (1, 3, h, w) network input, and the score map back."""
 
-    def __init__(self, input_size: Sequence[int], mean: Sequence[float], std: Sequence[float],
-                 colour_order: str = "rgb", resize: str = "stretch"):
+    def __init__(self, input_size: Tuple[int, int], mean, std, colour_order: str = "rgb", resize: str = "stretch"):
         if resize not in RESIZE_POLICIES:
             raise AscswError(f"resize policy {resize!r} is not supported; supported: {', '.join(RESIZE_POLICIES)}")
         if colour_order not in ("rgb", "bgr"):
             raise AscswError(f"colour order {colour_order!r} must be 'rgb' or 'bgr'")
         self.size = (int(input_size[0]), int(input_size[1]))
         self.swap = colour_order == "bgr"
+        self.resize = resize
         mean_, std_ = np.asarray(mean, np.float32), np.asarray(std, np.float32)
         # x = (p / 255 - mean) / std = p * scale + bias: one multiply and one add per pixel
         self.scale = (1.0 / (255.0 * std_)).reshape(3, 1, 1)
         self.bias = (-mean_ / std_).reshape(3, 1, 1)
 
     @classmethod
-    def from_metadata(cls, meta: Dict[str, Any]) -> "Preprocessor":
-        return cls(meta["input_size"], meta["mean"], meta["std"], meta.get("colour_order", "rgb"),
-                   meta.get("resize", "stretch"))
+    def from_metadata(cls, meta: ModelMetadata) -> "Preprocessor":
+        return cls(meta.input_size, meta.mean, meta.std, meta.colour_order, meta.resize)
 
     def __call__(self, rgb: np.ndarray) -> np.ndarray:
-        if rgb.ndim != 3 or rgb.shape[2] != 3 or rgb.dtype != np.uint8:
-            raise AscswError(f"expected an RGB uint8 image (H, W, 3), got {rgb.dtype} {rgb.shape}; convert "
-                             "mono8 with cv2.cvtColor(img, cv2.COLOR_GRAY2RGB)")
+        if not isinstance(rgb, np.ndarray) or rgb.ndim != 3 or rgb.shape[2] != 3 or rgb.dtype != np.uint8 \
+                or min(rgb.shape[:2]) < 1:
+            raise AscswError(f"expected an RGB uint8 image (H, W, 3), got {getattr(rgb, 'dtype', type(rgb))} "
+                             f"{getattr(rgb, 'shape', '')}; convert mono8 with cv2.cvtColor(img, cv2.COLOR_GRAY2RGB)")
         h, w = self.size
+        if self.resize == "letterbox":
+            top, left, nh, nw = letterbox_box(rgb.shape[:2], self.size)
+            x = np.zeros((3, h, w), np.float32)  # the mean colour, normalised
+            img = rgb if (nh, nw) == rgb.shape[:2] else cv2.resize(rgb, (nw, nh), interpolation=cv2.INTER_LINEAR)
+            if self.swap:
+                img = img[..., ::-1]
+            region = x[:, top:top + nh, left:left + nw]
+            np.multiply(img.transpose(2, 0, 1), self.scale, out=region, dtype=np.float32)
+            region += self.bias
+            return x[None]
         img = rgb if rgb.shape[:2] == (h, w) else cv2.resize(rgb, (w, h), interpolation=cv2.INTER_LINEAR)
         if self.swap:
             img = img[..., ::-1]
         x = np.multiply(img.transpose(2, 0, 1), self.scale, dtype=np.float32, order="C")
         x += self.bias
         return x[None]
+
+    def mask(self, score: np.ndarray, out_hw: Tuple[int, int], threshold_score: float) -> np.ndarray:
+        """uint8 {0, 255} mask at the camera resolution from the network's score map."""
+        if self.resize == "letterbox":
+            top, left, nh, nw = letterbox_box(out_hw, self.size)
+            score = score[top:top + nh, left:left + nw]
+        return mask_from_score(score, out_hw, threshold_score)
 
 
 def cable_score(logits: np.ndarray, cable_channel: int) -> np.ndarray:
@@ -70,6 +98,6 @@ def score_threshold(threshold: float) -> float:
 def mask_from_score(score: np.ndarray, out_hw: Tuple[int, int], threshold_score: float) -> np.ndarray:
     """Resize the score bilinearly to the camera resolution, then threshold: uint8 {0, 255}."""
     h, w = out_hw
-    s = score if score.shape == (h, w) else cv2.resize(score.astype(np.float32), (w, h),
+    s = score if score.shape == (h, w) else cv2.resize(np.ascontiguousarray(score, np.float32), (w, h),
                                                        interpolation=cv2.INTER_LINEAR)
     return np.multiply(s > threshold_score, np.uint8(255), dtype=np.uint8)

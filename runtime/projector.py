@@ -15,7 +15,10 @@ import cv2
 import numpy as np
 
 from ascsw.errors import AscswError
+from ascsw.runtime.contract import finite
 from ascsw.runtime.geometry import extrinsic_from_height_pitch
+
+DEPTH_DTYPES = (np.dtype(np.uint16), np.dtype(np.float32), np.dtype(np.float64))
 
 
 @dataclasses.dataclass
@@ -52,16 +55,25 @@ class DepthProjector:
                  extrinsic: Optional[np.ndarray] = None, height: Optional[float] = None,
                  pitch_deg: Optional[float] = None, constant_z: Optional[float] = None,
                  resize_mask: str = "nearest"):
+        for name, v in (("fx", fx), ("fy", fy), ("cx", cx), ("cy", cy), ("depth_scale", depth_scale),
+                        ("voxel_size", voxel_size), ("height", height), ("pitch_deg", pitch_deg),
+                        ("constant_z", constant_z)):
+            if v is not None and not finite(v):
+                raise AscswError(f"{name} must be a finite number, got {v!r}")
         if fx <= 0 or fy <= 0:
             raise AscswError(f"focal lengths must be positive, got fx={fx}, fy={fy}")
+        if depth_scale <= 0 or voxel_size < 0:
+            raise AscswError(f"depth_scale must be > 0 and voxel_size >= 0, got {depth_scale} and {voxel_size}")
+        if len(z_range) != 2 or not all(finite(v) for v in z_range) or not 0 <= z_range[0] < z_range[1]:
+            raise AscswError(f"z_range must be (near, far) metres with 0 <= near < far, got {z_range!r}")
         if resize_mask not in ("nearest", "refuse"):
             raise AscswError("resize_mask must be 'nearest' or 'refuse'")
         if extrinsic is None and height is not None:
             extrinsic = extrinsic_from_height_pitch(height, pitch_deg or 0.0)
         if extrinsic is not None:
             extrinsic = np.asarray(extrinsic, np.float64)
-            if extrinsic.shape != (4, 4):
-                raise AscswError(f"extrinsic must be a 4x4 matrix, got shape {extrinsic.shape}")
+            if extrinsic.shape != (4, 4) or not np.isfinite(extrinsic).all():
+                raise AscswError(f"extrinsic must be a 4x4 matrix of finite numbers, got shape {extrinsic.shape}")
         if constant_z is not None and extrinsic is None:
             raise AscswError("constant_z is a height in the base frame: give an extrinsic (or height and pitch)")
         self.fx, self.fy, self.cx, self.cy = float(fx), float(fy), float(cx), float(cy)
@@ -78,9 +90,12 @@ class DepthProjector:
             return getattr(info, name, None)
 
         k = get("k") if get("k") is not None else get("K")
-        if k is None or len(k) != 9:
+        if k is None or not hasattr(k, "__len__") or len(k) != 9:
             raise AscswError("camera_info has no 3x3 intrinsic matrix K (9 values)")
-        k = [float(v) for v in k]
+        try:
+            k = [float(v) for v in k]
+        except (TypeError, ValueError):
+            raise AscswError(f"camera_info K must hold 9 numbers, got {list(k)!r}") from None
         return cls(fx=k[0], fy=k[4], cx=k[2], cy=k[5], **kwargs)
 
     def _ray_tables(self, shape: Tuple[int, int]):
@@ -92,8 +107,12 @@ class DepthProjector:
 
     def project(self, mask: np.ndarray, depth: np.ndarray) -> np.ndarray:
         """(N, 3) float32 points of the valid mask pixels (voxel centroids when voxel_size > 0)."""
-        if depth.ndim != 2:
-            raise AscswError(f"depth must be a 2-D image, got shape {depth.shape}")
+        if not isinstance(depth, np.ndarray) or depth.ndim != 2 or 0 in depth.shape:
+            raise AscswError(f"depth must be a non-empty 2-D image, got shape {getattr(depth, 'shape', type(depth))}")
+        if depth.dtype not in DEPTH_DTYPES:
+            raise AscswError(f"depth dtype {depth.dtype} unsupported: use uint16 (with depth_scale) or float32 metres")
+        if not isinstance(mask, np.ndarray) or mask.ndim != 2 or 0 in mask.shape:
+            raise AscswError(f"the mask must be a non-empty 2-D image, got shape {getattr(mask, 'shape', type(mask))}")
         if mask.shape != depth.shape:
             if self.resize_mask == "refuse":
                 raise AscswError(f"mask {mask.shape} and depth {depth.shape} differ in size; align depth to "
@@ -105,10 +124,8 @@ class DepthProjector:
         raw = depth.ravel()[flat]
         if depth.dtype == np.uint16:
             z = raw.astype(np.float32) * np.float32(self.depth_scale)
-        elif depth.dtype in (np.float32, np.float64):
-            z = raw.astype(np.float32)
         else:
-            raise AscswError(f"depth dtype {depth.dtype} unsupported: use uint16 (with depth_scale) or float32 metres")
+            z = raw.astype(np.float32)
         valid = (z >= self.z_range[0]) & (z <= self.z_range[1])  # NaN compares False: invalid
         flat, z = flat[valid], z[valid]
         v, u = np.divmod(flat, depth.shape[1])

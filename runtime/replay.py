@@ -1,17 +1,17 @@
-"""Bag / folder / video replay through the pipeline into a ROS 2 mcap bag (what `ascsw-run` does).
+"""Replay a source through a built pipeline into a ROS 2 mcap bag (what `ascsw-run` does).
 
-Output: OUT/ is a ROS 2 bag (mcap) with, per colour frame, one mono8 mask and one PointCloud2 on the colour
-frame's header stamp and frame id, plus summary.json and optional masks/ and overlays/ PNGs. It is staged
-beside OUT and renamed into place only when the whole input has been read: a failed run leaves nothing.
-Frames that fail are counted and listed, never dropped silently.
+Output: OUT/ is a ROS 2 bag (metadata.yaml + mcap) with, per colour frame, one mono8 mask and one PointCloud2
+on the colour frame's header stamp and frame id, plus summary.json and optional masks/ and overlays/ PNGs. It
+is staged beside OUT and renamed into place only when the whole input has been read: a run that fails as a
+whole leaves nothing. A frame that cannot be decoded or processed is counted and named with its reason in
+the summary, and the run goes on; so is a colour frame whose depth could not be decoded (its mask is still
+written, its cloud is not). Where the container states how many frames it holds, the decoded count is
+compared with it.
 """
 from __future__ import annotations
 
 import json
-import os
-import shutil
 import sys
-import tempfile
 import time
 from pathlib import Path
 from typing import Any, Dict, List, Optional
@@ -22,6 +22,8 @@ import numpy as np
 from ascsw.bench.stats import summarize_ms
 from ascsw.errors import AscswError
 
+MAX_LISTED = 20  # failures named in the summary; all are counted
+
 
 def overlay(rgb: np.ndarray, mask: np.ndarray) -> np.ndarray:
     out = rgb.copy()
@@ -30,61 +32,44 @@ def overlay(rgb: np.ndarray, mask: np.ndarray) -> np.ndarray:
     return out
 
 
-def replay(input_path: str, pipeline, out: str, force: bool = False, require_depth: bool = False,
-           save_masks: bool = False, save_overlays: bool = False, projector_options: Optional[Dict[str, Any]] = None,
-           intrinsics: Optional[List[float]] = None, base_frame: Optional[str] = None, progress: bool = True,
-           **source_options: Any) -> Dict[str, Any]:
-    from ascsw.fsutil import check_writable
+def replay(source, pipeline, out: str, force: bool = False, save_masks: bool = False, save_overlays: bool = False,
+           base_frame: Optional[str] = None, progress: bool = True, notes: Optional[List[str]] = None,
+           inputs: Optional[List[str]] = None) -> Dict[str, Any]:
+    """Run every frame of ``source`` through ``pipeline`` (built by the caller, e.g. Pipeline.from_bundle) and
+    write the output bag; returns the summary. ``inputs`` are paths the output must not overwrite."""
+    from ascsw.fsutil import check_writable, replace_with, staging_dir
     from ascsw.progress import progress_bar
-    from ascsw.runtime.io.sources import open_source
-    from ascsw.runtime.projector import DepthProjector
 
     out_path = Path(out)
-    check_writable(out_path, force)
-    source = open_source(input_path, **source_options)
-    notes = []
+    check_writable(out_path, force, inputs=[source.path] + list(inputs or []))
+    stage = staging_dir(out_path)
     try:
-        if source.depth_topic is None:
-            if require_depth:
-                raise AscswError(f"{input_path}: no depth found (no aligned depth topic / depth folder) and "
-                                 "--require-depth was given; name the topic with --depth-topic")
-            notes.append("no depth in the input: masks only, no obstacle points")
-        elif pipeline.projector is None:
-            info = {"k": [intrinsics[0], 0, intrinsics[2], 0, intrinsics[1], intrinsics[3], 0, 0, 1]} if intrinsics \
-                else source.camera_info()
-            if info is None:
-                raise AscswError(f"{input_path}: depth but no camera_info; give --intrinsics FX FY CX CY")
-            pipeline.projector = DepthProjector.from_camera_info(info, **(projector_options or {}))
-        stage = Path(tempfile.mkdtemp(prefix=f".{out_path.name}.", suffix=".tmp", dir=out_path.parent or Path(".")))
-        try:
-            summary = _run(source, pipeline, stage / out_path.name, save_masks, save_overlays, base_frame, progress,
-                           progress_bar)
-            summary.update(input=str(input_path), notes=notes, unpaired=source.unpaired,
-                           colour_topic=getattr(source, "colour_topic", None), depth_topic=source.depth_topic)
-            (stage / out_path.name / "summary.json").write_text(json.dumps(summary, indent=2))
-            if out_path.exists():
-                shutil.rmtree(out_path) if out_path.is_dir() else out_path.unlink()
-            os.replace(stage / out_path.name, out_path)
-        finally:
-            shutil.rmtree(stage, ignore_errors=True)
+        bag_dir = stage / out_path.name
+        summary = _run(source, pipeline, bag_dir, save_masks, save_overlays, base_frame, progress, progress_bar)
+        summary.update(input=str(source.path), notes=list(notes or []) + summary.pop("notes"), **source.describe())
+        (bag_dir / "summary.json").write_text(json.dumps(summary, indent=2))
+        replace_with(bag_dir, out_path)
     finally:
-        source.close()
+        import shutil
+
+        shutil.rmtree(stage, ignore_errors=True)
     return summary
 
 
 def _run(source, pipeline, bag_dir: Path, save_masks: bool, save_overlays: bool, base_frame: Optional[str],
          progress: bool, progress_bar) -> Dict[str, Any]:
-    from ascsw.runtime.bags_writer import open_writer
+    from ascsw.runtime.io.bags import McapBagWriter
 
-    writer = open_writer(bag_dir)
-    extra = bag_dir.parent / "extra"
-    for flag, name in ((save_masks, "masks"), (save_overlays, "overlays")):
-        if flag:
-            (extra / name).mkdir(parents=True, exist_ok=True)
+    writer = McapBagWriter(bag_dir)
+    extra = {name: bag_dir / name for flag, name in ((save_masks, "masks"), (save_overlays, "overlays")) if flag}
+    for d in extra.values():
+        d.mkdir()
     stages: Dict[str, List[float]] = {}
     failed: List[Dict[str, Any]] = []
-    frames = points_total = with_depth = 0
+    depth_failed: List[Dict[str, Any]] = []
+    frames = points_total = with_points = 0
     shape = None
+    in_base = base_frame and pipeline.projector is not None and pipeline.projector.extrinsic is not None
     t_start = time.perf_counter()
     try:
         with progress_bar(source.count or 0, "replay", disable=not progress) as bar:
@@ -94,40 +79,44 @@ def _run(source, pipeline, bag_dir: Path, save_masks: bool, save_overlays: bool,
                 if f.error:
                     failed.append({"index": f.index, "stamp": f.stamp, "error": f.error})
                     continue
+                if f.depth_error:
+                    depth_failed.append({"index": f.index, "stamp": f.stamp, "error": f.depth_error})
                 try:
                     if shape is not None and f.rgb.shape != shape:
                         pipeline.reset()  # a new camera mode: SW state does not carry over
                     shape = f.rgb.shape
                     r = pipeline.process(f.rgb, f.depth, f.stamp)
-                except AscswError as exc:
-                    failed.append({"index": f.index, "stamp": f.stamp, "error": str(exc)})
+                except Exception as exc:  # one bad frame must not cost the good ones: count it, name it, go on
+                    reason = str(exc) if isinstance(exc, AscswError) else f"{type(exc).__name__}: {exc}"
+                    failed.append({"index": f.index, "stamp": f.stamp, "error": reason[:300]})
                     continue
                 for k, v in r.timings.items():
                     stages.setdefault(k, []).append(v)
-                frame_id = base_frame if (base_frame and pipeline.projector is not None
-                                          and pipeline.projector.extrinsic is not None) else f.frame_id
                 writer.write_mask(f.log_time, f.stamp_ns, f.frame_id, r.filtered_mask)
                 if r.points is not None:
-                    with_depth += 1
+                    with_points += 1
                     points_total += len(r.points)
-                    writer.write_cloud(f.log_time, f.stamp_ns, frame_id, r.points)
-                if save_masks:
-                    cv2.imwrite(str(extra / "masks" / f"{f.index:06d}.png"), r.filtered_mask)
-                if save_overlays:
-                    cv2.imwrite(str(extra / "overlays" / f"{f.index:06d}.png"),
+                    writer.write_cloud(f.log_time, f.stamp_ns, base_frame if in_base else f.frame_id, r.points)
+                if "masks" in extra:
+                    cv2.imwrite(str(extra["masks"] / f"{f.index:06d}.png"), r.filtered_mask)
+                if "overlays" in extra:
+                    cv2.imwrite(str(extra["overlays"] / f"{f.index:06d}.png"),
                                 cv2.cvtColor(overlay(f.rgb, r.filtered_mask), cv2.COLOR_RGB2BGR))
     finally:
         writer.close()
-    if extra.is_dir():
-        for sub in extra.iterdir():
-            os.replace(sub, bag_dir / sub.name)
-        extra.rmdir()
     if frames == 0:
-        raise AscswError("the input holds no colour frames")
-    wall = time.perf_counter() - t_start
+        raise AscswError(f"{source.path}: the input holds no colour frames")
+    notes = []
+    if source.count and frames != source.count:
+        notes.append(f"the container says {source.count} frames, {frames} were decoded: "
+                     f"{abs(source.count - frames)} {'missing' if frames < source.count else 'extra'}")
+    processed = frames - len(failed)
     total_ms = sum(stages.get("total", [0.0]))
-    return {"frames": frames, "processed": frames - len(failed), "failed": len(failed), "failures": failed[:20],
-            "frames_with_points": with_depth, "points": points_total, "stages_ms": {k: summarize_ms(v) for k, v in stages.items() if v},
-            "pipeline_fps": (frames - len(failed)) / (total_ms / 1e3) if total_ms else 0.0,
-            "wall_s": wall, "python": sys.version.split()[0],
-            "segmenter": pipeline.segmenter.describe()}
+    return {"frames": frames, "container_frames": source.count, "processed": processed, "failed": len(failed),
+            "failures": failed[:MAX_LISTED], "depth_failed": len(depth_failed), "depth_failures": depth_failed[:MAX_LISTED],
+            "unpaired": source.stats.get("unpaired", 0), "frames_with_points": with_points, "points": points_total,
+            "stages_ms": {k: summarize_ms(v) for k, v in stages.items() if v},
+            "pipeline_fps": processed / (total_ms / 1e3) if total_ms else 0.0,
+            "wall_s": time.perf_counter() - t_start, "python": sys.version.split()[0],
+            "segmenter": pipeline.segmenter.describe(), "notes": notes,
+            "complete": not failed and not depth_failed and not notes}

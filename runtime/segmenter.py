@@ -1,14 +1,15 @@
-"""Segmenter: a bundle's ONNX model in onnxruntime, from RGB camera frame to cable mask at camera size.
+"""Segmenter: a bundle's ONNX model, from RGB camera frame to cable mask at camera size.
 
 Execution providers are chosen by preference and availability: TensorRT (fp16, engine cache), then CUDA,
 then CPU; the session reports which it got. The artifact follows the provider: the fp32 graph for TensorRT
 (which builds its own fp16 engine), the fp16 graph for CUDA, the int8 graph for the CPU where the bundle has
-one. Preprocessing follows the artifact's embedded metadata, never assumptions.
+one. Preprocessing follows the artifact's embedded metadata (validated by the bundle contract), never
+assumptions, and a model whose graph input disagrees with its metadata is refused before the first frame.
 """
 from __future__ import annotations
 
+import hashlib
 import json
-import os
 import time
 from pathlib import Path
 from typing import Any, Dict, List, Optional, Sequence, Tuple, Union
@@ -17,18 +18,33 @@ import numpy as np
 
 from ascsw.errors import AscswError
 from ascsw.runtime.bundle import Bundle
-from ascsw.runtime.preprocess import Preprocessor, cable_score, mask_from_score, score_threshold
+from ascsw.runtime.contract import PRECISIONS, ModelMetadata
+from ascsw.runtime.preprocess import Preprocessor, cable_score, score_threshold
 
 PROVIDER_ORDER = ("TensorrtExecutionProvider", "CUDAExecutionProvider", "CPUExecutionProvider")
-PRECISIONS = ("auto", "fp32", "fp16", "int8")
+PRECISION_CHOICES = ("auto",) + PRECISIONS
+BACKENDS = ("auto", "onnxruntime")
 
 
-def read_onnx_metadata(session) -> Dict[str, Any]:
+def read_onnx_metadata(session, name: str = "the ONNX model") -> ModelMetadata:
     custom = session.get_modelmeta().custom_metadata_map
     if "ascsw" not in custom:
-        raise AscswError("the ONNX model carries no ascsw metadata (input size, mean/std, colour order); "
+        raise AscswError(f"{name} carries no ascsw metadata (input size, mean/std, colour order); "
                          "export it with ascsw-export")
-    return json.loads(custom["ascsw"])
+    try:
+        raw = json.loads(custom["ascsw"])
+    except ValueError as exc:
+        raise AscswError(f"{name}: its ascsw metadata is not valid JSON ({exc}); re-export it") from None
+    return ModelMetadata.from_dict(raw, f"{name} (embedded metadata)")
+
+
+def check_graph_matches(session, meta: ModelMetadata, name: str) -> None:
+    """The graph's static input size must be the metadata's, or every frame would fail (or be misread)."""
+    shape = session.get_inputs()[0].shape
+    dims = [d for d in shape[-2:] if isinstance(d, int)]
+    if len(shape) != 4 or (len(dims) == 2 and tuple(dims) != tuple(meta.input_size)):
+        raise AscswError(f"{name}: the graph takes input {shape} but its metadata says input_size "
+                         f"{meta.input_size[0]}x{meta.input_size[1]}; the artifact is inconsistent, re-export it")
 
 
 def provider_options(name: str, precision: str, cache_dir: Optional[str]) -> Dict[str, Any]:
@@ -37,9 +53,24 @@ def provider_options(name: str, precision: str, cache_dir: Optional[str]) -> Dic
         if precision == "int8":
             opts["trt_int8_enable"] = True
         if cache_dir:
-            opts.update(trt_engine_cache_enable=True, trt_engine_cache_path=cache_dir)
+            opts.update(trt_engine_cache_enable=True, trt_engine_cache_path=cache_dir,
+                        trt_timing_cache_enable=True, trt_timing_cache_path=cache_dir)
         return opts
     return {}
+
+
+def engine_cache_dir(model: bytes, precision: str, input_size: Sequence[int]) -> Path:
+    """Where TensorRT keeps engines for this model: the user's cache, not the bundle (an engine is not covered by
+    the bundle's hashes, and one built by another TensorRT or GPU must never be loaded), keyed by the model's
+    bytes, precision, input shape, onnxruntime version and the GPU and TensorRT the engine was built with."""
+    import onnxruntime as ort
+
+    from ascsw.fsutil import cache_root
+    from ascsw.runtime.gpu import tensorrt_key
+
+    key = hashlib.sha256(model).hexdigest()[:16]
+    shape = "x".join(str(int(v)) for v in input_size)
+    return cache_root() / "trt" / f"{key}-{precision}-{shape}-ort{ort.__version__}-{tensorrt_key()}"
 
 
 def choose_providers(available: Sequence[str], wanted: Optional[Sequence[str]] = None) -> List[str]:
@@ -55,12 +86,14 @@ def choose_providers(available: Sequence[str], wanted: Optional[Sequence[str]] =
 
 def pick_precision(bundle: Bundle, precision: str, first_provider: str) -> str:
     have = bundle.precisions("onnx")
+    if not have:
+        raise AscswError(f"{bundle.path} has no ONNX artifact; re-export it with --formats onnx")
     if precision != "auto":
         if precision not in have:
             raise AscswError(f"{bundle.path} has no {precision} ONNX model; it has: {', '.join(have)}")
         return precision
     if first_provider == "TensorrtExecutionProvider":
-        order = ("int8", "fp32") if "int8" in have and bundle.manifest.get("int8_activations") == "int8_symmetric" \
+        order = ("int8", "fp32") if "int8" in have and bundle.manifest.int8_activations == "int8_symmetric" \
             else ("fp32",)
     elif first_provider == "CUDAExecutionProvider":
         order = ("fp16", "fp32")
@@ -74,43 +107,45 @@ class Segmenter:
 
     def __init__(self, bundle: Union[str, Path, Bundle], precision: str = "auto",
                  providers: Optional[Sequence[str]] = None, threads: Optional[int] = None,
-                 engine_cache: Optional[str] = None, model_file: Optional[str] = None, spin: bool = False):
-        import onnxruntime as ort
+                 engine_cache: Optional[str] = None, model_file: Optional[str] = None, spin: bool = False,
+                 expect_sha256: Optional[str] = None, backend: str = "auto"):
+        from ascsw.runtime.sessions import available_providers, create_session
 
-        if precision not in PRECISIONS:
-            raise AscswError(f"precision {precision!r} is not one of {', '.join(PRECISIONS)}")
-        self.bundle = bundle if isinstance(bundle, Bundle) else Bundle(bundle)
-        chosen = choose_providers(ort.get_available_providers(), providers)
+        if precision not in PRECISION_CHOICES:
+            raise AscswError(f"precision {precision!r} is not one of {', '.join(PRECISION_CHOICES)}")
+        if backend not in BACKENDS:
+            raise AscswError(f"backend {backend!r} is not one of {', '.join(BACKENDS)}")
+        self.backend = "onnxruntime"
+        self.bundle = bundle if isinstance(bundle, Bundle) else Bundle(bundle, expect_sha256=expect_sha256)
+        chosen = choose_providers(available_providers(), providers)
         if model_file is None:
             self.precision = pick_precision(self.bundle, precision, chosen[0])
-            model_file = self.bundle.artifact("onnx", self.precision)["file"]
+            artifact = self.bundle.artifact("onnx", self.precision)
         else:
-            self.precision = next((a["precision"] for a in self.bundle.artifacts if a["file"] == model_file), precision)
-        path = self.bundle.check_file(model_file)
-        cache = engine_cache or str(self.bundle.path / ".trt_cache")
-        if "TensorrtExecutionProvider" in chosen:
-            os.makedirs(cache, exist_ok=True)
-        opts = ort.SessionOptions()
-        if threads:
-            opts.intra_op_num_threads = int(threads)
-            opts.inter_op_num_threads = 1
-        opts.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
-        if not spin:
-            # onnxruntime's workers spin-wait after each run; on a small CPU that steals the cores the SW filter
-            # and the projector need right after inference
-            opts.add_session_config_entry("session.intra_op.allow_spinning", "0")
-        t0 = time.perf_counter()
-        self.session = ort.InferenceSession(
-            str(path), opts, providers=[(p, provider_options(p, self.precision, cache)) for p in chosen])
-        self.session_create_s = time.perf_counter() - t0
+            artifact = next((a for a in self.bundle.artifacts if a.file == model_file and a.format == "onnx"), None)
+            if artifact is None:
+                raise AscswError(f"{self.bundle.path}: {model_file} is not an ONNX artifact of this bundle")
+            self.precision = artifact.precision
+        model, external = self.bundle.read_artifact(artifact)
+        name = f"{self.bundle.path}/{artifact.file}"
+        specs: List[Any] = []
+        self.engine_cache: Optional[str] = None
+        for p in chosen:
+            if p == "TensorrtExecutionProvider":
+                self.engine_cache = engine_cache or str(engine_cache_dir(model, self.precision,
+                                                                         self.bundle.manifest.metadata.input_size))
+                Path(self.engine_cache).mkdir(parents=True, exist_ok=True)
+            specs.append((p, provider_options(p, self.precision, self.engine_cache)))
+        self.session, self.session_create_s = create_session(model, name, specs, threads, spin, external)
         self.providers = self.session.get_providers()
-        self.model_file = model_file
-        self.metadata = read_onnx_metadata(self.session)
+        self.model_file = artifact.file
+        self.metadata: ModelMetadata = read_onnx_metadata(self.session, name)
+        check_graph_matches(self.session, self.metadata, name)
         self.preprocess = Preprocessor.from_metadata(self.metadata)
         self.input_name = self.session.get_inputs()[0].name
         self.output_name = self.session.get_outputs()[0].name
-        self.cable_channel = int(self.metadata.get("cable_channel", 1))
-        self.threshold_score = score_threshold(self.metadata.get("threshold", 0.5))
+        self.cable_channel = self.metadata.cable_channel
+        self.threshold_score = score_threshold(self.metadata.threshold)
 
     def describe(self) -> str:
         return f"{self.model_file} ({self.precision}) on {', '.join(self.providers)}"
@@ -123,7 +158,7 @@ class Segmenter:
 
     def segment(self, rgb: np.ndarray) -> np.ndarray:
         """uint8 {0, 255} cable mask at the frame's resolution."""
-        return mask_from_score(self.score(rgb), rgb.shape[:2], self.threshold_score)
+        return self.segment_timed(rgb)[0]
 
     def segment_timed(self, rgb: np.ndarray) -> Tuple[np.ndarray, Dict[str, float]]:
         t0 = time.perf_counter()
@@ -131,6 +166,6 @@ class Segmenter:
         t1 = time.perf_counter()
         logits = self.infer(x)
         t2 = time.perf_counter()
-        mask = mask_from_score(cable_score(logits, self.cable_channel), rgb.shape[:2], self.threshold_score)
+        mask = self.preprocess.mask(cable_score(logits, self.cable_channel), rgb.shape[:2], self.threshold_score)
         t3 = time.perf_counter()
         return mask, {"preprocess": (t1 - t0) * 1e3, "inference": (t2 - t1) * 1e3, "resize_back": (t3 - t2) * 1e3}

@@ -126,8 +126,8 @@ def test_labelled_bag_scores_like_the_same_frames_as_a_folder(tiny_bundle, tmp_p
     from ascsw.data.oblique import render_sequence
     from ascsw.data.rosbag import write_realsense_bag
 
-    frames = list(render_sequence(4, 0, frames=6, width=160, height=120))
-    k = render_sequence.last_info["intrinsics"]
+    seq = render_sequence(4, 0, frames=6, width=160, height=120)
+    frames, k = list(seq), seq.info["intrinsics"]
     folder = tmp_path / "folder"
     write_oblique(folder, 1, 6, seed=4, width=160, height=120)
     bag = tmp_path / "labelled_bag"

@@ -10,20 +10,16 @@ import resource
 import time
 from typing import Any, Dict, List, Sequence, Tuple
 
-import numpy as np
 
 from ascsw.bench.stats import summarize_ms
-from ascsw.runtime import DepthProjector, Pipeline, SlidingWindowFilter
-from ascsw.runtime.segmenter import Segmenter
-
-STAGES = ("preprocess", "inference", "resize_back", "sw", "projection", "total")
-
+from ascsw.runtime import DepthProjector, Pipeline
+from ascsw.runtime.pipeline import STAGES
 
 def synthetic_frames(count: int, width: int, height: int, seed: int = 99):
     from ascsw.data.oblique import render_sequence
 
-    frames = list(render_sequence(seed, 0, frames=count, width=width, height=height))
-    return [(f.rgb, f.depth) for f in frames], render_sequence.last_info["intrinsics"]
+    seq = render_sequence(seed, 0, frames=count, width=width, height=height)
+    return [(f.rgb, f.depth) for f in seq], seq.info["intrinsics"]
 
 
 def peak_rss_mb() -> float:
@@ -34,17 +30,18 @@ def measure(bundle: str, precisions: Sequence[str], sw_modes: Sequence[bool], fr
             protocol: Dict[str, Any], threads: int, providers=None) -> List[Dict[str, Any]]:
     configs: List[Tuple[str, bool, Pipeline, Dict[str, Any]]] = []
     for p in precisions:
-        t0 = time.perf_counter()
-        seg = Segmenter(bundle, precision=p, threads=threads, providers=providers)
-        created = time.perf_counter() - t0
-        t1 = time.perf_counter()
-        seg.segment(frames[0][0])
-        first = time.perf_counter() - t1
-        proj = DepthProjector(intrinsics["fx"], intrinsics["fy"], intrinsics["cx"], intrinsics["cy"], voxel_size=0.02)
         for sw in sw_modes:
-            pipe = Pipeline(seg, SlidingWindowFilter() if sw else None, proj)
+            proj = DepthProjector(intrinsics["fx"], intrinsics["fy"], intrinsics["cx"], intrinsics["cy"], voxel_size=0.02)
+            t0 = time.perf_counter()
+            pipe = Pipeline.from_bundle(bundle, precision=p, threads=threads, providers=providers, sw=sw, projector=proj)
+            created = time.perf_counter() - t0
+            t1 = time.perf_counter()
+            pipe.segmenter.segment(frames[0][0])
+            first = time.perf_counter() - t1
+            seg = pipe.segmenter
             configs.append((p, sw, pipe, {"session_create_ms": created * 1e3, "first_inference_ms": first * 1e3,
-                                          "providers": seg.providers, "file": seg.model_file}))
+                                          "providers": seg.providers, "file": seg.model_file,
+                                          "sw_params": pipe.sw.settings().to_dict() if pipe.sw is not None else None}))
     samples = [{k: [] for k in STAGES} for _ in configs]
     warm_end = time.perf_counter() + float(protocol.get("warmup_s", 0.5))
     i = 0

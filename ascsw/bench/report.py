@@ -5,6 +5,8 @@ import csv
 import io
 from typing import Any, Dict, List, Sequence
 
+from ascsw.runtime.pipeline import STAGES
+
 BACKBONE = "MobileNetV2"
 MODEL_NAMES = {"ascnet": "ASCNet", "deeplabv3plus_mobilenetv2": "DeepLabV3+"}
 
@@ -63,7 +65,7 @@ def markdown(report: Dict[str, Any]) -> str:
              f"Date {prov['date']}; host {prov['host']['cpu']} ({prov['host']['cores']} cores), {prov['threads']} "
              f"inference threads; onnxruntime {prov['versions']['onnxruntime']}; bundle {prov['bundle']} "
              f"(sha256 of model.onnx {prov['bundle_sha256'][:12]}...). Camera frames {report['frame_resolution']}, "
-             "network input 224x224.\n"]
+             f"network input {report.get('network_input', '?')}.\n"]
     for w in report.get("warnings", []):
         parts.append(f"> warning: {w}\n")
     parts += ["## Table II (edge devices), with our rows\n",
@@ -89,7 +91,7 @@ def markdown(report: Dict[str, Any]) -> str:
 
 
 def stage_table(rows: Sequence[Dict[str, Any]]) -> str:
-    stages = ("preprocess", "inference", "resize_back", "sw", "projection", "total")
+    stages = STAGES
     lines = ["| precision | SW | " + " | ".join(stages) + " | session create (ms) | first inference (ms) |",
              "|" + "---|" * (len(stages) + 4)]
     for r in rows:
@@ -116,7 +118,7 @@ def to_csv(rows: Sequence[Dict[str, Any]]) -> str:
 
 def stage_svg(rows: Sequence[Dict[str, Any]], title: str) -> str:
     """Stacked horizontal bars of median stage latency per row (dependency-free SVG)."""
-    stages = ("preprocess", "inference", "resize_back", "sw", "projection")
+    stages = STAGES[:-1]  # stacked: every stage but the total
     colours = ("#4e79a7", "#f28e2b", "#59a14f", "#e15759", "#76b7b2")
     bars: List[tuple] = []
     for r in rows:

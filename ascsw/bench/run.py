@@ -18,10 +18,10 @@ DONOR = {"tx1": "orin-nano", "orin-nano-4gb": "orin-nano"}  # where a profile ha
 
 def default_bundle(quiet: bool = False) -> Path:
     """The default export (bundled ascnet, host profile), made on first use where torch is installed."""
-    from ascsw.data.cache import cache_root
+    from ascsw.fsutil import cache_root
 
     path = cache_root() / "bundles" / "default-host"
-    if (path / "manifest.json").is_file() and _exported_from_bundled_checkpoint(path):
+    if (path / "manifest.json").is_file() and _current(path):
         return path
     try:
         import torch  # noqa: F401
@@ -37,18 +37,24 @@ def default_bundle(quiet: bool = False) -> Path:
     return path
 
 
-def _exported_from_bundled_checkpoint(bundle: Path) -> bool:
-    """False when the bundled checkpoint changed since the cached default export (a new release re-tuned its
-    SW setting, say); without the checkpoint (a torch-free install) the cached export is all there is."""
+def _current(bundle: Path) -> bool:
+    """False when the cached default export is stale: unreadable, an older bundle format, or made from a bundled
+    checkpoint that changed since (a new release re-tuned its SW setting, say). A user's own export cached there
+    is kept."""
     from ascsw import checkpoint
     from ascsw.fsutil import sha256_file
+    from ascsw.runtime.contract import FORMAT_VERSION
 
     try:
-        source = json.loads((bundle / "manifest.json").read_text())["source_checkpoint"]
-        current = checkpoint.bundled(source["name"])
-    except (KeyError, ValueError, OSError, AscswError):
+        manifest = Bundle(bundle).manifest
+    except AscswError:
+        return False
+    name = str(manifest.source_checkpoint.get("name"))
+    if manifest.format_version != FORMAT_VERSION:
+        return False
+    if name not in checkpoint.list_bundled():
         return True
-    return sha256_file(current) == source["sha256"]
+    return sha256_file(checkpoint.bundled(name)) == manifest.source_checkpoint.get("sha256")
 
 
 def _row(model: str, sw: bool, resolution: str, precision: str, provider: str, device_name: str, source: str,
@@ -69,7 +75,7 @@ def run_bench(profile_name: str, bundle_dir: Optional[str], precisions: Optional
     ort.set_default_logger_severity(3)
     bundle_path = Path(bundle_dir) if bundle_dir else default_bundle(quiet)
     bundle = Bundle(bundle_path)
-    model = bundle.manifest["metadata"]["architecture"]
+    model = bundle.manifest.metadata.architecture
     have = bundle.precisions("onnx")
     state = device.jetson_state()
     on_target = profile["name"] != "host" and device.matches(profile, state)
@@ -87,7 +93,7 @@ def run_bench(profile_name: str, bundle_dir: Optional[str], precisions: Optional
     measured = measure.measure(str(bundle_path), wanted, sw_modes, frames, k, protocol, threads, providers)
     host = device.host_info()
     device_name = (state.get("model") or profile["description"]) if on_target else f"host: {host['cpu']}"
-    res = "x".join(str(v) for v in bundle.manifest["metadata"]["input_size"])
+    res = "x".join(str(v) for v in bundle.manifest.metadata.input_size)
     warnings: List[str] = []
     if on_target and not state.get("clocks_pinned"):
         warnings.append("clocks are not pinned: run `sudo nvpmodel -m <id> && sudo jetson_clocks` first "
@@ -108,7 +114,7 @@ def run_bench(profile_name: str, bundle_dir: Optional[str], precisions: Optional
             raise AscswError(f"profile {profile['name']} lacks peak and bandwidth figures to estimate from")
         donor = DONOR.get(profile["name"])
         est.calibrate(load_profile(donor) if donor else None)
-        nodes = bundle.manifest.get("graph_cost") or estimate.reference_graphs()[model]["nodes"]
+        nodes = list(bundle.manifest.graph_cost) or estimate.reference_graphs()[model]["nodes"]
         base = next((m for m in measured if m["sw"]), measured[0])
         slow = float(value(profile["hardware"].get("cpu_slowdown_vs_host")) or 1.0)
         cpu_ms = {s: base["stages_ms"][s]["median"] * slow for s in ("preprocess", "resize_back", "sw", "projection")}
@@ -140,16 +146,23 @@ def run_bench(profile_name: str, bundle_dir: Optional[str], precisions: Optional
     # our rows carry there; the 2-class mIoU stays in the evaluation file
     mean_iou = {}
     if eval_json:
-        for e in json.loads(Path(eval_json).read_text()).get("rows", []):
-            mean_iou[(e["model"], bool(e["sw"]))] = e.get("mean_frame_cable_iou", e["miou"])
-    onnx_entry = bundle.files.get("model.onnx", {})
+        try:
+            rows_in = json.loads(Path(eval_json).read_text()).get("rows", [])
+            for e in rows_in:
+                mean_iou[(e["model"], bool(e["sw"]))] = float(e.get("mean_frame_cable_iou", e["miou"]))
+        except (ValueError, KeyError, TypeError, AttributeError, OSError) as exc:
+            raise AscswError(f"--eval-json {eval_json} is not an ascsw-eval JSON report ({exc}); "
+                             "make one with ascsw-eval --format json -o FILE") from None
+    onnx_entry = bundle.files.get("model.onnx")
     return {
         "profile": profile["name"], "on_target": on_target, "frame_resolution": f"{frame_hw[0]}x{frame_hw[1]}",
+        "network_input": res,
         "rows": rows, "warnings": warnings, "estimator": est_info,
-        "complexity": bundle.manifest.get("complexity", {}), "mean_iou": mean_iou,
+        "complexity": bundle.manifest.complexity, "mean_iou": mean_iou,
         "provenance": {"date": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
                        "host": host, "device_state": state, "threads": threads, "protocol": protocol,
-                       "bundle": str(bundle_path), "bundle_sha256": onnx_entry.get("sha256", ""),
+                       "bundle": str(bundle_path), "bundle_sha256": onnx_entry.sha256 if onnx_entry else "",
+                       "manifest_sha256": bundle.manifest_sha256,
                        "versions": {"onnxruntime": ort.__version__, "numpy": np.__version__,
                                     "ascsw": __import__("ascsw").__version__}},
     }

@@ -44,7 +44,8 @@ def body(argv: Optional[List[str]]) -> int:
     if args.list_profiles:
         for name in list_profiles():
             p = load_profile(name)
-            print(f"{name:14s} {p['description']}; precisions {', '.join(p['software']['precisions'])}; "
+            label = name + (f" ({', '.join(p['aliases'])})" if p.get("aliases") else "")
+            print(f"{label:22s} {p['description']}; precisions {', '.join(p['software']['precisions'])}; "
                   f"ONNX opset <= {p['software']['max_onnx_opset']}")
         return 0
     load_profile(args.profile)  # a mistyped profile fails before any work

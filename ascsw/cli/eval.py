@@ -22,6 +22,8 @@ def build_parser() -> argparse.ArgumentParser:
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--bundle", action="append", default=[], help="bundle folder (repeatable)")
     p.add_argument("--precision", default="auto", help="artifact precision for --bundle (auto, fp32, int8, fp16)")
+    p.add_argument("--backend", default="auto", help="inference backend for --bundle (auto, onnxruntime, openvino): "
+                   "measure accuracy on the path that will run")
     p.add_argument("--checkpoint", action="append", default=[], help="checkpoint file or bundled name (repeatable)")
     p.add_argument("--data", help="labelled sequence folder(s), rgb/ + mask/ per sequence, or a bag with a label "
                    "topic (default: the synthetic oblique test sequences)")
@@ -50,7 +52,7 @@ def default_models(args) -> List[Any]:
     from ascsw import checkpoint
     from ascsw.evaluation import BundlePredictor, CheckpointPredictor
 
-    models = [BundlePredictor(b, args.precision) for b in args.bundle]
+    models = [BundlePredictor(b, args.precision, backend=args.backend) for b in args.bundle]
     models += [CheckpointPredictor(c) for c in args.checkpoint]
     if models:
         return models
@@ -62,7 +64,7 @@ def default_models(args) -> List[Any]:
     except ImportError:
         from ascsw.bench.run import default_bundle
 
-        return [BundlePredictor(str(default_bundle(args.quiet)), args.precision)]
+        return [BundlePredictor(str(default_bundle(args.quiet)), args.precision, backend=args.backend)]
 
 
 def body(argv: Optional[List[str]]) -> int:
@@ -72,7 +74,7 @@ def body(argv: Optional[List[str]]) -> int:
     from ascsw.errors import AscswError
     from ascsw.fsutil import atomic_file, check_writable
     from ascsw.progress import progress_bar
-    from ascsw.runtime.pipeline import PAPER_SW, sw_parameters
+    from ascsw.runtime.contract import PAPER_SW
 
     args = build_parser().parse_args(argv)
     if args.out:
@@ -91,11 +93,9 @@ def body(argv: Optional[List[str]]) -> int:
         if not any(gt is not None for seq in masks for _, gt, _ in seq):
             raise AscswError(f"{data}: no frame has a label; a bag's masks must carry the colour frames' header "
                              "stamps (within 5 ms)")
-        sw_cfg = dict(PAPER_SW) if args.paper_sw else sw_parameters({"sw": m.sw})
-        for key, value in (("window", args.sw_window), ("tolerance", args.sw_tolerance), ("kernel", args.sw_kernel),
-                           ("match_distance", args.sw_match_distance)):
-            if value is not None:
-                sw_cfg[key] = tuple(value) if key == "kernel" else value
+        base = PAPER_SW if args.paper_sw else (m.sw or PAPER_SW)
+        sw_cfg = base.replace(window=args.sw_window, tolerance=args.sw_tolerance, match_distance=args.sw_match_distance,
+                              kernel=tuple(args.sw_kernel) if args.sw_kernel else None).filter_options()
         own = []
         for sw in modes:
             s = ev.score(masks, sw_cfg if sw else None, per_sequence=True)

@@ -1,7 +1,9 @@
 """ascsw-export: checkpoint -> ONNX / TorchScript / torch.export, fp16, int8; parity-verified bundle.
 
 With no checkpoint it exports the bundled `ascnet`; with no profile, the `host` profile.
-`ascsw-export --verify BUNDLE` re-checks a bundle's hashes and parity (exit 1 on any failure).
+`ascsw-export --verify BUNDLE` re-checks a bundle's hashes and parity with the project's tolerances (exit 0: every
+checked artifact passed; 1: a failure, or nothing could be checked). Without torch the ONNX artifacts are checked
+and the TorchScript / torch.export ones listed as not checked. `--expect-sha256` pins the manifest itself.
 """
 from __future__ import annotations
 
@@ -10,7 +12,7 @@ import shlex
 import sys
 from typing import List, Optional
 
-from ascsw.cli._common import parse_hw, run_cli
+from ascsw.cli._common import parse_hw, require_export_extra, run_cli
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -19,11 +21,16 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("checkpoint", nargs="?", help="checkpoint file or bundled name (default: bundled ascnet)")
     p.add_argument("-o", "--out", help="bundle folder to write")
     p.add_argument("--verify", metavar="BUNDLE", help="verify an existing bundle instead of exporting")
+    p.add_argument("--expect-sha256", metavar="SHA256", help="with --verify: the manifest.json sha256 the bundle must "
+                   "have (what your robot's config pins); anything else fails")
     p.add_argument("--profile", default="host", help="device profile (host, orin-nano, orin-nano-4gb, tx1) or .toml")
     p.add_argument("--formats", nargs="+", help="onnx, torchscript, torch_export (default: the profile's)")
     p.add_argument("--precision", nargs="+", help="fp32, fp16, int8 (comma or space separated; default: the profile's)")
     p.add_argument("--opset", type=int, help="ONNX opset (default: the profile's highest, 18 with the new exporter)")
-    p.add_argument("--input-size", help="HEIGHTxWIDTH network input (default: the checkpoint's)")
+    p.add_argument("--input-size", help="HEIGHTxWIDTH network input (default: the operating point ascsw-frontier chose "
+                   "for the profile, else the checkpoint's)")
+    p.add_argument("--resize", choices=("stretch", "letterbox"), help="how frames are fitted to the input "
+                   "(default: the checkpoint's, stretch)")
     p.add_argument("--dynamic-batch", action="store_true", help="export a dynamic batch dimension")
     p.add_argument("--calib", help="calibration frames: image folder, ROS bag, or 'synthetic' (default)")
     p.add_argument("--calib-method", default="minmax", help="minmax, entropy or percentile")
@@ -34,7 +41,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--parity-data", help="frames for parity: image folder (with masks/ for IoU) or 'synthetic'")
     p.add_argument("--parity-frames", type=int, default=16)
     p.add_argument("--tol", nargs="+", default=[], metavar="PRECISION.MEASURE=VALUE",
-                   help="override a parity tolerance, e.g. int8.mask_iou_min=0.9")
+                   help="override a parity tolerance, e.g. int8.mask_iou_min=0.9 (export and --verify)")
     p.add_argument("--archive", action="store_true", help="also write DIR.tar.gz")
     p.add_argument("--force", action="store_true", help="replace an existing output")
     p.add_argument("-q", "--quiet", action="store_true")
@@ -42,6 +49,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _overrides(items: List[str]) -> dict:
+    import math
+
     from ascsw.errors import AscswError
     from ascsw.export.parity import DEFAULT_TOLERANCES
 
@@ -56,6 +65,8 @@ def _overrides(items: List[str]) -> dict:
             out[key] = float(value)
         except ValueError:
             raise AscswError(f"--tol {item!r}: {value!r} is not a number") from None
+        if not math.isfinite(out[key]):
+            raise AscswError(f"--tol {item!r}: the tolerance must be a finite number")
     return out
 
 
@@ -64,12 +75,10 @@ def body(argv: Optional[List[str]]) -> int:
 
     args = build_parser().parse_args(argv)
     if args.verify:
-        return verify_main(args.verify)
-    try:
-        import torch  # noqa: F401
-    except ImportError:
-        raise AscswError("exporting needs the [export] extra: pip install 'ascsw[export]' "
-                         "(`--verify` of ONNX artifacts works without it)") from None
+        return verify_main(args.verify, _overrides(args.tol), args.expect_sha256)
+    if args.expect_sha256:
+        raise AscswError("--expect-sha256 goes with --verify BUNDLE")
+    require_export_extra("exporting (--verify of ONNX artifacts works without it)")
     from ascsw.export.build import build
     from ascsw.export.options import ExportOptions
 
@@ -78,23 +87,23 @@ def body(argv: Optional[List[str]]) -> int:
     opts = ExportOptions(
         checkpoint=args.checkpoint, out=args.out, profile=args.profile, formats=args.formats,
         precisions=args.precision, opset=args.opset,
-        input_size=parse_hw(args.input_size, "--input-size") if args.input_size else None,
+        input_size=parse_hw(args.input_size, "--input-size") if args.input_size else None, resize=args.resize,
         dynamic_batch=args.dynamic_batch, calib=args.calib, calib_method=args.calib_method,
         calib_frames=args.calib_frames, keep_fp32=args.keep_fp32, parity_data=args.parity_data,
         parity_frames=args.parity_frames, auto_fallback=not args.no_auto_fallback, archive=args.archive, force=args.force, quiet=args.quiet,
         command=" ".join(shlex.quote(a) for a in ["ascsw-export"] + list(sys.argv[1:] if argv is None else argv)))
     opts.tolerance_overrides = _overrides(args.tol)
     manifest = build(opts)
-    print(f"wrote {args.out} (profile {manifest['profile']}, {manifest['timings_s']['total']:.0f} s)")
-    for a in manifest["artifacts"]:
-        p = a["parity"]
+    print(f"wrote {args.out} (profile {manifest.profile}, {manifest.extra['timings_s']['total']:.0f} s)")
+    for a in manifest.artifacts:
+        p = a.parity
         extra = f", cable IoU {p['cable_iou']:.3f} (drop {p['cable_iou_drop']:+.3f})" if "cable_iou" in p else ""
-        print(f"  {a['file']:18s} {a['format']:12s} {a['precision']:5s} mask agreement {100 * p['mask_agreement']:.2f}%, "
+        print(f"  {a.file:18s} {a.format:12s} {a.precision:5s} mask agreement {100 * p['mask_agreement']:.2f}%, "
               f"mask IoU {p['mask_iou']:.4f}{extra}: {'pass' if p['passed'] else 'FAIL'}")
-    if not manifest["parity"]["passed"]:
-        for f in manifest["parity"]["failures"]:
+    if not manifest.parity["passed"]:
+        for f in manifest.parity["failures"]:
             print(f"parity failure: {f}", file=sys.stderr)
-        advice = manifest.get("int8_keep_fp32_suggestion")
+        advice = manifest.extra.get("int8_keep_fp32_suggestion")
         if advice:
             print(f"int8 is outside its tolerance: try `--keep-fp32 {' '.join(advice)}` or loosen --tol", file=sys.stderr)
         print(f"the bundle was written with its failures recorded: {args.out}/parity/parity.md", file=sys.stderr)
@@ -102,19 +111,24 @@ def body(argv: Optional[List[str]]) -> int:
     return 0
 
 
-def verify_main(path: str) -> int:
-    from ascsw.export.verify import verify
+def verify_main(path: str, overrides: dict, expect_sha256: Optional[str]) -> int:
+    from ascsw.export.verify import expect_sha256_arg, verify
 
-    ok, messages, results, note = verify(path)
-    print(f"verify {path}: reference {note}")
-    for r in results:
+    report = verify(path, tolerance_overrides=overrides, expect_sha256=expect_sha256_arg(expect_sha256))
+    print(f"verify {path} (manifest sha256 {report.manifest_sha256}): reference {report.note}")
+    for r in report.results:
         m = r["measures"]
-        print(f"  {r['file']:18s} {r['precision']:5s} logits max abs {m['logits_max_abs']:.3g}, mask agreement "
-              f"{100 * m['mask_agreement']:.3f}%, mask IoU {m['mask_iou']:.4f}: {'pass' if r['passed'] else 'FAIL'}")
-    for msg in messages:
-        print(f"  {msg}", file=sys.stderr if not ok else sys.stdout)
-    print("verify: " + ("passed" if ok else "FAILED"))
-    return 0 if ok else 1
+        print(f"  {r['file']:18s} {r['precision']:5s} {r['backend']}/{r['device']} ({r['inference_precision']}): "
+              f"logits max abs {m['logits_max_abs']:.3g}, mask agreement {100 * m['mask_agreement']:.3f}%, "
+              f"mask IoU {m['mask_iou']:.4f}: {'pass' if r['passed'] else 'FAIL'}")
+    for line in report.skipped:
+        print(f"  {line}")
+    for line in report.warnings:
+        print(f"  warning: {line}")
+    for msg in report.problems:
+        print(f"  {msg}", file=sys.stderr)
+    print("verify: " + ("passed" if report.ok else "FAILED"))
+    return 0 if report.ok else 1
 
 
 def main(argv: Optional[List[str]] = None) -> int:

@@ -1,4 +1,9 @@
-"""ascsw-run: replay a ROS 1/2 bag, an image folder or a video through a bundle into a ROS 2 mcap bag."""
+"""ascsw-run: replay a ROS 1/2 bag, an image folder or a video through a bundle into a ROS 2 mcap bag.
+
+Exit status: 0 every frame processed; 3 the output was written but some frames failed or lost their depth (each
+named with its reason in summary.json); 1 the run as a whole failed (unreadable input, missing topic, unusable
+bundle), with one message and nothing written.
+"""
 from __future__ import annotations
 
 import argparse
@@ -19,6 +24,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--require-depth", action="store_true", help="fail when the input has no depth")
     p.add_argument("--intrinsics", nargs=4, type=float, metavar=("FX", "FY", "CX", "CY"))
     p.add_argument("--precision", default="auto", help="auto, fp32, fp16 or int8")
+    p.add_argument("--backend", default="auto", help="auto, onnxruntime or openvino")
+    p.add_argument("--expect-sha256", metavar="SHA256", help="the bundle's manifest.json sha256; anything else is refused")
     p.add_argument("--threads", type=int)
     p.add_argument("--no-sw", action="store_true", help="skip the Sliding Window filter")
     p.add_argument("--sw-window", type=int, help="default: the bundle's recommended value, else the paper's 55")
@@ -37,49 +44,59 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def body(argv: Optional[List[str]]) -> int:
+    from ascsw.cli._common import EXIT_PARTIAL
     from ascsw.errors import AscswError
-    from ascsw.runtime import Pipeline, SlidingWindowFilter
-    from ascsw.runtime.pipeline import sw_parameters
+    from ascsw.fsutil import check_writable
+    from ascsw.runtime import Pipeline
+    from ascsw.runtime.io.sources import input_kind, open_source
     from ascsw.runtime.replay import replay
 
     args = build_parser().parse_args(argv)
     if args.constant_z is not None and args.height is None:
         raise AscswError("--constant-z is a base-frame height: give --height (and --pitch) too")
-    pipe = Pipeline.from_bundle(args.bundle, precision=args.precision, threads=args.threads, sw=False)
-    if not args.no_sw:
-        params = sw_parameters(pipe.segmenter.metadata)
-        for key, value in (("window", args.sw_window), ("tolerance", args.sw_tolerance), ("kernel", args.sw_kernel)):
-            if value is not None:
-                params[key] = tuple(value) if key == "kernel" else value
-        pipe.sw = SlidingWindowFilter(**params)
-    projector_options = {"voxel_size": args.voxel, "height": args.height, "pitch_deg": args.pitch,
-                         "constant_z": args.constant_z}
+    check_writable(args.out, args.force, inputs=[args.input, args.bundle])  # before any work
+    if not (0 < args.pair_tolerance < 10):
+        raise AscswError(f"--pair-tolerance {args.pair_tolerance} must be a positive number of seconds below 10")
+    if args.threads is not None and args.threads < 1:
+        raise AscswError("--threads must be at least 1")
     bag_options = dict(colour_topic=args.colour_topic, depth_topic=args.depth_topic, info_topic=args.info_topic,
-                       pair_tolerance=args.pair_tolerance) if _is_bag_like(args.input) else {}
-    s = replay(args.input, pipe, args.out, force=args.force, require_depth=args.require_depth,
-               save_masks=args.save_masks, save_overlays=args.save_overlays, projector_options=projector_options,
-               intrinsics=args.intrinsics, base_frame=args.base_frame, progress=not args.quiet, **bag_options)
+                       pair_tolerance=args.pair_tolerance) if input_kind(args.input) == "bag" else {}
+    with open_source(args.input, **bag_options) as source:
+        notes, camera_info = [], None
+        if not source.has_depth:
+            if args.require_depth:
+                raise AscswError(f"{args.input}: no depth found (no aligned depth topic / depth folder) and "
+                                 "--require-depth was given; name the topic with --depth-topic")
+            notes.append("no depth in the input: masks only, no obstacle points")
+        else:
+            k = args.intrinsics
+            camera_info = {"k": [k[0], 0, k[2], 0, k[1], k[3], 0, 0, 1]} if k else source.camera_info()
+            if camera_info is None:
+                raise AscswError(f"{args.input}: depth but no camera_info; give --intrinsics FX FY CX CY")
+        overrides = {"window": args.sw_window, "tolerance": args.sw_tolerance,
+                     "kernel": tuple(args.sw_kernel) if args.sw_kernel else None}
+        pipe = Pipeline.from_bundle(
+            args.bundle, precision=args.precision, backend=args.backend, threads=args.threads,
+            expect_sha256=args.expect_sha256, sw=False if args.no_sw else {k: v for k, v in overrides.items() if v is not None},
+            camera_info=camera_info, voxel_size=args.voxel, height=args.height, pitch_deg=args.pitch,
+            constant_z=args.constant_z)
+        s = replay(source, pipe, args.out, force=args.force, save_masks=args.save_masks,
+                   save_overlays=args.save_overlays, base_frame=args.base_frame, progress=not args.quiet, notes=notes,
+                   inputs=[args.bundle])
     print(f"wrote {args.out}: {s['frames']} frames, {s['processed']} processed, {s['failed']} failed, "
-          f"{s['unpaired']} without paired depth, {s['frames_with_points']} clouds ({s['points']} points)")
+          f"{s['unpaired']} without paired depth, {s['depth_failed']} with undecodable depth, "
+          f"{s['frames_with_points']} clouds ({s['points']} points)")
     for note in s["notes"]:
         print(f"note: {note}")
     for stage, p in s["stages_ms"].items():
         print(f"  {stage:12s} p50 {p['median']:7.2f} ms   p99 {p['p99']:7.2f} ms")
     print(f"  pipeline {s['pipeline_fps']:.1f} FPS on {s['segmenter']}")
-    for f in s["failures"][:5]:
-        print(f"  failed frame {f['index']}: {f['error']}")
-    return 0 if s["processed"] else 1
-
-
-def _is_bag_like(path: str) -> bool:
-    from pathlib import Path
-
-    from ascsw.runtime.io.sources import IMAGE_EXTS, VIDEO_EXTS
-
-    p = Path(path)
-    if p.is_dir():
-        return (p / "metadata.yaml").is_file() or any(p.glob("*.mcap")) or any(p.glob("*.db3"))
-    return p.suffix.lower() not in VIDEO_EXTS + IMAGE_EXTS
+    for f in s["failures"][:5] + s["depth_failures"][:5]:
+        print(f"  frame {f['index']}: {f['error']}")
+    if not s["processed"]:
+        print("no frame could be processed (see summary.json)")
+        return 1
+    return 0 if s["complete"] else EXIT_PARTIAL
 
 
 def main(argv: Optional[List[str]] = None) -> int:

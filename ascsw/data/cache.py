@@ -4,14 +4,10 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-from ascsw.fsutil import atomic_dir
+from ascsw.fsutil import atomic_dir, cache_root
 
 DEFAULT_SEED = 2026
 DEFAULT_SEQUENCES, DEFAULT_FRAMES = 12, 150  # 12: whether SW helps varies per sequence; 4 could not tell
-
-
-def cache_root() -> Path:
-    return Path(os.environ.get("ASCSW_CACHE", Path.home() / ".cache" / "ascsw"))
 
 
 def default_oblique(sequences: int = DEFAULT_SEQUENCES, frames: int = DEFAULT_FRAMES, seed: int = DEFAULT_SEED,

@@ -17,7 +17,8 @@ import numpy as np
 
 from ascsw.errors import AscswError
 
-from ascsw.runtime.io.sources import IMAGE_EXTS  # noqa: F401  (one list, shared with ascsw-run)
+from ascsw.runtime.io.frames import LabelledFrame
+from ascsw.runtime.io.sources import IMAGE_EXTS, read_sequence_json
 
 IMAGE_DIRS, MASK_DIRS = ("images", "rgb"), ("masks", "mask")
 
@@ -84,7 +85,8 @@ def _write_sequence(out: Path, seed: int, index: int, frames: int, width: int, h
     for sub in ("rgb", "mask", "depth"):
         (seq / sub).mkdir(parents=True)
     records = []
-    for f in render_sequence(seed, index, frames=frames, width=width, height=height):
+    rendered = render_sequence(seed, index, frames=frames, width=width, height=height)
+    for f in rendered:
         name = f"{f.index:06d}.png"
         write_png(seq / "rgb" / name, f.rgb, rgb=True)
         write_png(seq / "mask" / name, f.mask)
@@ -92,7 +94,7 @@ def _write_sequence(out: Path, seed: int, index: int, frames: int, width: int, h
         records.append({"file": name, "stamp": f.stamp, "pose": f.pose})
         if progress:
             progress(1)
-    info = dict(render_sequence.last_info)
+    info = dict(rendered.info)
     (seq / "sequence.json").write_text(json.dumps(
         {"kind": "oblique", "view": "mobile_robot", "seed": seed, "index": index, "depth_scale": 0.001,
          "depth_encoding": "16UC1", "colour_encoding": "rgb8", **info, "frames": records}, indent=1))
@@ -127,24 +129,26 @@ class Sequence:
         self.root = Path(root)
         self.pairs = find_pairs(self.root)
         meta = self.root / "sequence.json"
-        self.info: Dict[str, object] = json.loads(meta.read_text()) if meta.is_file() else {}
+        self.info: Dict[str, object] = read_sequence_json(meta) if meta.is_file() else {}
 
     def __len__(self) -> int:
         return len(self.pairs)
 
-    def frames(self) -> Iterator[Tuple[np.ndarray, np.ndarray, Optional[np.ndarray]]]:
+    def frames(self) -> Iterator[LabelledFrame]:
         for img, mask in self.pairs:
             depth_path = self.root / "depth" / img.name
             depth = cv2.imread(str(depth_path), cv2.IMREAD_UNCHANGED) if depth_path.is_file() else None
-            yield read_rgb(img), read_mask(mask), depth
+            yield LabelledFrame(read_rgb(img), read_mask(mask), depth)
 
 
 def load_sequences(data: Path | str, mask_topic: Optional[str] = None, colour_topic: Optional[str] = None) -> list:
     """Labelled sequences from a folder (see find_sequences) or a bag with a label topic (one sequence)."""
-    from ascsw.runtime.io.sources import looks_like_bag
+    from ascsw.runtime.io.sources import input_kind
 
     path = Path(data)
-    if path.exists() and looks_like_bag(path):
+    if not path.exists():
+        raise AscswError(f"data {path} does not exist; give labelled sequence folders or a bag with --mask-topic")
+    if input_kind(path) == "bag":
         from ascsw.data.labelled_bag import LabelledBag
 
         return [LabelledBag(path, mask_topic, colour_topic)]

@@ -2,16 +2,16 @@
 
 Label masks are images (mono8, rgb8 or compressed; nonzero = cable) paired with the colour frames by header
 stamp, as depth is for `ascsw-run`. Recordings are often labelled sparsely: a colour frame with no mask
-still goes through SW, so the filter sees the real frame rate, but is not scored.
+still goes through SW, so the filter sees the real frame rate, but is not scored. A colour frame that cannot
+be decoded cannot be scored or filtered: it is counted in ``skipped`` and reported.
 """
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Iterator, Optional, Tuple
-
-import numpy as np
+from typing import Iterator, Optional
 
 from ascsw.errors import AscswError
+from ascsw.runtime.io.frames import LabelledFrame
 
 
 class LabelledBag:
@@ -20,33 +20,28 @@ class LabelledBag:
         from ascsw.runtime.io.bags import BagSource
 
         self.root = Path(path)
-        self.source = BagSource(self.root, colour_topic=colour_topic)
-        listing = ", ".join(f"{t} ({m})" for t, m in sorted(self.source.topics.items()))
         if not mask_topic:
-            self.source.close()
+            with BagSource(self.root, colour_topic=colour_topic, find_depth=False) as probe:
+                listing = ", ".join(f"{t} ({m})" for t, m in sorted(probe.topics.items()))
             raise AscswError(f"{self.root} is a bag: name its label topic with --mask-topic. Topics: {listing}")
-        if mask_topic not in self.source.topics:
-            self.source.close()
-            raise AscswError(f"{self.root}: --mask-topic {mask_topic} is not in the bag; topics: {listing}")
-        # the source pairs a second image topic with the colour frames by stamp; here that topic is the labels
-        self.source.depth_topic = mask_topic
-        self.source.tolerance = float(pair_tolerance)
+        self.source = BagSource(self.root, colour_topic=colour_topic, label_topic=mask_topic,
+                                label_tolerance=pair_tolerance, find_depth=False)
         self.mask_topic = mask_topic
         self.info = {"kind": "bag", "colour_topic": self.source.colour_topic, "mask_topic": mask_topic}
-        self.skipped = 0  # colour frames that could not be decoded
+        self.skipped = 0
 
     def __len__(self) -> int:
-        return self.source.count
+        return self.source.count or 0
 
-    def frames(self) -> Iterator[Tuple[np.ndarray, Optional[np.ndarray], None]]:
+    def frames(self) -> Iterator[LabelledFrame]:
         """(rgb, ground truth bool mask or None when unlabelled, no depth), in recording order."""
         for frame in self.source.frames():
             if frame.error:
                 self.skipped += 1
                 continue
-            label = frame.depth
+            label = frame.label
             gt = None if label is None else (label.max(axis=-1) if label.ndim == 3 else label) > 0
-            yield frame.rgb, gt, None
+            yield LabelledFrame(frame.rgb, gt, None)
 
     def close(self) -> None:
         self.source.close()

@@ -111,9 +111,21 @@ def build_scene(rng: np.random.Generator, start_x: float, end_x: float) -> Scene
                  shadows=shadows, info=info)
 
 
+class RenderedSequence:
+    """One sequence: ``info`` (intrinsics, scene, camera height, pitch, speed, fps) known up front, and its
+    frames rendered lazily when iterated (a pure function of the arguments)."""
+
+    def __init__(self, info: Dict[str, object], frames: Iterator[Frame]):
+        self.info = info
+        self._frames = frames
+
+    def __iter__(self) -> Iterator[Frame]:
+        return self._frames
+
+
 def render_sequence(seed: int, index: int, frames: int = 150, width: int = 640, height: int = 480,
-                    depth_noise: bool = True, supersample: int = 2, fps: float = 30.0) -> Iterator[Frame]:
-    """Yield the frames of one sequence; a pure function of its arguments."""
+                    depth_noise: bool = True, supersample: int = 2, fps: float = 30.0) -> RenderedSequence:
+    """The frames of one sequence, with its description; a pure function of its arguments."""
     rng = np.random.default_rng([seed, index, 2])
     scale = width / 640.0
     k = Intrinsics(fx=rng.uniform(375, 390) * scale, fy=0.0, cx=(320 + rng.uniform(-4, 4)) * scale,
@@ -127,7 +139,16 @@ def render_sequence(seed: int, index: int, frames: int = 150, width: int = 640, 
     ks = k.scaled(supersample)
     rays_s, rays = pixel_rays(ks), pixel_rays(k)
     exposure = 1 + 0.03 * np.sin(np.linspace(0, 6, frames) + rng.uniform(0, 6))
-    noise_rng = np.random.default_rng([seed, index, 3])
+    info = {"intrinsics": k.to_dict(), "scene": scene.info, "camera_height_m": cam_h,
+            "pitch_deg": float(np.rad2deg(pitch)), "speed_mps": speed, "fps": fps}
+    return RenderedSequence(info, _frames(scene, rays_s, rays, exposure, frames, fps, speed, sway,
+                                          sway_period, pitch, cam_h, depth_noise, np.random.default_rng([seed, index, 3]),
+                                          width, height))
+
+
+def _frames(scene: Scene, rays_s, rays, exposure, frames: int, fps: float, speed: float, sway: float,
+            sway_period: float, pitch: float, cam_h: float, depth_noise: bool, noise_rng, width: int,
+            height: int) -> Iterator[Frame]:
     for i in range(frames):
         t = i / fps
         y = sway * np.sin(2 * np.pi * t / sway_period)
@@ -146,14 +167,11 @@ def render_sequence(seed: int, index: int, frames: int = 150, width: int = 640, 
                     pose={"position": c.round(6).tolist(), "rotation": r.round(9).tolist(),
                           "height_m": float(cam_h), "pitch_deg": float(np.rad2deg(pitch + bob)),
                           "yaw_deg": float(np.rad2deg(yaw))})
-    render_sequence.last_info = {"intrinsics": k.to_dict(), "scene": scene.info, "camera_height_m": cam_h,
-                                 "pitch_deg": float(np.rad2deg(pitch)), "speed_mps": speed, "fps": fps}
 
 
 def sequence_info(seed: int, index: int, width: int = 640, height: int = 480) -> Dict[str, object]:
     """Intrinsics and scene description of a sequence without rendering it (same draws as render_sequence)."""
-    next(render_sequence(seed, index, frames=1, width=width, height=height, supersample=1))
-    return dict(render_sequence.last_info)
+    return dict(render_sequence(seed, index, frames=1, width=width, height=height, supersample=1).info)
 
 
 def _hits(rays: np.ndarray, r: np.ndarray, c: np.ndarray, wall_x: float):

@@ -11,7 +11,7 @@ from typing import Iterable, Optional, Sequence
 import cv2
 import numpy as np
 
-from ascsw.runtime.io.images import encode_image_fields
+from ascsw.runtime.io.ros_messages import image_fields
 
 FRAME_ID = "camera_color_optical_frame"
 
@@ -62,7 +62,8 @@ def write_realsense_bag(path: Path | str, frames: Iterable, intrinsics: dict, ro
             T["std_msgs/msg/Header"](stamp=stamp, frame_id=frame_id)
 
     def image(img: np.ndarray, t: float, encoding: Optional[str] = None, seq: int = 0):
-        h, w, enc, step, data = encode_image_fields(img)
+        h, w, enc, step, data = image_fields(img)
+        data = np.frombuffer(data, np.uint8)
         if encoding == "bgr8":
             data, enc = np.ascontiguousarray(img[..., ::-1]).ravel(), "bgr8"
         return T["sensor_msgs/msg/Image"](header=header(t, seq=seq), height=h, width=w, encoding=enc,

@@ -35,10 +35,22 @@ class ModelConfig:
         return d
 
     @classmethod
-    def from_dict(cls, d: Dict[str, Any]) -> "ModelConfig":
+    def from_dict(cls, d: Dict[str, Any], where: str = "model config") -> "ModelConfig":
+        """Checked like a bundle's metadata (ascsw.runtime.contract): a checkpoint with std 0 or a cable channel
+        beyond its classes is refused here, not discovered as an all-background mask on the robot."""
+        from ascsw.errors import AscswError
+        from ascsw.runtime.contract import SWSettings, check_preprocessing
+
+        if not isinstance(d, dict) or not isinstance(d.get("architecture"), str):
+            raise AscswError(f"{where}: needs an object with `architecture` (a registered model name)")
+        defaults = cls(architecture=d["architecture"]).to_dict()
+        merged = {**defaults, **d}
+        checked = check_preprocessing(merged, where)
+        if merged.get("sw") is not None:
+            merged["sw"] = SWSettings.from_dict(merged["sw"], f"{where}.sw").to_dict()
+        if not isinstance(merged.get("options", {}), dict):
+            raise AscswError(f"{where}: `options` must be an object")
         known = {f.name for f in dataclasses.fields(cls)}
-        kw = {k: v for k, v in d.items() if k in known}
-        for key in ("input_size", "mean", "std", "classes"):
-            if key in kw:
-                kw[key] = tuple(kw[key])
+        kw = {k: v for k, v in merged.items() if k in known}
+        kw.update(checked)
         return cls(**kw)

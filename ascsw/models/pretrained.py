@@ -1,7 +1,7 @@
 """Initialise the encoder from a torchvision ``mobilenet_v2`` state_dict file (nothing is downloaded)."""
 from __future__ import annotations
 
-from ascsw.checkpoint import LoadReport, apply_state_dict, read_state_dict
+from ascsw.weights import LoadReport, apply_state_dict, read_state_dict
 
 # torchvision's final 1x1 conv and classifier: not part of the segmentation encoder.
 TORCHVISION_UNUSED = ("features.18.", "classifier.")

@@ -1,7 +1,7 @@
 """Model registry: small named constructors over one configurable class (timm-style)."""
 from __future__ import annotations
 
-from typing import Any, Callable, Dict, List, Optional, Tuple
+from typing import Any, Dict, List, Optional, Tuple
 
 from ascsw.errors import AscswError
 

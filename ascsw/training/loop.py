@@ -59,11 +59,6 @@ def cable_loss(logits: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
     return ce + dice
 
 
-def iou(pred: np.ndarray, gt: np.ndarray) -> float:
-    union = np.logical_or(pred, gt).sum()
-    return float(np.logical_and(pred, gt).sum() / union) if union else 1.0
-
-
 def train(opts: TrainOptions, progress: bool = True) -> Dict[str, object]:
     from ascsw import checkpoint
     from ascsw.models import create_model

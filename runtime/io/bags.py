@@ -1,20 +1,24 @@
-"""ROS 1 (.bag) and ROS 2 (sqlite3 / mcap) bags: RealSense topic discovery, colour/depth pairing, mcap output.
+"""ROS 1 (.bag) and ROS 2 (mcap / sqlite3) bags: RealSense topic discovery, pairing by stamp, mcap output.
 
-Needs the [bags] extra (rosbags, Python 3.10+). Topics are found by realsense2_camera's naming (ROS 1
-`/camera/...`, ROS 2 `/camera/camera/...`) unless given. Colour and depth are paired by header stamp, the
-nearest depth within a tolerance; frames stream in colour order with memory bounded by the pairing offset.
+ROS 2 mcap bags are read and written with the mcap libraries (mcap, mcap-ros2-support: pure Python, Python
+3.7+, part of the base install), so a robot on JetPack 5's Python 3.8 replays and records without ROS and
+without rosbags. ROS 1 bags and ROS 2 sqlite3 bags need rosbags (the [bags] extra, Python 3.10+), and say so.
+
+Topics are found by realsense2_camera's naming (ROS 1 `/camera/...`, ROS 2 `/camera/camera/...`) unless
+given. Depth (and, for labelled recordings, label masks) pair with the colour frames by header stamp, the
+nearest within a tolerance; frames stream in colour order with memory bounded by the pairing offset.
 """
 from __future__ import annotations
 
-import dataclasses
 from collections import deque
 from pathlib import Path
-from typing import Any, Deque, Dict, Iterator, List, Optional, Tuple
+from typing import Any, Callable, Deque, Dict, Iterator, List, Optional, Tuple, Union
 
 import numpy as np
 
 from ascsw.errors import AscswError
-from ascsw.runtime.io.images import decode_image, encode_image_fields
+from ascsw.runtime.io.frames import CameraFrame, Source
+from ascsw.runtime.io.images import decode_image
 
 COLOUR_TOPICS = ("/camera/camera/color/image_raw", "/camera/color/image_raw",
                  "/camera/camera/color/image_raw/compressed", "/camera/color/image_raw/compressed")
@@ -22,54 +26,139 @@ DEPTH_TOPICS = ("/camera/camera/aligned_depth_to_color/image_raw", "/camera/alig
                 "/camera/camera/depth/image_rect_raw", "/camera/depth/image_rect_raw")
 INFO_TOPICS = ("/camera/camera/aligned_depth_to_color/camera_info", "/camera/aligned_depth_to_color/camera_info",
                "/camera/camera/color/camera_info", "/camera/color/camera_info")
-IMAGE_TYPES = ("sensor_msgs/msg/Image", "sensor_msgs/msg/CompressedImage")
+BAG_SUFFIXES = (".bag", ".mcap", ".db3")
+
+Message = Tuple[str, int, Callable[[], Any]]  # topic, log time (ns), decode() -> message (may raise)
 
 
-def _rosbags():
-    try:
-        from rosbags.highlevel import AnyReader
-    except ImportError:
-        raise AscswError("reading bags needs the [bags] extra (rosbags, Python 3.10+): "
-                         "pip install 'ascsw[bags]'") from None
-    return AnyReader
-
-
-def stamp_of(msg: Any) -> float:
+def stamp_of(msg: Any) -> Tuple[float, Tuple[int, int]]:
     s = msg.header.stamp
-    return float(s.sec) + float(getattr(s, "nanosec", getattr(s, "nsec", 0))) * 1e-9
+    sec, nsec = int(s.sec), int(getattr(s, "nanosec", getattr(s, "nsec", 0)))
+    return float(sec) + float(nsec) * 1e-9, (sec, nsec)
 
 
-@dataclasses.dataclass
-class BagFrame:
-    index: int
-    stamp: float  # colour header stamp, seconds
-    stamp_ns: Tuple[int, int]  # (sec, nanosec) as in the header
-    log_time: int  # bag timestamp of the colour message, ns
-    frame_id: str
-    rgb: np.ndarray
-    depth: Optional[np.ndarray]
-    error: Optional[str] = None
+class RosbagsReader:
+    """ROS 1 bags and ROS 2 sqlite3 bags, through rosbags."""
+
+    def __init__(self, path: Path):
+        try:
+            from rosbags.highlevel import AnyReader
+        except ImportError:
+            raise AscswError(f"{path}: reading ROS 1 and sqlite3 bags needs the [bags] extra (rosbags, Python 3.10+): "
+                             "pip install 'ascsw[bags]'; ROS 2 mcap bags need no extra") from None
+        self.path = path
+        try:
+            self.reader = AnyReader([path])
+            self.reader.open()
+        except Exception as exc:  # rosbags raises several types for damaged files
+            raise AscswError(f"cannot read bag {path}: {exc}; the file is truncated, corrupt or not a bag") from None
+        self.topics = {c.topic: c.msgtype for c in self.reader.connections}
+        self.counts: Dict[str, Optional[int]] = {}
+        for c in self.reader.connections:
+            self.counts[c.topic] = (self.counts.get(c.topic) or 0) + c.msgcount
+
+    def messages(self, topics: List[str]) -> Iterator[Message]:
+        conns = [c for c in self.reader.connections if c.topic in topics]
+        try:
+            for conn, log_time, raw in self.reader.messages(connections=conns):
+                yield conn.topic, log_time, (lambda raw=raw, t=conn.msgtype: self.reader.deserialize(raw, t))
+        except Exception as exc:
+            raise AscswError(f"cannot read bag {self.path}: {exc}; the file is truncated or corrupt") from None
+
+    def close(self) -> None:
+        self.reader.close()
 
 
-class BagSource:
-    def __init__(self, path: Path | str, colour_topic: Optional[str] = None, depth_topic: Optional[str] = None,
-                 info_topic: Optional[str] = None, pair_tolerance: float = 0.02):
+class McapReader:
+    """ROS 2 bags in mcap (a .mcap file, or a bag folder of them), through the mcap libraries."""
+
+    def __init__(self, path: Path):
+        from mcap.reader import make_reader
+
+        self.path = path
+        self.files = sorted(path.glob("*.mcap")) if path.is_dir() else [path]
+        self.topics: Dict[str, str] = {}
+        self.counts: Dict[str, Optional[int]] = {}
+        self._streams = []
+        self._readers = []
+        try:
+            for f in self.files:
+                stream = open(f, "rb")
+                self._streams.append(stream)
+                reader = make_reader(stream)
+                summary = reader.get_summary()
+                if summary is None:
+                    raise ValueError("no summary section (the recording did not finish)")
+                self._readers.append(reader)
+                counts = summary.statistics.channel_message_counts if summary.statistics else {}
+                for cid, ch in summary.channels.items():
+                    schema = summary.schemas.get(ch.schema_id)
+                    self.topics[ch.topic] = schema.name if schema is not None else ""
+                    self.counts[ch.topic] = (self.counts.get(ch.topic) or 0) + int(counts.get(cid, 0))
+        except AscswError:
+            self.close()
+            raise
+        except Exception as exc:  # mcap raises its own types, struct and value errors for damaged files
+            self.close()
+            raise AscswError(f"cannot read bag {path}: {exc}; the file is truncated, corrupt or not an mcap bag") from None
+
+    def messages(self, topics: List[str]) -> Iterator[Message]:
+        from mcap_ros2.decoder import DecoderFactory
+
+        factory = DecoderFactory()
+        decoders: Dict[int, Any] = {}
+        try:
+            for reader in self._readers:
+                for schema, channel, message in reader.iter_messages(topics=topics, log_time_order=True):
+                    if channel.id not in decoders:
+                        decoders[channel.id] = factory.decoder_for(channel.message_encoding, schema)
+                    decode = decoders[channel.id]
+                    if decode is None:
+                        raise AscswError(f"{self.path}: topic {channel.topic} is not CDR-encoded ROS 2 messages "
+                                         f"({channel.message_encoding}); cannot decode it")
+                    yield channel.topic, message.log_time, (lambda data=message.data, d=decode: d(data))
+        except AscswError:
+            raise
+        except Exception as exc:
+            raise AscswError(f"cannot read bag {self.path}: {exc}; the file is truncated or corrupt") from None
+
+    def close(self) -> None:
+        for s in self._streams:
+            s.close()
+        self._streams = []
+
+
+def open_reader(path: Path) -> Union[McapReader, RosbagsReader]:
+    """mcap files and folders of them with the mcap libraries, everything else with rosbags."""
+    if path.suffix.lower() == ".mcap" or (path.is_dir() and any(path.glob("*.mcap"))):
+        return McapReader(path)
+    return RosbagsReader(path)
+
+
+class BagSource(Source):
+    """Colour frames of a bag in order, each with its paired depth (and label) by header stamp."""
+
+    def __init__(self, path: Union[Path, str], colour_topic: Optional[str] = None, depth_topic: Optional[str] = None,
+                 info_topic: Optional[str] = None, pair_tolerance: float = 0.02, label_topic: Optional[str] = None,
+                 label_tolerance: float = 0.005, find_depth: bool = True):
         self.path = Path(path)
         if not self.path.exists():
             raise AscswError(f"bag {self.path} does not exist")
-        AnyReader = _rosbags()
+        self.reader = open_reader(self.path)
+        self.topics = self.reader.topics
         try:
-            self.reader = AnyReader([self.path])
-            self.reader.open()
-        except Exception as exc:  # rosbags raises several types for damaged files
-            raise AscswError(f"cannot read bag {self.path}: {exc}; the file is truncated, corrupt or not a bag") from None
-        self.topics = {c.topic: c.msgtype for c in self.reader.connections}
-        self.colour_topic = self._pick(colour_topic, COLOUR_TOPICS, "colour", "--colour-topic", required=True)
-        self.depth_topic = self._pick(depth_topic, DEPTH_TOPICS, "depth", "--depth-topic", required=False)
-        self.info_topic = self._pick(info_topic, INFO_TOPICS, "camera_info", "--info-topic", required=False)
-        self.tolerance = float(pair_tolerance)
-        self.count = sum(c.msgcount for c in self.reader.connections if c.topic == self.colour_topic)
-        self.unpaired = 0
+            self.colour_topic = self._pick(colour_topic, COLOUR_TOPICS, "colour", "--colour-topic", required=True)
+            self.depth_topic = self._pick(depth_topic, DEPTH_TOPICS if find_depth else (), "depth", "--depth-topic",
+                                          required=False)
+            self.info_topic = self._pick(info_topic, INFO_TOPICS, "camera_info", "--info-topic", required=False)
+            self.label_topic = self._pick(label_topic, (), "label", "--mask-topic", required=False)
+        except AscswError:
+            self.reader.close()
+            raise
+        self.tolerance, self.label_tolerance = float(pair_tolerance), float(label_tolerance)
+        self.count = self.reader.counts.get(self.colour_topic)
+        self.has_depth = self.depth_topic is not None
+        super().__init__()
 
     def _pick(self, given: Optional[str], defaults, what: str, flag: str, required: bool) -> Optional[str]:
         listing = ", ".join(f"{t} ({m})" for t, m in sorted(self.topics.items())) or "none"
@@ -83,90 +172,188 @@ class BagSource:
                              f"name it with {flag}. Topics in the bag: {listing}")
         return found
 
+    def describe(self) -> Dict[str, Any]:
+        return {"colour_topic": self.colour_topic, "depth_topic": self.depth_topic, "label_topic": self.label_topic}
+
     def close(self) -> None:
         self.reader.close()
 
     def camera_info(self) -> Optional[Any]:
         if not self.info_topic:
             return None
-        conns = [c for c in self.reader.connections if c.topic == self.info_topic]
-        for conn, _, raw in self._messages(conns):
-            return self.reader.deserialize(raw, conn.msgtype)
+        for _, _, decode in self.reader.messages([self.info_topic]):
+            try:
+                return decode()
+            except Exception as exc:
+                raise AscswError(f"{self.path}: cannot decode the camera_info on {self.info_topic}: {exc}") from None
         return None
 
-    def _messages(self, conns):
-        try:
-            for item in self.reader.messages(connections=conns):
-                yield item
-        except AscswError:
-            raise
-        except Exception as exc:
-            raise AscswError(f"cannot read bag {self.path}: {exc}; the file is truncated or corrupt") from None
-
-    def _depth_index(self) -> List[float]:
-        conns = [c for c in self.reader.connections if c.topic == self.depth_topic]
-        return sorted(stamp_of(self.reader.deserialize(raw, c.msgtype)) for c, _, raw in self._messages(conns))
-
-    def frames(self) -> Iterator[BagFrame]:
-        """Colour frames in order, each with its paired depth (None when unpaired or no depth topic)."""
-        depth_stamps = np.array(self._depth_index() if self.depth_topic else [], np.float64)
-        topics = [self.colour_topic] + ([self.depth_topic] if self.depth_topic else [])
-        conns = [c for c in self.reader.connections if c.topic in topics]
-        pending: Deque[Tuple[BagFrame, Optional[float]]] = deque()
-        depths: Dict[float, Optional[np.ndarray]] = {}
-        index = 0
-        for conn, log_time, raw in self._messages(conns):
+    def _stamps(self, topic: str) -> np.ndarray:
+        stamps = []
+        for _, _, decode in self.reader.messages([topic]):
             try:
-                msg = self.reader.deserialize(raw, conn.msgtype)
-            except Exception as exc:
-                if conn.topic == self.colour_topic:
-                    yield BagFrame(index, 0.0, (0, 0), log_time, "", np.zeros((0, 0, 3), np.uint8), None,
-                                   error=f"cannot deserialise: {exc}")
-                    index += 1
+                stamps.append(stamp_of(decode())[0])
+            except Exception:  # an undecodable message cannot be paired; its frame will say so
                 continue
-            stamp = stamp_of(msg)
-            if conn.topic == self.depth_topic:
+        return np.array(sorted(stamps), np.float64)
+
+    def frames(self) -> Iterator[CameraFrame]:
+        """Colour frames in order with paired depth and label (None when unpaired, with the reason recorded)."""
+        paired = {name: (topic, tol, self._stamps(topic)) for name, topic, tol in
+                  (("depth", self.depth_topic, self.tolerance), ("label", self.label_topic, self.label_tolerance))
+                  if topic}
+        by_topic = {topic: name for name, (topic, _, _) in paired.items()}
+        topics = [self.colour_topic] + list(by_topic)
+        pending: Deque[Tuple[CameraFrame, Dict[str, Optional[float]]]] = deque()
+        decoded: Dict[str, Dict[float, Tuple[Optional[np.ndarray], Optional[str]]]] = {n: {} for n in paired}
+        index, last_stamp = 0, None
+        for topic, log_time, decode in self.reader.messages(topics):
+            if topic in by_topic:
+                name = by_topic[topic]
                 try:
-                    depths[stamp] = decode_image(msg, conn.topic)
+                    msg = decode()
+                    stamp = stamp_of(msg)[0]
+                except Exception:
+                    continue
+                try:
+                    decoded[name][stamp] = (decode_image(msg, topic), None)
                 except AscswError as exc:
-                    depths[stamp] = None
-                    self.last_depth_error = str(exc)
+                    decoded[name][stamp] = (None, str(exc))
             else:
-                want = None
-                if len(depth_stamps):
-                    j = int(np.argmin(np.abs(depth_stamps - stamp)))
-                    if abs(depth_stamps[j] - stamp) <= self.tolerance:
-                        want = float(depth_stamps[j])
-                try:
-                    rgb, error = decode_image(msg, conn.topic), None
-                    if rgb.ndim != 3:
-                        rgb, error = np.zeros((0, 0, 3), np.uint8), f"{conn.topic} holds {msg.encoding}, not colour"
-                except AscswError as exc:
-                    rgb, error = np.zeros((0, 0, 3), np.uint8), str(exc)
-                s = msg.header.stamp
-                frame = BagFrame(index, stamp, (int(s.sec), int(getattr(s, "nanosec", getattr(s, "nsec", 0)))),
-                                 log_time, msg.header.frame_id, rgb, None, error)
+                frame = self._colour_frame(index, log_time, decode)
                 index += 1
-                pending.append((frame, want))
-            while pending and (pending[0][1] is None or pending[0][1] in depths):
-                frame, want = pending.popleft()
-                if want is None:
-                    if self.depth_topic:
-                        self.unpaired += 1
-                else:
-                    frame.depth = depths[want]
-                yield frame
-            # colour stamps rise, so no later frame can want a depth older than this
-            horizon = (pending[0][0].stamp if pending else stamp) - self.tolerance - 1e-6
-            for k in [k for k in depths if k < horizon]:
-                del depths[k]
-        for frame, want in pending:  # depth matched by stamp but never seen in log order
-            self.unpaired += 1
-            yield frame
+                last_stamp = frame.stamp if frame.error is None else last_stamp
+                wants = {}
+                for name, (_, tol, stamps) in paired.items():
+                    wants[name] = None
+                    if len(stamps) and frame.error is None:
+                        j = int(np.argmin(np.abs(stamps - frame.stamp)))
+                        if abs(stamps[j] - frame.stamp) <= tol:
+                            wants[name] = float(stamps[j])
+                pending.append((frame, wants))
+            while pending and all(w is None or w in decoded[n] for n, w in pending[0][1].items()):
+                yield self._complete(*pending.popleft(), decoded)
+            # colour stamps rise, so no later frame can want a secondary message older than this
+            now = pending[0][0].stamp if pending else last_stamp
+            if now is not None:
+                horizon = now - max(self.tolerance, self.label_tolerance) - 1e-6
+                for table in decoded.values():
+                    for k in [k for k in table if k < horizon]:
+                        del table[k]
+        for frame, wants in pending:  # matched by stamp but never seen in log order
+            yield self._complete(frame, {n: None for n in wants}, decoded)
+
+    def _colour_frame(self, index: int, log_time: int, decode) -> CameraFrame:
+        try:
+            msg = decode()
+        except Exception as exc:
+            return CameraFrame(index, 0.0, (0, 0), log_time, "", None, error=f"cannot deserialise: {exc}")
+        try:
+            stamp, stamp_ns = stamp_of(msg)
+            frame_id = str(msg.header.frame_id)
+        except Exception as exc:
+            return CameraFrame(index, 0.0, (0, 0), log_time, "", None, error=f"malformed header: {exc}")
+        try:
+            rgb, error = decode_image(msg, self.colour_topic), None
+            if rgb.ndim != 3:
+                rgb, error = None, f"{self.colour_topic} holds {getattr(msg, 'encoding', '?')}, not colour"
+        except AscswError as exc:
+            rgb, error = None, str(exc)
+        return CameraFrame(index, stamp, stamp_ns, log_time, frame_id, rgb, error=error)
+
+    def _complete(self, frame: CameraFrame, wants: Dict[str, Optional[float]], decoded) -> CameraFrame:
+        for name, want in wants.items():
+            if frame.error is not None:
+                continue
+            if want is None:
+                if name == "depth":
+                    self.stats["unpaired"] += 1
+                continue
+            value, error = decoded[name].get(want, (None, "paired message was dropped"))
+            if name == "depth":
+                frame.depth, frame.depth_error = value, error
+            else:
+                frame.label = value
+                frame.label_error = error
+        return frame
 
 
-def read_colour_frames(path: Path | str, limit: Optional[int] = None) -> List[np.ndarray]:
-    src = BagSource(path)
+class McapBagWriter:
+    """A ROS 2 bag (folder with metadata.yaml and one mcap file) of the cable mask (mono8 Image) and obstacle cloud
+    (PointCloud2), written with the mcap library; rosbags and ros2 bag read it."""
+
+    def __init__(self, path: Path, mask_topic: str = "/ascsw/cable_mask", cloud_topic: str = "/ascsw/cable_points",
+                 overlay_topic: Optional[str] = None):
+        from mcap.writer import CompressionType, Writer
+
+        from ascsw.runtime.io.ros_messages import MESSAGE_DEFINITIONS
+
+        self.path = Path(path)
+        self.path.mkdir(parents=True)
+        self.file = self.path / f"{self.path.name}_0.mcap"
+        self._stream = open(self.file, "wb")
+        self.writer = Writer(self._stream, compression=CompressionType.ZSTD)
+        self.writer.start(profile="ros2", library="ascsw")
+        schemas = {t: self.writer.register_schema(t, "ros2msg", d.encode()) for t, d in MESSAGE_DEFINITIONS.items()}
+        self.topics: Dict[str, Tuple[int, str]] = {}
+        for topic, msgtype in ((mask_topic, "sensor_msgs/msg/Image"), (cloud_topic, "sensor_msgs/msg/PointCloud2"),
+                               (overlay_topic, "sensor_msgs/msg/Image")):
+            if topic:
+                cid = self.writer.register_channel(topic, "cdr", schemas[msgtype])
+                self.topics[topic] = (cid, msgtype)
+        self.mask_topic, self.cloud_topic, self.overlay_topic = mask_topic, cloud_topic, overlay_topic
+        self.counts: Dict[str, int] = {t: 0 for t in self.topics}
+        self.first = self.last = None
+
+    def _write(self, topic: str, log_time: int, data: bytes) -> None:
+        cid, _ = self.topics[topic]
+        self.writer.add_message(cid, log_time=int(log_time), data=data, publish_time=int(log_time),
+                                sequence=self.counts[topic])
+        self.counts[topic] += 1
+        self.first = log_time if self.first is None else min(self.first, log_time)
+        self.last = log_time if self.last is None else max(self.last, log_time)
+
+    def write_mask(self, log_time: int, stamp_ns: Tuple[int, int], frame_id: str, mask: np.ndarray) -> None:
+        from ascsw.runtime.io.ros_messages import encode_image
+
+        self._write(self.mask_topic, log_time, encode_image(stamp_ns, frame_id, mask))
+
+    def write_overlay(self, log_time: int, stamp_ns: Tuple[int, int], frame_id: str, rgb: np.ndarray) -> None:
+        from ascsw.runtime.io.ros_messages import encode_image
+
+        self._write(self.overlay_topic, log_time, encode_image(stamp_ns, frame_id, rgb))
+
+    def write_cloud(self, log_time: int, stamp_ns: Tuple[int, int], frame_id: str, points: np.ndarray) -> None:
+        from ascsw.runtime.io.ros_messages import encode_pointcloud2
+
+        self._write(self.cloud_topic, log_time, encode_pointcloud2(stamp_ns, frame_id, points))
+
+    def close(self) -> None:
+        if self._stream.closed:
+            return
+        self.writer.finish()
+        self._stream.close()
+        (self.path / "metadata.yaml").write_text(self._metadata())
+
+    def _metadata(self) -> str:
+        """rosbag2 metadata, version 5 (what ROS 2 Humble writes; newer distros read it)."""
+        start, end = self.first or 0, self.last or 0
+        total = sum(self.counts.values())
+        topics = "".join(
+            f"    - topic_metadata:\n        name: {t}\n        type: {m}\n        serialization_format: cdr\n"
+            f"        offered_qos_profiles: ''\n      message_count: {self.counts[t]}\n"
+            for t, (_, m) in self.topics.items())
+        return ("rosbag2_bagfile_information:\n  version: 5\n  storage_identifier: mcap\n"
+                f"  duration:\n    nanoseconds: {end - start}\n  starting_time:\n    nanoseconds_since_epoch: {start}\n"
+                f"  message_count: {total}\n  topics_with_message_count:\n{topics}"
+                "  compression_format: ''\n  compression_mode: ''\n"
+                f"  relative_file_paths:\n    - {self.file.name}\n"
+                f"  files:\n    - path: {self.file.name}\n      starting_time:\n        nanoseconds_since_epoch: {start}\n"
+                f"      duration:\n        nanoseconds: {end - start}\n      message_count: {total}\n")
+
+
+def read_colour_frames(path: Union[Path, str], limit: Optional[int] = None) -> List[np.ndarray]:
+    src = BagSource(path, find_depth=False)
     try:
         out = []
         for f in src.frames():
@@ -177,42 +364,3 @@ def read_colour_frames(path: Path | str, limit: Optional[int] = None) -> List[np
         return out
     finally:
         src.close()
-
-
-class McapWriter:
-    """A ROS 2 bag in mcap holding the cable mask (mono8 Image) and obstacle cloud (PointCloud2)."""
-
-    def __init__(self, path: Path, mask_topic: str = "/ascsw/cable_mask", cloud_topic: str = "/ascsw/cable_points"):
-        from rosbags.rosbag2 import StoragePlugin, Writer
-        from rosbags.typesys import Stores, get_typestore
-
-        self.ts = get_typestore(Stores.ROS2_HUMBLE)
-        self.writer = Writer(path, version=8, storage_plugin=StoragePlugin.MCAP)
-        self.writer.open()
-        self.mask_conn = self.writer.add_connection(mask_topic, "sensor_msgs/msg/Image", typestore=self.ts)
-        self.cloud_conn = self.writer.add_connection(cloud_topic, "sensor_msgs/msg/PointCloud2", typestore=self.ts)
-
-    def _header(self, stamp_ns: Tuple[int, int], frame_id: str):
-        T = self.ts.types
-        return T["std_msgs/msg/Header"](stamp=T["builtin_interfaces/msg/Time"](sec=stamp_ns[0], nanosec=stamp_ns[1]),
-                                        frame_id=frame_id)
-
-    def write_mask(self, log_time: int, stamp_ns: Tuple[int, int], frame_id: str, mask: np.ndarray) -> None:
-        h, w, enc, step, data = encode_image_fields(mask)
-        msg = self.ts.types["sensor_msgs/msg/Image"](header=self._header(stamp_ns, frame_id), height=h, width=w,
-                                                     encoding=enc, is_bigendian=0, step=step, data=data)
-        self.writer.write(self.mask_conn, log_time, self.ts.serialize_cdr(msg, msg.__msgtype__))
-
-    def write_cloud(self, log_time: int, stamp_ns: Tuple[int, int], frame_id: str, points: np.ndarray) -> None:
-        T = self.ts.types
-        pts = np.ascontiguousarray(points, dtype="<f4").reshape(-1, 3)
-        fields = [T["sensor_msgs/msg/PointField"](name=n, offset=o, datatype=7, count=1)
-                  for n, o in (("x", 0), ("y", 4), ("z", 8))]
-        msg = T["sensor_msgs/msg/PointCloud2"](header=self._header(stamp_ns, frame_id), height=1, width=len(pts),
-                                               fields=fields, is_bigendian=False, point_step=12,
-                                               row_step=12 * len(pts), data=pts.view(np.uint8).ravel(),
-                                               is_dense=True)
-        self.writer.write(self.cloud_conn, log_time, self.ts.serialize_cdr(msg, msg.__msgtype__))
-
-    def close(self) -> None:
-        self.writer.close()

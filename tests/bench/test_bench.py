@@ -1,4 +1,5 @@
 import json
+import shutil
 
 import pytest
 
@@ -80,23 +81,41 @@ def test_bench_orin_nano_off_device_writes_labelled_table_ii(tiny_bundle, tmp_pa
     assert "--force" in capsys.readouterr().err
 
 
-def test_bench_rejects_a_mistyped_profile(capsys):
-    assert bench_cli.main(["--profile", "orin"]) == 1
-    assert "available: host, orin-nano" in capsys.readouterr().err
+def test_bench_rejects_a_mistyped_profile_and_takes_short_names(capsys):
+    from ascsw.profiles import load_profile, resolve_name
+
+    assert bench_cli.main(["--profile", "orin-nan0"]) == 1
+    assert "available: host, orin-nano (orin)" in capsys.readouterr().err
+    assert resolve_name("orin") == "orin-nano" and load_profile("orin")["name"] == "orin-nano"
+    assert resolve_name("tx") == "tx1"
+    assert bench_cli.main(["--profile", "orin-n"]) == 1
+    assert "ambiguous: it could be orin-nano, orin-nano-4gb" in capsys.readouterr().err
+    assert bench_cli.main(["--list-profiles"]) == 0
+    assert "orin-nano (orin)" in capsys.readouterr().out
 
 
-def test_cached_default_export_is_stale_once_the_bundled_checkpoint_changes(tmp_path):
+def test_cached_default_export_is_stale_once_the_bundled_checkpoint_changes(tiny_bundle, tmp_path):
     from ascsw import checkpoint
-    from ascsw.bench.run import _exported_from_bundled_checkpoint
+    from ascsw.bench.run import _current
     from ascsw.fsutil import sha256_file
 
+    b = tmp_path / "b"
+    shutil.copytree(tiny_bundle, b)
+
+    def cached_from(name, sha):
+        m = json.loads((tiny_bundle / "manifest.json").read_text())
+        m["source_checkpoint"].update(name=name, sha256=sha)
+        (b / "manifest.json").write_text(json.dumps(m))
+        return _current(b)
+
     current = sha256_file(checkpoint.bundled("ascnet"))
-    for sha, fresh in ((current, True), ("0" * 64, False)):
-        (tmp_path / "manifest.json").write_text(json.dumps({"source_checkpoint": {"name": "ascnet", "sha256": sha}}))
-        assert _exported_from_bundled_checkpoint(tmp_path) is fresh
-    # a user's own export cached there (no bundled source) is kept
-    (tmp_path / "manifest.json").write_text(json.dumps({"source_checkpoint": {"name": "mine.safetensors", "sha256": "1"}}))
-    assert _exported_from_bundled_checkpoint(tmp_path) is True
+    assert cached_from("ascnet", current) is True
+    assert cached_from("ascnet", "0" * 64) is False
+    assert cached_from("mine.safetensors", "1" * 64) is True  # a user's own export cached there is kept
+    m = json.loads((tiny_bundle / "manifest.json").read_text())
+    m["format_version"] = 1  # an older format is re-made
+    (b / "manifest.json").write_text(json.dumps(m))
+    assert _current(b) is False
 
 
 def test_table_i_carries_the_per_frame_cable_iou_for_our_rows(tmp_path):

@@ -37,8 +37,8 @@ def test_oblique_sequence_is_deterministic():
 
 def test_depth_is_geometrically_consistent_with_the_floor_and_wall():
     """Back-projected valid pixels lie on the floor plane (z = 0) or on the wall (x = wall_x)."""
-    frames = list(render_sequence(5, 1, frames=2, width=320, height=240, depth_noise=False))
-    info = render_sequence.last_info
+    seq = render_sequence(5, 1, frames=2, width=320, height=240, depth_noise=False)
+    frames, info = list(seq), seq.info
     k = info["intrinsics"]
     for f in frames:
         v, u = np.nonzero(f.depth)
@@ -65,8 +65,8 @@ def test_depth_noise_grows_with_distance():
 
 
 def test_cables_persist_and_some_distractors_flicker():
-    frames = list(render_sequence(11, 0, frames=30, width=160, height=120))
-    info = render_sequence.last_info
+    seq = render_sequence(11, 0, frames=30, width=160, height=120)
+    frames, info = list(seq), seq.info
     assert all(f.mask.any() for f in frames)
     kinds = {d["kind"] for d in info["scene"]["distractors"]}
     assert {"baseboard", "flickering_shadow", "seams_and_grout"} <= kinds

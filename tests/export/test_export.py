@@ -32,20 +32,22 @@ def rehash(bundle, name):
 def test_bundle_is_complete_hashed_checked_and_loadable(tiny_bundle):
     b = Bundle(tiny_bundle)
     assert not b.check_all()
-    assert {a["file"] for a in b.artifacts} == {"model.onnx", "model.int8.onnx", "model.ts", "model.pt2"}
+    assert {a.file for a in b.artifacts} == {"model.onnx", "model.int8.onnx", "model.ts", "model.pt2"}
     for a in b.artifacts:
-        assert a["file"] in b.files
+        assert a.file in b.files and a.parity["passed"] and a.parity["backend"] in ("onnxruntime", "torch")
     for name in ("model.onnx", "model.int8.onnx"):
         onnx.checker.check_model(str(tiny_bundle / name), full_check=True)
         s = ort.InferenceSession(str(tiny_bundle / name), providers=["CPUExecutionProvider"])
         meta = json.loads(s.get_modelmeta().custom_metadata_map["ascsw"])
         assert meta["input_size"] == [224, 224] and meta["colour_order"] == "rgb" and meta["cable_channel"] == 1
-        assert meta["source_checkpoint"]["sha256"] == b.manifest["source_checkpoint"]["sha256"]
+        assert meta["source_checkpoint"]["sha256"] == b.manifest.source_checkpoint["sha256"]
         assert {"torch", "onnx", "onnxruntime", "ascsw"} <= set(meta["toolchain"])
-    fp32 = b.artifact("onnx", "fp32")
+    fp32 = b.artifact("onnx", "fp32").details
     assert fp32["opset"] == 18 and fp32["inputs"][0]["shape"] == [1, 3, 224, 224]
     assert "BatchNormalization" not in fp32["nodes"]["ops"]
-    assert b.manifest["command"] == "pytest fixture" and b.manifest["parity"]["passed"]
+    assert b.manifest.extra["command"] == "pytest fixture" and b.manifest.parity["passed"]
+    assert b.manifest.format_version == (2, 0) and len(b.manifest.graph_cost) == len(onnx.load(
+        str(tiny_bundle / "model.onnx")).graph.node)
     assert (tiny_bundle / "README.md").is_file() and (tiny_bundle / "parity" / "parity.md").is_file()
 
 
@@ -61,7 +63,7 @@ def test_independent_onnxruntime_run_agrees_with_the_report(tiny_bundle):
 
 
 def test_int8_graph_runs_every_conv_as_an_int8_kernel(tiny_bundle):
-    s = Bundle(tiny_bundle).artifact("onnx", "int8")["cpu_structure"]
+    s = Bundle(tiny_bundle).artifact("onnx", "int8").details["cpu_structure"]
     assert s["fp32_convs"] == 0 and s["int8_convs"] == 67
     assert s["inner_quantize"] == 0 and s["inner_dequantize"] == 0
     q = onnx.load(str(tiny_bundle / "model.int8.onnx"))
@@ -97,7 +99,7 @@ def test_verify_catches_a_changed_weight_even_with_the_hash_updated(tiny_bundle,
     w.flat[0] += 0.5
     init.CopyFrom(numpy_helper.from_array(w, init.name))
     onnx.save(m, str(b / "model.onnx"))
-    assert verify(str(b))[0] is False  # with only the hash check the manifest would now refuse it...
+    assert verify(str(b)).ok is False  # with only the hash check the manifest would now refuse it...
     rehash(b, "model.onnx")  # ...so make the hash agree: parity must still catch it
     assert export_cli.main(["--verify", str(b)]) == 1
     err = capsys.readouterr().err
@@ -124,9 +126,14 @@ def test_verify_catches_wrong_preprocessing_metadata(tiny_bundle, tmp_path, chan
 
 def test_verify_refuses_missing_and_tampered_files(tiny_bundle, tmp_path):
     b = copy_bundle(tiny_bundle, tmp_path)
+    data = bytearray((b / "model.int8.onnx").read_bytes())
+    data[len(data) // 2] ^= 0x01  # one flipped bit in the weights, manifest untouched
+    (b / "model.int8.onnx").write_bytes(bytes(data))
+    report = verify(str(b))
+    assert not report.ok and any("model.int8.onnx does not match its sha256" in m for m in report.problems)
     (b / "model.ts").unlink()
-    ok, messages, _, _ = verify(str(b))
-    assert not ok and any("missing" in m for m in messages)
+    report = verify(str(b))
+    assert not report.ok and any("model.ts is missing" in m for m in report.problems)
 
 
 def test_fold_batchnorm_is_numerically_exact(tiny_model):

@@ -17,8 +17,8 @@ N = 6
 
 @pytest.fixture(scope="module")
 def frames():
-    fs = list(render_sequence(21, 0, frames=N, width=320, height=240, supersample=1))
-    return fs, render_sequence.last_info["intrinsics"]
+    seq = render_sequence(21, 0, frames=N, width=320, height=240, supersample=1)
+    return list(seq), seq.info["intrinsics"]
 
 
 def read_output(out):

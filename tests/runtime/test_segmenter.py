@@ -19,7 +19,7 @@ def test_preprocessing_matches_the_export_reference(tiny_bundle):
     from ascsw.models import ModelConfig
 
     seg = Segmenter(tiny_bundle, precision="fp32")
-    cfg = ModelConfig.from_dict({"architecture": "ascnet", **{k: seg.metadata[k] for k in
+    cfg = ModelConfig.from_dict({"architecture": "ascnet", **{k: getattr(seg.metadata, k) for k in
                                                                ("input_size", "mean", "std", "colour_order")}})
     rgb = np.random.default_rng(0).integers(0, 256, (480, 640, 3), dtype=np.uint8)
     ours, ref = seg.preprocess(rgb), reference_preprocess(rgb, cfg)
