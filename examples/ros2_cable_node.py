@@ -1,48 +1,75 @@
-"""A thin ROS 2 node over ascsw.runtime.Pipeline: colour + aligned depth in, cable mask + PointCloud2 out.
+"""A thin ROS 2 node over ascsw.runtime: colour + aligned depth in; cable mask, obstacle points, overlay out.
 
-Not run in CI (no ROS here): everything it does besides message plumbing is the tested Pipeline API.
-    ros2 run ... or: python3 examples/ros2_cable_node.py --ros-args -p bundle:=/path/to/bundle
+Everything but the rclpy plumbing is the tested runtime: Pipeline.from_bundle builds the pipeline (once the
+camera_info has arrived, so the projector gets the real intrinsics), ascsw.runtime.io.images.decode_image reads
+the Image messages, ascsw.runtime.io.ros_messages fills the outgoing ones. Not run in CI (no ROS here).
+
+    python3 examples/ros2_cable_node.py --ros-args -p bundle:=/path/to/bundle -p expect_sha256:=<manifest sha256>
+
+Conventions: the mono8 mask (0/255) carries the colour frame's header; PointCloud2 float32 x, y, z; an rgb8
+overlay only when `overlay` is true; QoS depth 1 everywhere (a late frame is worth less than the next one).
 """
-import numpy as np
 import rclpy
 from message_filters import ApproximateTimeSynchronizer, Subscriber
 from rclpy.node import Node
 from sensor_msgs.msg import CameraInfo, Image, PointCloud2, PointField
 
-from ascsw.runtime import DepthProjector, Pipeline
+from ascsw.runtime import Pipeline
 from ascsw.runtime.io.images import decode_image
+from ascsw.runtime.io.ros_messages import image_fields, overlay, pointcloud2_fields
+
+PARAMETERS = {
+    "bundle": "bundle", "precision": "auto", "backend": "auto", "expect_sha256": "", "voxel": 0.02,
+    "colour_topic": "/camera/camera/color/image_raw",
+    "depth_topic": "/camera/camera/aligned_depth_to_color/image_raw",
+    "info_topic": "/camera/camera/aligned_depth_to_color/camera_info",
+    "mask_topic": "ascsw/cable_mask", "points_topic": "ascsw/cable_points", "overlay_topic": "ascsw/overlay",
+    "overlay": False, "slop": 0.02,
+}
+
+
+def image_msg(header, array) -> Image:
+    h, w, encoding, step, data = image_fields(array)
+    return Image(header=header, height=h, width=w, encoding=encoding, is_bigendian=0, step=step, data=data)
+
+
+def cloud_msg(header, points) -> PointCloud2:
+    f = pointcloud2_fields(points)
+    fields = [PointField(name=n, offset=o, datatype=t, count=c) for n, o, t, c in f.pop("fields")]
+    return PointCloud2(header=header, fields=fields, **f)
 
 
 class CableNode(Node):
     def __init__(self):
         super().__init__("ascsw_cables")
-        bundle = self.declare_parameter("bundle", "bundle").value
-        self.pipeline = Pipeline.from_bundle(bundle)  # built once; SW with the bundle's recommended settings
-        self.get_logger().info(f"segmenter: {self.pipeline.segmenter.describe()}")
-        self.mask_pub = self.create_publisher(Image, "ascsw/cable_mask", 1)
-        self.cloud_pub = self.create_publisher(PointCloud2, "ascsw/cable_points", 1)
-        self.create_subscription(CameraInfo, "/camera/camera/aligned_depth_to_color/camera_info", self.on_info, 1)
-        sync = ApproximateTimeSynchronizer([Subscriber(self, Image, "/camera/camera/color/image_raw"),
-                                            Subscriber(self, Image, "/camera/camera/aligned_depth_to_color/image_raw")],
-                                           queue_size=5, slop=0.02)
+        self.p = {k: self.declare_parameter(k, v).value for k, v in PARAMETERS.items()}
+        self.pipeline = None
+        self.mask_pub = self.create_publisher(Image, self.p["mask_topic"], 1)
+        self.cloud_pub = self.create_publisher(PointCloud2, self.p["points_topic"], 1)
+        self.overlay_pub = self.create_publisher(Image, self.p["overlay_topic"], 1) if self.p["overlay"] else None
+        self.create_subscription(CameraInfo, self.p["info_topic"], self.on_info, 1)
+        sync = ApproximateTimeSynchronizer([Subscriber(self, Image, self.p["colour_topic"]),
+                                            Subscriber(self, Image, self.p["depth_topic"])],
+                                           queue_size=1, slop=self.p["slop"])
         sync.registerCallback(self.on_frames)
 
     def on_info(self, info):
-        if self.pipeline.projector is None:
-            self.pipeline.projector = DepthProjector.from_camera_info(info, voxel_size=0.02)
+        if self.pipeline is None:
+            self.pipeline = Pipeline.from_bundle(self.p["bundle"], precision=self.p["precision"],
+                                                 backend=self.p["backend"], expect_sha256=self.p["expect_sha256"] or None,
+                                                 camera_info=info, voxel_size=self.p["voxel"])
+            self.get_logger().info(f"segmenter: {self.pipeline.segmenter.describe()}")
 
     def on_frames(self, colour, depth):
-        result = self.pipeline.process(decode_image(colour), decode_image(depth))
-        mask = Image(header=colour.header, height=result.filtered_mask.shape[0], width=result.filtered_mask.shape[1],
-                     encoding="mono8", step=result.filtered_mask.shape[1], data=result.filtered_mask.tobytes())
-        self.mask_pub.publish(mask)
+        if self.pipeline is None:
+            return  # waiting for camera_info
+        rgb = decode_image(colour, self.p["colour_topic"])
+        result = self.pipeline.process(rgb, decode_image(depth, self.p["depth_topic"]))
+        self.mask_pub.publish(image_msg(colour.header, result.filtered_mask))
         if result.points is not None:
-            pts = np.ascontiguousarray(result.points, "<f4")
-            fields = [PointField(name=n, offset=o, datatype=PointField.FLOAT32, count=1)
-                      for n, o in (("x", 0), ("y", 4), ("z", 8))]
-            self.cloud_pub.publish(PointCloud2(header=colour.header, height=1, width=len(pts), fields=fields,
-                                               is_bigendian=False, point_step=12, row_step=12 * len(pts),
-                                               data=pts.tobytes(), is_dense=True))
+            self.cloud_pub.publish(cloud_msg(colour.header, result.points))
+        if self.overlay_pub is not None:
+            self.overlay_pub.publish(image_msg(colour.header, overlay(rgb, result.filtered_mask)))
 
 
 def main():

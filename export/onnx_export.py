@@ -98,19 +98,10 @@ def embed_metadata(model, meta: Dict[str, Any]) -> None:
     model.producer_name = "ascsw"
 
 
-def read_metadata(model) -> Dict[str, Any]:
-    props = {p.key: p.value for p in model.metadata_props}
-    return json.loads(props["ascsw"]) if "ascsw" in props else {}
-
-
 def check_model(path: str) -> None:
     import onnx
 
     onnx.checker.check_model(path, full_check=True)
-
-
-def external_data_free(model) -> bool:
-    return not any(i.data_location == 1 for i in model.graph.initializer)
 
 
 def input_output_spec(model) -> Dict[str, Any]:

@@ -6,8 +6,6 @@ they import it when asked, so ``--verify`` of ONNX artifacts runs on a robot-sid
 """
 from __future__ import annotations
 
-import io
-import json
 from pathlib import Path
 from typing import Any, Dict, Tuple
 
@@ -64,20 +62,6 @@ def torch_available() -> bool:
     return True
 
 
-def load_torch_module(fmt: str, data: bytes):
-    """(module, metadata dict) of a TorchScript or torch.export artifact, from its bytes."""
-    import torch
-
-    from ascsw.export.torch_artifacts import META_FILE
-
-    extra = {META_FILE: ""}
-    if fmt == "torchscript":
-        module = torch.jit.load(io.BytesIO(data), map_location="cpu", _extra_files=extra)
-    else:
-        module = torch.export.load(io.BytesIO(data), extra_files=extra).module()
-    return module, json.loads(extra[META_FILE])
-
-
 def runner_for(artifact: ArtifactEntry, files, threads: int = 2):
     """A runner for one artifact, from ``files`` (a Bundle or StagedFiles)."""
     model, external = files.read_artifact(artifact)
@@ -88,5 +72,7 @@ def runner_for(artifact: ArtifactEntry, files, threads: int = 2):
         if not torch_available():
             raise AscswError(f"{name} is a {artifact.format} artifact: checking it needs torch "
                              "(pip install torch==2.13.0, then pip install 'ascsw[export]')")
-        return TorchRunner(*load_torch_module(artifact.format, model))
+        from ascsw.export.torch_artifacts import load
+
+        return TorchRunner(*load(artifact.format, model))
     raise AscswError(f"no runner for format {artifact.format}")

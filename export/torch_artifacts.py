@@ -5,6 +5,7 @@ side of that change have a file that loads with the same output.
 """
 from __future__ import annotations
 
+import io
 import json
 import warnings
 from pathlib import Path
@@ -26,12 +27,6 @@ def save_torchscript(model, path: Path, input_size: Tuple[int, int], meta: Dict[
     return {"exporter": "torch.jit.trace + freeze", "optimize_for_inference": False}
 
 
-def load_torchscript(path: Path):
-    extra = {META_FILE: ""}
-    module = torch.jit.load(str(path), map_location="cpu", _extra_files=extra)
-    return module, json.loads(extra[META_FILE])
-
-
 def save_torch_export(model, path: Path, input_size: Tuple[int, int], meta: Dict[str, Any]) -> Dict[str, Any]:
     x = torch.zeros(1, 3, *input_size)
     with warnings.catch_warnings():
@@ -41,7 +36,19 @@ def save_torch_export(model, path: Path, input_size: Tuple[int, int], meta: Dict
     return {"exporter": "torch.export.export"}
 
 
-def load_torch_export(path: Path):
+def load(fmt: str, data: bytes) -> Tuple[Any, Dict[str, Any]]:
+    """(module, metadata) of a TorchScript or torch.export artifact from its bytes (already hash-checked)."""
     extra = {META_FILE: ""}
-    program = torch.export.load(str(path), extra_files=extra)
-    return program.module(), json.loads(extra[META_FILE])
+    if fmt == "torchscript":
+        module = torch.jit.load(io.BytesIO(data), map_location="cpu", _extra_files=extra)
+    else:
+        module = torch.export.load(io.BytesIO(data), extra_files=extra).module()
+    return module, json.loads(extra[META_FILE])
+
+
+def load_torchscript(path: Path):
+    return load("torchscript", Path(path).read_bytes())
+
+
+def load_torch_export(path: Path):
+    return load("torch_export", Path(path).read_bytes())

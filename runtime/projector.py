@@ -8,8 +8,7 @@ Work is proportional to the number of mask pixels, not the frame size.
 """
 from __future__ import annotations
 
-import dataclasses
-from typing import Any, Optional, Sequence, Tuple
+from typing import Any, Optional, Tuple
 
 import cv2
 import numpy as np
@@ -19,34 +18,6 @@ from ascsw.runtime.contract import finite
 from ascsw.runtime.geometry import extrinsic_from_height_pitch
 
 DEPTH_DTYPES = (np.dtype(np.uint16), np.dtype(np.float32), np.dtype(np.float64))
-
-
-@dataclasses.dataclass
-class PointCloud2Data:
-    """The fields of a sensor_msgs/PointCloud2 holding float32 x, y, z (point_step 12)."""
-
-    frame_id: str
-    stamp: float
-    width: int
-    data: bytes
-    height: int = 1
-    point_step: int = 12
-    fields: Tuple[Tuple[str, int, int, int], ...] = (("x", 0, 7, 1), ("y", 4, 7, 1), ("z", 8, 7, 1))  # FLOAT32=7
-    is_bigendian: bool = False
-    is_dense: bool = True
-
-    @property
-    def row_step(self) -> int:
-        return self.point_step * self.width
-
-
-def to_pointcloud2(points: np.ndarray, frame_id: str = "camera_color_optical_frame", stamp: float = 0.0) -> PointCloud2Data:
-    pts = np.ascontiguousarray(points, dtype="<f4").reshape(-1, 3)
-    return PointCloud2Data(frame_id=frame_id, stamp=stamp, width=len(pts), data=pts.tobytes())
-
-
-def from_pointcloud2_bytes(data: bytes) -> np.ndarray:
-    return np.frombuffer(data, dtype="<f4").reshape(-1, 3)
 
 
 class DepthProjector:
@@ -84,12 +55,9 @@ class DepthProjector:
     @classmethod
     def from_camera_info(cls, info: Any, **kwargs: Any) -> "DepthProjector":
         """From a sensor_msgs/CameraInfo (ROS 1 `K` or ROS 2 `k`), as a message object or a dict."""
-        def get(name: str):
-            if isinstance(info, dict):
-                return info.get(name)
-            return getattr(info, name, None)
+        from ascsw.runtime.io.ros_messages import camera_info_k
 
-        k = get("k") if get("k") is not None else get("K")
+        k = camera_info_k(info)
         if k is None or not hasattr(k, "__len__") or len(k) != 9:
             raise AscswError("camera_info has no 3x3 intrinsic matrix K (9 values)")
         try:
@@ -143,9 +111,6 @@ class DepthProjector:
             pts = voxel_centroids(pts, self.voxel_size, planar=self.constant_z is not None)
         return pts
 
-    def camera_matrix(self) -> np.ndarray:
-        return np.array([[self.fx, 0, self.cx], [0, self.fy, self.cy], [0, 0, 1]])
-
 
 def voxel_centroids(points: np.ndarray, size: float, planar: bool = False) -> np.ndarray:
     """One point per occupied voxel, at the centroid of the points inside it."""
@@ -160,7 +125,3 @@ def voxel_centroids(points: np.ndarray, size: float, planar: bool = False) -> np
     for axis in range(3):
         out[:, axis] = np.bincount(inverse, weights=points[:, axis], minlength=len(counts)) / counts
     return out
-
-
-def intrinsics_tuple(k: Sequence[float]) -> Tuple[float, float, float, float]:
-    return float(k[0]), float(k[4]), float(k[2]), float(k[5])

@@ -17,19 +17,12 @@ from pathlib import Path
 from typing import Any, Dict, List, Optional
 
 import cv2
-import numpy as np
 
 from ascsw.bench.stats import summarize_ms
 from ascsw.errors import AscswError
+from ascsw.runtime.io.ros_messages import overlay
 
 MAX_LISTED = 20  # failures named in the summary; all are counted
-
-
-def overlay(rgb: np.ndarray, mask: np.ndarray) -> np.ndarray:
-    out = rgb.copy()
-    on = mask > 0
-    out[on] = (0.4 * out[on] + 0.6 * np.array([255, 0, 255])).astype(np.uint8)
-    return out
 
 
 def replay(source, pipeline, out: str, force: bool = False, save_masks: bool = False, save_overlays: bool = False,

@@ -33,12 +33,15 @@ def load_any(spec: str, arch: Optional[str] = None):
 
 
 def body(argv: Optional[List[str]]) -> int:
+    from ascsw.cli._common import require_export_extra
+
+    args = build_parser().parse_args(argv)
+    require_export_extra("ascsw-info (it builds the networks)")
     from ascsw import checkpoint
     from ascsw.errors import AscswError
     from ascsw.models import describe, list_models
     from ascsw.models.complexity import summarize
 
-    args = build_parser().parse_args(argv)
     if args.list or not args.model:
         for name in list_models():
             print(f"{name:28s} {describe(name)}")

@@ -31,11 +31,14 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def body(argv: Optional[List[str]]) -> int:
+    from ascsw.cli._common import require_export_extra
     from ascsw.fsutil import check_writable
+
+    args = build_parser().parse_args(argv)
+    require_export_extra("training")
     from ascsw.models import default_options
     from ascsw.training.loop import TrainOptions, train
 
-    args = build_parser().parse_args(argv)
     default_options(args.model)  # unknown names fail here, before any work
     check_writable(args.out, args.force)
     opts = TrainOptions(model=args.model, data=args.data, out=args.out, steps=args.steps, batch=args.batch,

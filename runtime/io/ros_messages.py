@@ -191,3 +191,11 @@ def camera_info_k(info: Any) -> Optional[Sequence[float]]:
 
     k = get("k")
     return k if k is not None else get("K")
+
+
+def overlay(rgb: np.ndarray, mask: np.ndarray) -> np.ndarray:
+    """The colour frame with the cable pixels tinted magenta (rgb8), for an overlay topic or image."""
+    out = rgb.copy()
+    on = mask > 0
+    out[on] = (0.4 * out[on] + 0.6 * np.array([255, 0, 255])).astype(np.uint8)
+    return out

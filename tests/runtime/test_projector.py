@@ -4,7 +4,8 @@ import pytest
 from ascsw.errors import AscswError
 from ascsw.runtime import DepthProjector
 from ascsw.runtime.geometry import extrinsic_from_height_pitch
-from ascsw.runtime.projector import from_pointcloud2_bytes, to_pointcloud2, voxel_centroids
+from ascsw.runtime.io.ros_messages import pointcloud2_fields, points_from_pointcloud2
+from ascsw.runtime.projector import voxel_centroids
 
 
 def scene(seed=0, shape=(48, 64)):
@@ -89,7 +90,7 @@ def test_mask_of_another_size_is_resized_or_refused():
 
 def test_pointcloud2_layout_round_trips():
     pts = np.random.default_rng(0).random((5, 3)).astype(np.float32)
-    msg = to_pointcloud2(pts, "base_link", 12.5)
-    assert msg.point_step == 12 and msg.row_step == 60 and msg.width == 5 and len(msg.data) == 60
-    assert [f[:2] for f in msg.fields] == [("x", 0), ("y", 4), ("z", 8)]
-    np.testing.assert_array_equal(from_pointcloud2_bytes(msg.data), pts)
+    msg = pointcloud2_fields(pts)
+    assert msg["point_step"] == 12 and msg["row_step"] == 60 and msg["width"] == 5 and len(msg["data"]) == 60
+    assert [f[:3] for f in msg["fields"]] == [("x", 0, 7), ("y", 4, 7), ("z", 8, 7)] and msg["is_dense"]
+    np.testing.assert_array_equal(points_from_pointcloud2(msg["data"]), pts)
