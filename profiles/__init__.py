@@ -66,6 +66,12 @@ def validate(data: Dict[str, Any], path: Path) -> Dict[str, Any]:
     for key, kind in REQUIRED_SOFTWARE.items():
         if not isinstance(sw.get(key), kind) or isinstance(sw.get(key), bool):
             _fail(path, f"needs `software.{key}` ({kind.__name__})")
+    for key in ("precisions", "formats", "providers"):
+        items = sw.get(key, []) if key != "providers" else data["execution"].get(key, [])
+        if not isinstance(items, list) or not all(isinstance(x, str) for x in items):
+            _fail(path, f"`{key}` must be a list of strings")
+    if not isinstance(sw.get("refused_precisions", {}), dict):
+        _fail(path, "software.refused_precisions must be a table")
     bad = [p for p in sw["precisions"] if p not in PRECISIONS]
     if bad:
         _fail(path, f"unknown precision {bad}; valid: {', '.join(PRECISIONS)}")
@@ -81,7 +87,9 @@ def validate(data: Dict[str, Any], path: Path) -> Dict[str, Any]:
                     f"({OPSET_RANGE[0]}..{OPSET_RANGE[1]})")
     hw = data["hardware"]
     for key, v in hw.items():
-        if isinstance(v, dict) and "value" in v and v.get("status") not in STATUSES:
+        if isinstance(v, dict) and "value" in v and (v.get("status") not in STATUSES or not _number(v["value"])):
+            if not _number(v["value"]):
+                _fail(path, f"hardware.{key} value must be a finite number, got {v['value']!r}")
             _fail(path, f"hardware.{key} needs status = one of {', '.join(STATUSES)}")
     for key in NONNEGATIVE_HARDWARE + POSITIVE_HARDWARE:
         if key in hw:
@@ -102,10 +110,15 @@ def validate(data: Dict[str, Any], path: Path) -> Dict[str, Any]:
     for key in ("detect", "aliases"):
         if not isinstance(data.get(key, []), list) or not all(isinstance(x, str) for x in data.get(key, [])):
             _fail(path, f"`{key}` must be a list of strings")
-    for i, ref in enumerate(data.get("reference", [])):
+    refs = data.get("reference", [])
+    if not isinstance(refs, list) or not all(isinstance(r, dict) for r in refs):
+        _fail(path, "`reference` must be a list of [[reference]] tables")
+    for i, ref in enumerate(refs):
         for key in ("model", "resolution", "latency_ms", "precision", "status", "source"):
             if key not in ref:
                 _fail(path, f"reference #{i + 1} needs `{key}`")
+        if not all(isinstance(ref[k], str) for k in ("model", "resolution", "precision", "source")):
+            _fail(path, f"reference #{i + 1}: model, resolution, precision and source must be strings")
         if ref["status"] not in STATUSES:
             _fail(path, f"reference #{i + 1} status must be one of {', '.join(STATUSES)}")
         if not _number(ref["latency_ms"]) or ref["latency_ms"] <= 0:

@@ -6,7 +6,7 @@ on what a robot records. Needs the [bags] extra.
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Iterable, Optional, Sequence
+from typing import Dict, Iterable, Optional, Sequence
 
 import cv2
 import numpy as np
@@ -26,11 +26,14 @@ def write_realsense_bag(path: Path | str, frames: Iterable, intrinsics: dict, ro
                         colour_encoding: str = "rgb8", depth: bool = True, compressed: bool = False,
                         depth_offset_s: float = 0.003, skip_depth: Sequence[int] = (), fps: float = 30.0,
                         start_s: float = 1_700_000_000.0, mask_topic: Optional[str] = None,
-                        skip_mask: Sequence[int] = ()) -> Path:
+                        skip_mask: Sequence[int] = (), colour_fields: Optional[Dict[int, dict]] = None,
+                        depth_fields: Optional[Dict[int, dict]] = None) -> Path:
     """Frames are objects with .rgb (RGB uint8) and .depth (uint16 mm); stamps at ``fps`` from ``start_s``.
 
     ``mask_topic``: also write each frame's .mask (mono8, nonzero = cable) there with the colour stamp, as a
-    labelled recording would carry it (frames in ``skip_mask`` stay unlabelled)."""
+    labelled recording would carry it (frames in ``skip_mask`` stay unlabelled). ``colour_fields`` and
+    ``depth_fields`` override Image fields of chosen frames (``{3: {"height": 0}}``), to record the malformed
+    messages a robot's field data can hold."""
     from rosbags.typesys import Stores, get_typestore
 
     path = Path(path)
@@ -61,13 +64,13 @@ def write_realsense_bag(path: Path | str, frames: Iterable, intrinsics: dict, ro
         return T["std_msgs/msg/Header"](seq=seq, stamp=stamp, frame_id=frame_id) if ros == 1 else \
             T["std_msgs/msg/Header"](stamp=stamp, frame_id=frame_id)
 
-    def image(img: np.ndarray, t: float, encoding: Optional[str] = None, seq: int = 0):
+    def image(img: np.ndarray, t: float, encoding: Optional[str] = None, seq: int = 0, override: Optional[dict] = None):
         h, w, enc, step, data = image_fields(img)
         data = np.frombuffer(data, np.uint8)
         if encoding == "bgr8":
             data, enc = np.ascontiguousarray(img[..., ::-1]).ravel(), "bgr8"
-        return T["sensor_msgs/msg/Image"](header=header(t, seq=seq), height=h, width=w, encoding=enc,
-                                         is_bigendian=0, step=step, data=data)
+        fields = {**dict(height=h, width=w, encoding=enc, is_bigendian=0, step=step, data=data), **(override or {})}
+        return T["sensor_msgs/msg/Image"](header=header(t, seq=seq), **fields)
 
     k = intrinsics
     for i, f in enumerate(frames):
@@ -90,11 +93,11 @@ def write_realsense_bag(path: Path | str, frames: Iterable, intrinsics: dict, ro
             msg = T["sensor_msgs/msg/CompressedImage"](header=header(t, seq=i), format="rgb8; png compressed bgr8",
                                                       data=png.ravel())
         else:
-            msg = image(f.rgb, t, colour_encoding, seq=i)
+            msg = image(f.rgb, t, colour_encoding, seq=i, override=(colour_fields or {}).get(i))
         writer.write(c_conn, ns, serialize(msg, msg.__msgtype__))
         if depth and i not in skip_depth:
             td = t + depth_offset_s
-            d = image(f.depth, td, seq=i)
+            d = image(f.depth, td, seq=i, override=(depth_fields or {}).get(i))
             writer.write(d_conn, int(round(td * 1e9)), serialize(d, d.__msgtype__))
         if m_conn is not None and i not in skip_mask:
             m = image(np.ascontiguousarray(f.mask, np.uint8), t, seq=i)

@@ -1,0 +1,189 @@
+"""A bundle is what its manifest says: bytes checked are bytes loaded, names stay inside, parity cannot be loosened."""
+import json
+import os
+import shutil
+
+import numpy as np
+import pytest
+
+from ascsw.errors import AscswError
+from ascsw.fsutil import sha256_file
+from ascsw.runtime import Pipeline, Segmenter
+from ascsw.runtime.bundle import Bundle
+
+
+def copy(tiny_bundle, tmp_path, name="b"):
+    b = tmp_path / name
+    shutil.copytree(tiny_bundle, b)
+    return b
+
+
+def edit_manifest(b, change):
+    m = json.loads((b / "manifest.json").read_text())
+    change(m)
+    (b / "manifest.json").write_text(json.dumps(m))
+
+
+def rehash(b, name):
+    edit_manifest(b, lambda m: m["files"].update({name: {"sha256": sha256_file(b / name), "size": (b / name).stat().st_size}}))
+
+
+def damaged_model(src):
+    """The same graph with one weight changed: loads fine, gives other logits."""
+    onnx = pytest.importorskip("onnx")
+    from onnx import numpy_helper
+
+    m = onnx.load(str(src))
+    init = max(m.graph.initializer, key=lambda i: int(np.prod(i.dims)))
+    w = numpy_helper.to_array(init).copy()
+    w *= -3.0
+    init.CopyFrom(numpy_helper.from_array(w, init.name))
+    return m.SerializeToString()
+
+
+def test_a_file_swapped_after_the_check_is_never_what_runs(tiny_bundle, tmp_path, monkeypatch):
+    b = copy(tiny_bundle, tmp_path)
+    rgb = np.random.default_rng(3).integers(0, 256, (120, 160, 3), dtype=np.uint8)
+    want = Segmenter(b, precision="fp32").score(rgb)
+    bad = damaged_model(b / "model.onnx")
+    real_read = Bundle._read_confined
+
+    def read_then_swap(self, name):
+        data = real_read(self, name)
+        if name == "model.onnx":  # the attacker wins every race: the file changes right after our read
+            (self.path / name).write_bytes(bad)
+        return data
+
+    monkeypatch.setattr(Bundle, "_read_confined", read_then_swap)
+    got = Segmenter(b, precision="fp32").score(rgb)
+    np.testing.assert_array_equal(got, want)
+    monkeypatch.undo()
+    with pytest.raises(AscswError, match="does not match its sha256"):  # and the next load sees the swap
+        Segmenter(b, precision="fp32")
+
+
+def test_external_data_is_hash_checked_and_never_read_from_the_working_directory(tiny_bundle, tmp_path, monkeypatch):
+    onnx = pytest.importorskip("onnx")
+    b = copy(tiny_bundle, tmp_path)
+    m = onnx.load(str(b / "model.onnx"))
+    onnx.save(m, str(b / "model.onnx"), save_as_external_data=True, all_tensors_to_one_file=True,
+              location="model.onnx.data", size_threshold=4096)
+    rehash(b, "model.onnx")
+    # not listed for the artifact: refused, even though onnxruntime could find the file
+    with pytest.raises(AscswError, match="loads weights from model.onnx.data, which the bundle's manifest does not list"):
+        Segmenter(b, precision="fp32")
+    monkeypatch.chdir(b)  # a model loaded from bytes would read ./model.onnx.data: it must not get that far
+    with pytest.raises(AscswError, match="does not list"):
+        Segmenter(b, precision="fp32")
+    rehash(b, "model.onnx.data")
+    edit_manifest(b, lambda m: next(a for a in m["artifacts"] if a["file"] == "model.onnx").update(
+        external_data=["model.onnx.data"]))
+    rgb = np.random.default_rng(4).integers(0, 256, (120, 160, 3), dtype=np.uint8)
+    np.testing.assert_array_equal(Segmenter(b, precision="fp32").score(rgb),
+                                  Segmenter(tiny_bundle, precision="fp32").score(rgb))
+    data = bytearray((b / "model.onnx.data").read_bytes())
+    data[100] ^= 0xFF
+    (b / "model.onnx.data").write_bytes(bytes(data))
+    with pytest.raises(AscswError, match="model.onnx.data does not match its sha256"):
+        Segmenter(b, precision="fp32")
+
+
+@pytest.mark.parametrize("kind", ["file", "folder"])
+def test_symlinks_are_refused(tiny_bundle, tmp_path, kind):
+    b = copy(tiny_bundle, tmp_path)
+    outside = tmp_path / "outside"
+    outside.mkdir()
+    if kind == "file":
+        shutil.move(str(b / "model.int8.onnx"), outside / "model.int8.onnx")
+        os.symlink(outside / "model.int8.onnx", b / "model.int8.onnx")
+        name = "model.int8.onnx"
+    else:
+        shutil.move(str(b / "parity"), outside / "parity")
+        os.symlink(outside / "parity", b / "parity")
+        name = "parity"
+    with pytest.raises(AscswError, match="symbolic link"):
+        Bundle(b).read(name if kind == "file" else "parity/reference.npz")
+    assert any("symbolic link" in p for p in Bundle(b).check_all())
+
+
+def test_traversal_names_are_refused_before_any_read(tiny_bundle, tmp_path):
+    b = copy(tiny_bundle, tmp_path)
+    shutil.copy(b / "model.onnx", tmp_path / "x.onnx")
+    for name in ("../x.onnx", str(tmp_path / "x.onnx")):
+        def change(m, name=name):
+            art = next(a for a in m["artifacts"] if a["file"] == "model.onnx")
+            m["files"][name] = m["files"]["model.onnx"]
+            art["file"] = name
+        c = copy(tiny_bundle, tmp_path, name="c" + str(abs(hash(name))))
+        edit_manifest(c, change)
+        with pytest.raises(AscswError, match="points outside the bundle"):
+            Segmenter(c, precision="fp32")
+
+
+def test_a_pinned_manifest_catches_a_rewritten_one(tiny_bundle, tmp_path, capsys):
+    from ascsw.cli import export as export_cli
+
+    pin = sha256_file(tiny_bundle / "manifest.json")
+    Pipeline.from_bundle(tiny_bundle, expect_sha256=pin)
+    b = copy(tiny_bundle, tmp_path)
+    edit_manifest(b, lambda m: m.update(command="edited"))
+    with pytest.raises(AscswError, match="not the expected"):
+        Pipeline.from_bundle(b, expect_sha256=pin)
+    assert export_cli.main(["--verify", str(b), "--expect-sha256", pin]) == 1
+    assert "not the expected" in capsys.readouterr().err
+    assert export_cli.main(["--verify", str(tiny_bundle), "--expect-sha256", pin]) == 0
+    assert export_cli.main(["--verify", str(tiny_bundle), "--expect-sha256", "abc"]) == 1
+    assert "is not a sha256" in capsys.readouterr().err
+
+
+def test_verify_cannot_be_talked_out_of_failing(tiny_bundle, tmp_path, capsys):
+    """A tampered model + loosened recorded tolerances + rehashed manifest still fails; so does no artifact."""
+    from ascsw.cli import export as export_cli
+
+    b = copy(tiny_bundle, tmp_path)
+    (b / "model.onnx").write_bytes(damaged_model(b / "model.onnx"))
+    rehash(b, "model.onnx")
+
+    def loosen(m):
+        for t in m["parity"]["tolerances"].values():
+            for k in t:
+                t[k] = 0.0 if k.endswith("_min") else 1e9
+    edit_manifest(b, loosen)
+    assert export_cli.main(["--verify", str(b)]) == 1
+    out = capsys.readouterr()
+    assert "model.onnx (fp32): logits_max_abs" in out.err and "looser than" in out.out
+    # a command-line --tol is the only way to change a tolerance, and it is shown for what it is
+    assert export_cli.main(["--verify", str(tiny_bundle), "--tol", "fp32.mask_agreement_min=1.01"]) == 1
+    assert "mask_agreement" in capsys.readouterr().err
+    empty = copy(tiny_bundle, tmp_path, "empty")
+    edit_manifest(empty, lambda m: m.update(artifacts=[]))
+    assert export_cli.main(["--verify", str(empty)]) == 1
+    assert "lists no artifact" in capsys.readouterr().err
+
+
+def test_engine_cache_is_outside_the_bundle_and_keyed(tiny_bundle, monkeypatch, tmp_path):
+    from ascsw.runtime import segmenter
+
+    monkeypatch.setenv("ASCSW_CACHE", str(tmp_path / "cache"))
+    monkeypatch.setattr("ascsw.runtime.gpu.tensorrt_key", lambda: "Orin-sm8.7-trt10.3.0")
+    model = (tiny_bundle / "model.onnx").read_bytes()
+    a = segmenter.engine_cache_dir(model, "fp16", (224, 224))
+    assert str(a).startswith(str(tmp_path / "cache" / "trt")) and "fp16-224x224" in a.name and "trt10.3.0" in a.name
+    assert segmenter.engine_cache_dir(model, "int8", (224, 224)) != a
+    assert segmenter.engine_cache_dir(model, "fp16", (240, 320)) != a
+    monkeypatch.setattr("ascsw.runtime.gpu.tensorrt_key", lambda: "Orin-sm8.7-trt8.5.2")
+    assert segmenter.engine_cache_dir(model, "fp16", (224, 224)) != a  # another JetPack: another cache
+
+
+def test_a_graph_that_disagrees_with_its_metadata_is_refused_at_load(tiny_bundle, tmp_path):
+    onnx = pytest.importorskip("onnx")
+    b = copy(tiny_bundle, tmp_path)
+    m = onnx.load(str(b / "model.onnx"))
+    prop = next(p for p in m.metadata_props if p.key == "ascsw")
+    meta = json.loads(prop.value)
+    meta["input_size"] = [256, 256]
+    prop.value = json.dumps(meta)
+    onnx.save(m, str(b / "model.onnx"))
+    rehash(b, "model.onnx")
+    with pytest.raises(AscswError, match=r"graph takes input \[1, 3, 224, 224\] but its metadata says input_size 256x256"):
+        Segmenter(b, precision="fp32")

@@ -1,0 +1,191 @@
+"""Bounded fuzzing per input kind: whatever the bytes, one AscswError (or a counted failure), never a traceback.
+
+Each kind gets a few hundred seeded mutations of a valid input (a few seconds each): field values swapped for
+other types and out-of-range numbers, truncations, random bytes. The property checked is the one users see:
+the code either accepts the input or raises AscswError; any other exception is a bug.
+"""
+import copy
+import json
+import math
+import random
+import struct
+
+import numpy as np
+import pytest
+
+from ascsw.errors import AscswError
+
+WEIRD = [None, True, -1, 0, 1, 2.5, -1e9, 1e308, float("nan"), float("inf"), "", "x", "../x", [], [0], [0, 0, 0],
+         {}, {"a": 1}, [1, 2, 3, 4], 255, 2 ** 40]
+
+
+def mutate(obj, rng: random.Random, depth: int = 0):
+    """A copy of a JSON-like object with one value somewhere replaced, removed or retyped."""
+    obj = copy.deepcopy(obj)
+    path, node = [], obj
+    while isinstance(node, (dict, list)) and node and rng.random() < 0.75:
+        key = rng.choice(list(node)) if isinstance(node, dict) else rng.randrange(len(node))
+        path.append((node, key))
+        node = node[key]
+    if not path:
+        return rng.choice(WEIRD)
+    parent, key = path[-1]
+    if isinstance(parent, dict) and rng.random() < 0.2:
+        del parent[key]
+    else:
+        parent[key] = rng.choice(WEIRD)
+    return obj
+
+
+def accepts_or_refuses(fn, *args):
+    try:
+        fn(*args)
+    except AscswError:
+        pass
+
+
+def test_manifests(tiny_bundle):
+    from ascsw.runtime.contract import Manifest
+
+    good = json.loads((tiny_bundle / "manifest.json").read_text())
+    good["graph_cost"] = good["graph_cost"][:3]  # keep each copy small
+    rng = random.Random(1)
+    for _ in range(300):
+        accepts_or_refuses(Manifest.from_dict, mutate(good, rng))
+
+
+def test_metadata_and_sw_settings(tiny_bundle):
+    from ascsw.models.config import ModelConfig
+    from ascsw.runtime.contract import ModelMetadata, SWSettings
+
+    good = json.loads((tiny_bundle / "manifest.json").read_text())["metadata"]
+    rng = random.Random(2)
+    for _ in range(300):
+        m = mutate(good, rng)
+        accepts_or_refuses(ModelMetadata.from_dict, m)
+        accepts_or_refuses(ModelConfig.from_dict, m)
+        accepts_or_refuses(SWSettings.from_dict, mutate({"kernel": [2, 1], "window": 15, "tolerance": 10,
+                                                         "match_distance": 160.0}, rng))
+
+
+def test_bundles_on_disk(tiny_bundle, tmp_path):
+    """Mutated manifests written into a real bundle, loaded by the runtime."""
+    import shutil
+
+    from ascsw.runtime import Segmenter
+
+    b = tmp_path / "b"
+    shutil.copytree(tiny_bundle, b)
+    good = json.loads((tiny_bundle / "manifest.json").read_text())
+    rng = random.Random(3)
+    for _ in range(40):
+        (b / "manifest.json").write_text(json.dumps(mutate(good, rng)))
+        accepts_or_refuses(Segmenter, b)
+    for cut in (0, 1, 10, 1000):
+        (b / "manifest.json").write_bytes(json.dumps(good).encode()[:cut])
+        with pytest.raises(AscswError):
+            Segmenter(b)
+
+
+def test_image_messages():
+    from ascsw.runtime.io.images import decode_image
+
+    class Msg:
+        pass
+
+    rng = random.Random(4)
+    encodings = ["rgb8", "bgr8", "mono8", "rgba8", "16UC1", "32FC1", "mono16", "8UC1", "", "rgb8 "]
+    for _ in range(400):
+        m = Msg()
+        m.encoding = rng.choice(encodings)
+        m.height, m.width = rng.choice([0, 1, 2, 7, -1, 2 ** 31, 3]), rng.choice([0, 1, 5, -3, 2 ** 20, 4])
+        m.step = rng.choice([0, 1, 3, 12, 64, -2, 2 ** 33])
+        m.is_bigendian = rng.choice([0, 1])
+        m.data = bytes(rng.getrandbits(8) for _ in range(rng.choice([0, 3, 48, 200])))
+        accepts_or_refuses(decode_image, m, "/t")
+        c = Msg()
+        c.format = rng.choice(["png", "jpeg", "16UC1; compressedDepth", ""])
+        c.data = m.data if rng.random() < 0.5 else b"\x89PNG\r\n\x1a\n" + m.data
+        accepts_or_refuses(decode_image, c, "/c")
+
+
+def test_image_and_depth_files(tmp_path):
+    from ascsw.runtime.io.sources import FolderSource
+
+    rng = np.random.default_rng(5)
+    folder = tmp_path / "f"
+    (folder / "depth").mkdir(parents=True)
+    for i in range(25):
+        blob = rng.integers(0, 256, int(rng.integers(0, 400)), dtype=np.uint8).tobytes()
+        (folder / f"{i:03d}.png").write_bytes(b"\x89PNG\r\n\x1a\n" + blob if i % 2 else blob)
+        (folder / "depth" / f"{i:03d}.png").write_bytes(blob[::-1])
+    frames = list(FolderSource(folder).frames())
+    assert len(frames) == 25 and all(f.error is not None for f in frames)  # each counted, none lost
+
+
+def test_masks_and_depth_into_the_filter_and_projector():
+    from ascsw.runtime import DepthProjector, SlidingWindowFilter
+
+    rng = np.random.default_rng(6)
+    shapes = [(0, 0), (0, 5), (1, 1), (3, 4), (5,), (2, 3, 3), (17, 9)]
+    dtypes = [np.uint8, np.bool_, np.uint16, np.float32, np.int64, np.float64]
+    proj = DepthProjector(50, 50, 4, 3, voxel_size=0.01)
+    for _ in range(300):
+        m = (rng.random(shapes[rng.integers(len(shapes))]) > 0.5).astype(dtypes[rng.integers(len(dtypes))])
+        d = (rng.random(shapes[rng.integers(len(shapes))]) * 3000).astype(dtypes[rng.integers(len(dtypes))])
+        accepts_or_refuses(SlidingWindowFilter(kernel=(2, 1), window=3, tolerance=1).update, m)
+        accepts_or_refuses(proj.project, m, d)
+
+
+def test_profile_toml(tmp_path):
+    import tomllib
+
+    from ascsw.profiles import PROFILE_DIR, load_profile
+
+    good = tomllib.loads((PROFILE_DIR / "orin-nano.toml").read_text())
+    rng = random.Random(7)
+    path = tmp_path / "p.toml"
+
+    def toml(v):
+        if isinstance(v, dict):
+            return "{" + ", ".join(f'"{k}" = {toml(x)}' for k, x in v.items()) + "}"
+        if isinstance(v, list):
+            return "[" + ", ".join(toml(x) for x in v if x is not None) + "]"
+        if isinstance(v, bool):
+            return "true" if v else "false"
+        if isinstance(v, float) and not math.isfinite(v):
+            return "nan" if math.isnan(v) else "inf"
+        if isinstance(v, (int, float)):
+            return repr(v)
+        return json.dumps(str(v))
+
+    for _ in range(150):
+        m = mutate(good, rng)
+        if not isinstance(m, dict):
+            continue
+        lines = [f"{k} = {toml(v)}" for k, v in m.items() if v is not None]
+        path.write_text("\n".join(lines))
+        accepts_or_refuses(load_profile, str(path))
+    path.write_text("schema = 1\nname = [unclosed")
+    with pytest.raises(AscswError, match="not valid TOML"):
+        load_profile(str(path))
+
+
+def test_checkpoint_headers(tmp_path):
+    from ascsw.checkpoint import read_state_dict
+
+    rng = random.Random(8)
+    path = tmp_path / "c.safetensors"
+    header = {"__metadata__": {"format": "ascsw-checkpoint", "ascsw": json.dumps({"config": {"architecture": "ascnet"}})},
+              "w": {"dtype": "F32", "shape": [2, 2], "data_offsets": [0, 16]}}
+    for _ in range(200):
+        h = json.dumps(mutate(header, rng)).encode()
+        body = bytes(16)
+        if rng.random() < 0.3:
+            h = h[: rng.randrange(len(h) + 1)]
+        size = len(h) if rng.random() < 0.8 else rng.choice([0, 2 ** 40, len(h) + 100])
+        path.write_bytes(struct.pack("<Q", size) + h + body)
+        try:
+            read_state_dict(path)
+        except AscswError:
+            pass
