@@ -116,3 +116,22 @@ class Estimator:
         if key not in self.scales or peak_flops(self.profile, precision) <= 0:
             return None
         return roofline_ms(nodes, peak_flops(self.profile, precision), self.bandwidth, precision, self.scales[key])
+
+
+CPU_STAGES = ("preprocess", "resize_back", "sw", "projection")
+
+
+def device_pipeline(est: Estimator, nodes, runtime: str, precision: str, host_stages_ms: Dict[str, Any],
+                    sw: bool) -> Optional[Dict[str, Any]]:
+    """The target's pipeline: estimated inference plus the host's measured CPU stages (medians) times the
+    profile's ``cpu_slowdown_vs_host``; None when the estimator has no scale for this runtime and precision."""
+    inference = est.predict(nodes, runtime, precision)
+    if inference is None:
+        return None
+    entry = est.profile["hardware"].get("cpu_slowdown_vs_host")
+    slow = float(value(entry) or 1.0)
+    stages = {s: (host_stages_ms[s]["median"] * slow if (sw or s != "sw") else 0.0) for s in CPU_STAGES}
+    status = entry.get("status", "") if isinstance(entry, dict) else ""
+    return {"inference_ms": inference, "stages_ms": {"inference": inference, **stages},
+            "total_ms": inference + sum(stages.values()),
+            "note": f"CPU stages: host median x {slow} ({status or 'given'})"}

@@ -10,10 +10,10 @@ import resource
 import time
 from typing import Any, Dict, List, Sequence, Tuple
 
-
 from ascsw.bench.stats import summarize_ms
 from ascsw.runtime import DepthProjector, Pipeline
 from ascsw.runtime.pipeline import STAGES
+
 
 def synthetic_frames(count: int, width: int, height: int, seed: int = 99):
     from ascsw.data.oblique import render_sequence
@@ -24,6 +24,30 @@ def synthetic_frames(count: int, width: int, height: int, seed: int = 99):
 
 def peak_rss_mb() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+
+
+def measure_pipelines(pipelines: Sequence[Pipeline], frames, protocol: Dict[str, Any],
+                      progress=None) -> List[Dict[str, Any]]:
+    """Per-stage statistics of each pipeline, frames given to every pipeline in turn (interleaved)."""
+    samples = [{k: [] for k in STAGES} for _ in pipelines]
+    warm_end = time.perf_counter() + float(protocol.get("warmup_s", 0.5))
+    i = 0
+    while time.perf_counter() < warm_end:
+        for pipe in pipelines:
+            pipe.process(*frames[i % len(frames)])
+        i += 1
+    end = time.perf_counter() + float(protocol.get("duration_s", 3.0)) * len(pipelines)
+    n, min_it = 0, int(protocol.get("min_iterations", 10))
+    while n < min_it or time.perf_counter() < end:
+        rgb, depth = frames[n % len(frames)]
+        for c, pipe in enumerate(pipelines):
+            r = pipe.process(rgb, depth)
+            for k in STAGES:
+                samples[c][k].append(r.timings[k])
+        n += 1
+        if progress:
+            progress(1)
+    return [{"stages_ms": {k: summarize_ms(v) for k, v in s.items()}, "iterations": n} for s in samples]
 
 
 def measure(bundle: str, precisions: Sequence[str], sw_modes: Sequence[bool], frames, intrinsics: Dict[str, float],
@@ -42,26 +66,8 @@ def measure(bundle: str, precisions: Sequence[str], sw_modes: Sequence[bool], fr
             configs.append((p, sw, pipe, {"session_create_ms": created * 1e3, "first_inference_ms": first * 1e3,
                                           "providers": seg.providers, "file": seg.model_file,
                                           "sw_params": pipe.sw.settings().to_dict() if pipe.sw is not None else None}))
-    samples = [{k: [] for k in STAGES} for _ in configs]
-    warm_end = time.perf_counter() + float(protocol.get("warmup_s", 0.5))
-    i = 0
-    while time.perf_counter() < warm_end:
-        for _, _, pipe, _ in configs:
-            pipe.process(*frames[i % len(frames)])
-        i += 1
-    end = time.perf_counter() + float(protocol.get("duration_s", 3.0)) * len(configs)
-    n, min_it = 0, int(protocol.get("min_iterations", 10))
-    while n < min_it or time.perf_counter() < end:
-        rgb, depth = frames[n % len(frames)]
-        for c, (_, _, pipe, _) in enumerate(configs):
-            r = pipe.process(rgb, depth)
-            for k in STAGES:
-                samples[c][k].append(r.timings[k])
-        n += 1
+    stats = measure_pipelines([c[2] for c in configs], frames, protocol)
     rows = []
-    for (p, sw, pipe, info), s in zip(configs, samples):
-        rows.append({"precision": p, "sw": sw, "stages_ms": {k: summarize_ms(v) for k, v in s.items()},
-                     "iterations": n, **info})
-    for r in rows:
-        r["peak_rss_mb"] = peak_rss_mb()
+    for (p, sw, pipe, info), st in zip(configs, stats):
+        rows.append({"precision": p, "sw": sw, **st, **info, "peak_rss_mb": peak_rss_mb()})
     return rows

@@ -10,7 +10,7 @@ from typing import Any, Dict, List, Optional, Sequence
 from ascsw.bench import device, estimate, measure
 from ascsw.bench.stats import fps
 from ascsw.errors import AscswError
-from ascsw.profiles import load_profile, value
+from ascsw.profiles import load_profile
 from ascsw.runtime.bundle import Bundle
 
 DONOR = {"tx1": "orin-nano", "orin-nano-4gb": "orin-nano"}  # where a profile has no TensorRT points of its own
@@ -116,24 +116,19 @@ def run_bench(profile_name: str, bundle_dir: Optional[str], precisions: Optional
         est.calibrate(load_profile(donor) if donor else None)
         nodes = list(bundle.manifest.graph_cost) or estimate.reference_graphs()[model]["nodes"]
         base = next((m for m in measured if m["sw"]), measured[0])
-        slow = float(value(profile["hardware"].get("cpu_slowdown_vs_host")) or 1.0)
-        cpu_ms = {s: base["stages_ms"][s]["median"] * slow for s in ("preprocess", "resize_back", "sw", "projection")}
         spread = {q: base["stages_ms"]["total"][q] / base["stages_ms"]["total"]["median"] for q in ("mean", "p90", "p95", "p99")}
         for runtime, label, precs in (("tensorrt", "TensorRT (estimated)", profile["software"]["precisions"]),
                                       ("pytorch", "PyTorch eager (estimated)", ["fp32"])):
             for p in precs:
-                inf = est.predict(nodes, runtime, p)
-                if inf is None:
-                    continue
                 for sw in sw_modes:
-                    total = inf + sum(v for s, v in cpu_ms.items() if sw or s != "sw")
-                    lat = {"median": total, **{q: total * f for q, f in spread.items()}}
+                    e = estimate.device_pipeline(est, nodes, runtime, p, base["stages_ms"], sw)
+                    if e is None:
+                        continue
+                    lat = {"median": e["total_ms"], **{q: e["total_ms"] * f for q, f in spread.items()}}
                     rows.append(_row(model, sw, res, p, label, profile.get("device_name", profile["name"]), "estimated", lat,
-                                     inference_ms={"median": inf},
-                                     stages_ms={"inference": {"median": inf}, **{s: {"median": v if (sw or s != "sw") else 0.0}
-                                                                                  for s, v in cpu_ms.items()}},
-                                     note=f"CPU stages: host median x {slow} ({profile['hardware']['cpu_slowdown_vs_host']['status']}); "
-                                          "percentiles: host dispersion applied"))
+                                     inference_ms={"median": e["inference_ms"]},
+                                     stages_ms={s: {"median": v} for s, v in e["stages_ms"].items()},
+                                     note=e["note"] + "; percentiles: host dispersion applied"))
         est_info = {"calibration": est.calibration, "held_out": est.held_out,
                     "kind_efficiency": estimate.KIND_EFFICIENCY, "other_efficiency": estimate.OTHER_EFFICIENCY,
                     "memory_efficiency": estimate.MEMORY_EFFICIENCY}
