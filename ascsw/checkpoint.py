@@ -89,22 +89,24 @@ def bundled(name: str) -> Path:
     return path
 
 
-def operating_points_path(name: str) -> Path:
-    return BUNDLED_DIR / f"{name}.operating_points.json"
+def operating_points_path(checkpoint_path: Path | str) -> Path:
+    """Where ascsw-frontier records a checkpoint's chosen operating points: beside it, same stem."""
+    p = Path(checkpoint_path)
+    return p.with_name(p.name[: -len(p.suffix)] + ".operating_points.json" if p.suffix else p.name + ".operating_points.json")
 
 
-def operating_points(name: str) -> Dict[str, Dict[str, Any]]:
-    """Per device profile, the operating point ascsw-frontier chose for a bundled checkpoint (input size, SW,
-    and how it was chosen), which ``ascsw-export --profile P`` uses unless ``--input-size`` is given."""
-    from ascsw.runtime.contract import SWSettings, check_preprocessing
+def operating_points(checkpoint_path: Path | str) -> Dict[str, Dict[str, Any]]:
+    """Per device profile, the operating point ascsw-frontier chose for a checkpoint (input size, resize, SW and
+    how it was chosen), which ``ascsw-export --profile P`` uses unless ``--input-size`` is given."""
+    from ascsw.runtime.contract import RESIZE_POLICIES, SWSettings, check_preprocessing
 
-    path = operating_points_path(name)
+    path = operating_points_path(checkpoint_path)
     if not path.is_file():
         return {}
     try:
         data = json.loads(path.read_text())
     except ValueError as exc:
-        raise AscswError(f"{path} is not valid JSON ({exc}); reinstall ascsw") from None
+        raise AscswError(f"{path} is not valid JSON ({exc}); re-run ascsw-frontier --record or remove it") from None
     points = data.get("profiles") if isinstance(data, dict) else None
     if not isinstance(points, dict):
         raise AscswError(f"{path}: needs a `profiles` object (profile -> operating point)")
@@ -115,6 +117,21 @@ def operating_points(name: str) -> Dict[str, Dict[str, Any]]:
             raise AscswError(f"{where} needs `input_size`, `sw` and a `provenance` object")
         size = check_preprocessing({"input_size": p.get("input_size"), "classes": ["background", "cable"],
                                     "mean": [0, 0, 0], "std": [1, 1, 1]}, where)["input_size"]
+        resize = p.get("resize", "stretch")
+        if resize not in RESIZE_POLICIES:
+            raise AscswError(f"{where}: resize {resize!r} is not one of {', '.join(RESIZE_POLICIES)}")
         sw = None if p.get("sw") is None else SWSettings.from_dict(p["sw"], f"{where}.sw").to_dict()
-        out[profile] = {"input_size": list(size), "sw": sw, "provenance": p["provenance"]}
+        out[profile] = {"input_size": list(size), "resize": resize, "sw": sw, "provenance": p["provenance"]}
     return out
+
+
+def record_operating_point(checkpoint_path: Path | str, profile: str, point: Dict[str, Any]) -> Path:
+    """Write (atomically) the chosen point for one profile, keeping the others."""
+    from ascsw.fsutil import atomic_file
+
+    path = operating_points_path(checkpoint_path)
+    current = {"profiles": operating_points(checkpoint_path)}
+    current["profiles"][profile] = point
+    with atomic_file(path, force=True) as tmp:
+        tmp.write_text(json.dumps(current, indent=2) + "\n")
+    return path

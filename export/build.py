@@ -111,24 +111,22 @@ def plan_export(opts: ExportOptions) -> ExportPlan:
     tol = parity.tolerances(opts.tolerance_overrides)
     model, source = load_source(opts.checkpoint)  # a bad checkpoint fails here, before any artifact
     config = model.config
-    point = operating_point_for(source, profile, opts)
+    point = None if opts.input_size else operating_point_for(source, profile)
+    sw = config.sw
     if opts.input_size:
         config.input_size = tuple(opts.input_size)
     elif point is not None:
-        config.input_size = tuple(point["input_size"])
-        say(f"input size {config.input_size[0]}x{config.input_size[1]}: the operating point chosen for profile "
-            f"{profile['name']} ({point['provenance']['command']})")
+        config.input_size, config.resize, sw = tuple(point["input_size"]), point["resize"], point["sw"]
+        say(f"input size {config.input_size[0]}x{config.input_size[1]} ({config.resize}), SW {sw}: the operating "
+            f"point chosen for profile {profile['name']} by `{point['provenance'].get('command', 'ascsw-frontier')}`")
     if opts.resize:
         config.resize = opts.resize
-    sw = config.sw
-    if point is not None and point.get("sw") is not None and not opts.input_size:
-        sw = point["sw"]
     metadata = ModelMetadata.from_dict({
         **reference.config_metadata(config), "sw": sw, "architecture": config.architecture, "options": config.options,
         "input_name": "input", "output_name": "logits", "layout": "NCHW",
         "source_checkpoint": {"name": source["name"], "sha256": source["sha256"]},
         "toolchain": versions(), "profile": profile["name"],
-        "operating_point": point["provenance"] if point is not None and not opts.input_size else None,
+        "operating_point": point["provenance"] if point is not None else None,
     }, f"checkpoint {source['path']}")
     config.input_size, config.sw = metadata.input_size, None if metadata.sw is None else metadata.sw.to_dict()
     # sources are read up front too: an empty or unreadable folder must not cost an export
@@ -145,13 +143,12 @@ def plan_export(opts: ExportOptions) -> ExportPlan:
                       say=say)
 
 
-def operating_point_for(source: Dict[str, Any], profile: Dict[str, Any], opts: ExportOptions) -> Optional[Dict[str, Any]]:
-    """The input size (and SW) ascsw-frontier chose for this bundled checkpoint on this profile, if any."""
-    if not source.get("bundled"):
-        return None
+def operating_point_for(source: Dict[str, Any], profile: Dict[str, Any]) -> Optional[Dict[str, Any]]:
+    """The input size, resize policy and SW that ascsw-frontier chose (and recorded) for this checkpoint on this
+    profile, if any; ``--input-size`` overrides it."""
     from ascsw.checkpoint import operating_points
 
-    return operating_points(source["name"]).get(profile["name"])
+    return operating_points(source["path"]).get(profile["name"])
 
 
 def fold(plan: ExportPlan):

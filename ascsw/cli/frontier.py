@@ -1,0 +1,122 @@
+"""ascsw-frontier: which operating point (input size, resize, precision, backend, SW) a robot should run.
+
+For each point it exports (cached), scores on labelled sequences, re-tunes SW on the validation sequences,
+measures the host pipeline (all points interleaved in one run) and estimates the device's (or measures it on
+the device). Writes OUT.md, OUT.json, OUT.csv and OUT.png; recommends the most accurate point on validation
+whose device pipeline fits the budget. With --record, the choice goes where `ascsw-export --profile P` finds it.
+Default data: the synthetic validation (seed 2025) and test (seed 2026) sequences, first --frames of each.
+"""
+from __future__ import annotations
+
+import argparse
+import datetime
+import os
+import shlex
+import sys
+from pathlib import Path
+from typing import List, Optional
+
+from ascsw.cli._common import run_cli
+
+DEFAULT_FRAMES = 75
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="ascsw-frontier", description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("checkpoint", nargs="?", help="checkpoint file or bundled name (default: bundled ascnet)")
+    p.add_argument("--profile", default="host", help="device profile (name, alias like orin, or .toml)")
+    p.add_argument("--data", help="labelled test sequences (rgb/ + mask/ per sequence; default: the synthetic test set)")
+    p.add_argument("--val-data", help="labelled validation sequences SW is tuned on (default: synthetic, seed 2025)")
+    p.add_argument("--sizes", nargs="+", help="network input sizes HxW, multiples of 16 (default: 224x224 240x320 "
+                   "288x384 352x480 480x640)")
+    p.add_argument("--precision", nargs="+", help="default: what the profile runs (fp16 rather than fp32 on GPUs, int8)")
+    p.add_argument("--resize", nargs="+", default=["stretch", "letterbox"],
+                   help="resize policies (letterbox only where it differs from stretch)")
+    p.add_argument("--budget-ms", type=float, help="device pipeline budget (default: the profile's, 30 FPS with a margin)")
+    p.add_argument("--frames", type=int, default=DEFAULT_FRAMES, help="first N frames of each sequence (0: all)")
+    p.add_argument("--duration", type=float, help="seconds of latency measurement per pipeline (default 2)")
+    p.add_argument("--threads", type=int, help="inference threads (default: the profile's)")
+    p.add_argument("--workers", type=int, default=os.cpu_count() or 1, help="processes for the SW sweeps")
+    p.add_argument("--record", action="store_true", help="record the recommendation beside the checkpoint for "
+                   "`ascsw-export --profile P`")
+    p.add_argument("-o", "--out", help="report stem (default frontier-results/PROFILE-DATE)")
+    p.add_argument("--force", action="store_true", help="replace existing reports")
+    p.add_argument("-q", "--quiet", action="store_true")
+    return p
+
+
+def body(argv: Optional[List[str]]) -> int:
+    from ascsw.cli._common import require_export_extra
+    from ascsw.errors import AscswError
+    from ascsw.fsutil import atomic_file, check_writable
+    from ascsw.frontier import grid, report as rep
+    from ascsw.profiles import load_profile
+
+    args = build_parser().parse_args(argv)
+    profile = load_profile(args.profile)  # every option is checked before any work
+    sizes = [grid.parse_size(s) for s in args.sizes] if args.sizes else list(grid.DEFAULT_SIZES)
+    if args.precision:
+        grid.check_precisions(args.precision, profile)
+    if args.frames < 0:
+        raise AscswError("--frames must be 0 (all) or positive")
+    if args.budget_ms is not None and not args.budget_ms > 0:
+        raise AscswError(f"--budget-ms {args.budget_ms} must be a positive number of milliseconds")
+    if args.duration is not None and not args.duration > 0:
+        raise AscswError("--duration must be positive")
+    for path, opt in ((args.data, "--data"), (args.val_data, "--val-data")):
+        if path is not None and not Path(path).exists():
+            raise AscswError(f"{opt} {path} does not exist")
+    stem = Path(args.out) if args.out else Path("frontier-results") / (
+        f"{profile['name']}-{datetime.datetime.now().strftime('%Y%m%d-%H%M%S')}")
+    stem = stem.with_suffix("") if stem.suffix in (".md", ".json", ".csv", ".png") else stem
+    outputs = {k: Path(f"{stem}.{k}") for k in ("md", "json", "csv", "png")}
+    for path in outputs.values():
+        check_writable(path, args.force)
+    require_export_extra("ascsw-frontier (it exports each operating point)")
+    from ascsw.frontier.run import run_frontier
+
+    command = " ".join(shlex.quote(a) for a in ["ascsw-frontier"] + list(sys.argv[1:] if argv is None else argv))
+    report = run_frontier(args.profile, args.checkpoint, args.data, args.val_data, sizes, args.precision, args.resize,
+                          args.budget_ms, args.frames or None, args.duration, args.threads, max(1, args.workers),
+                          args.quiet, command)
+    texts = {"md": rep.markdown(report), "json": rep.to_json(report), "csv": rep.to_csv(report)}
+    for kind in ("md", "json", "csv"):
+        with atomic_file(outputs[kind], force=args.force) as tmp:
+            tmp.write_text(texts[kind])
+    with atomic_file(outputs["png"], force=args.force) as tmp:
+        made = rep.plot(report, str(tmp) + ".png")
+        if made:
+            os.replace(made, tmp)
+    print(texts["md"])
+    print(f"wrote {', '.join(str(p) for p in outputs.values())}" + ("" if made else " (no plot: matplotlib missing, "
+                                                                             "pip install 'ascsw[plot]')"))
+    rec = report["recommended"]
+    if rec["point"] is None:
+        print(f"ascsw-frontier: {rec['note']}", file=sys.stderr)
+        if args.record:
+            raise AscswError("nothing recorded: no point fits the budget")
+        return 0
+    if args.record:
+        from ascsw.checkpoint import record_operating_point
+
+        r = rec["row"]
+        path = record_operating_point(report["checkpoint"]["path"], report["profile"], {
+            "input_size": r["input_size"], "resize": r["resize"], "sw": r["sw"],
+            "precision": r["precision"], "backend": r["backend"],
+            "provenance": {"command": command, "date": report["date"], "rule": rec["rule"],
+                           "budget_ms": rec["budget_ms"], "report": str(outputs["json"]),
+                           "validation": report["data"]["validation"], "test": report["data"]["test"],
+                           "validation_cable_iou": r["validation"]["cable_iou"], "test_cable_iou": r["cable_iou"],
+                           "device_latency_ms": r["device_latency_ms"]["median"],
+                           "device_latency_source": r["device_latency_ms"]["source"]}})
+        print(f"recorded {r['label']} for profile {report['profile']} in {path}")
+    return 0
+
+
+def main(argv: Optional[List[str]] = None) -> int:
+    return run_cli("ascsw-frontier", body, argv)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

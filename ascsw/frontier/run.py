@@ -1,0 +1,188 @@
+"""The frontier job: per operating point accuracy (validation for choosing, test for reporting), host latency
+measured with every point interleaved in one run, device latency estimated (or measured on the device), Pareto
+flags and the recommendation."""
+from __future__ import annotations
+
+import datetime
+import os
+from pathlib import Path
+from typing import Any, Dict, List, Optional, Sequence
+
+from ascsw.errors import AscswError
+from ascsw.frontier import grid, score
+
+
+def pareto_flags(rows: List[Dict[str, Any]], accuracy: str) -> List[bool]:
+    """A row is on the frontier when no other row is at least as accurate and at least as fast, and better in one."""
+    flags = []
+    for r in rows:
+        lat, acc = r["device_latency_ms"]["median"], r[accuracy]
+        dominated = any(o is not r and o["device_latency_ms"]["median"] <= lat and o[accuracy] >= acc and
+                        (o["device_latency_ms"]["median"] < lat or o[accuracy] > acc) for o in rows)
+        flags.append(not dominated)
+    return flags
+
+
+def recommend(rows: List[Dict[str, Any]], budget_ms: float) -> Dict[str, Any]:
+    """The point with the highest validation cable IoU whose device pipeline (median) fits the budget; ties go to
+    the faster. Test figures are reported, never used here."""
+    fits = [r for r in rows if r["device_latency_ms"]["median"] <= budget_ms]
+    fastest = min(rows, key=lambda r: r["device_latency_ms"]["median"])
+    if not fits:
+        return {"point": None, "budget_ms": budget_ms,
+                "note": f"no operating point fits {budget_ms:g} ms; the fastest is {fastest['label']} at "
+                        f"{fastest['device_latency_ms']['median']:.1f} ms ({fastest['device_latency_ms']['source']})",
+                "fastest": fastest["label"]}
+    best = max(fits, key=lambda r: (r["validation"]["cable_iou"], -r["device_latency_ms"]["median"]))
+    return {"point": best["label"], "budget_ms": budget_ms, "rule": "highest validation cable IoU within the budget",
+            "note": f"{best['label']}: validation cable IoU {best['validation']['cable_iou']:.3f}, test "
+                    f"{best['cable_iou']:.3f}, device pipeline {best['device_latency_ms']['median']:.1f} ms "
+                    f"({best['device_latency_ms']['source']}) within {budget_ms:g} ms", "row": best}
+
+
+def run_frontier(profile_name: str, checkpoint: Optional[str], data: Optional[str], val_data: Optional[str],
+                 sizes: Sequence, precisions: Optional[Sequence[str]], resizes: Sequence[str],
+                 budget_ms: Optional[float], frames: Optional[int], duration_s: Optional[float],
+                 threads: Optional[int], workers: int, quiet: bool, command: str) -> Dict[str, Any]:
+    from ascsw.bench import device, estimate
+    from ascsw.bench.measure import measure_pipelines, synthetic_frames
+    from ascsw.bench.run import DONOR
+    from ascsw.data.cache import DEFAULT_SEED, default_oblique
+    from ascsw.export.build import load_source
+    from ascsw.profiles import load_profile
+    from ascsw.progress import progress_bar
+    from ascsw.runtime import DepthProjector, Pipeline
+
+    profile = load_profile(profile_name)
+    host_profile = load_profile("host")
+    runs = profile["software"]["precisions"]
+    # by default what the target would run: fp16 rather than fp32 where it has fp16 (GPUs), and int8
+    precisions = grid.check_precisions(list(precisions or [p for p in runs if not (p == "fp32" and "fp16" in runs)]),
+                                       profile)
+    budget = float(budget_ms if budget_ms is not None else profile.get("deployment", {}).get("budget_ms", 30.0))
+    if not budget > 0:
+        raise AscswError(f"--budget-ms {budget_ms} must be a positive number of milliseconds")
+    model, source = load_source(checkpoint)
+    test_path = data or str(default_oblique(quiet=quiet))
+    val_path = val_data or str(default_oblique(seed=VALIDATION_SEED, quiet=quiet))
+    if Path(val_path).resolve() == Path(test_path).resolve():
+        raise AscswError("--val-data and --data are the same sequences: SW would be chosen on the data it is scored "
+                         "on; give labelled sequences of their own to --val-data")
+    test = score.load_data(test_path, frames, "--data")
+    val = score.load_data(val_path, frames, "--val-data")
+    camera_hw = next(iter(test[0].frames())).rgb.shape[:2]
+    variants = grid.variants(sizes, resizes, camera_hw)
+    state = device.jetson_state()
+    on_target = profile["name"] != "host" and device.matches(profile, state)
+    run_profile = profile if on_target else host_profile
+    threads = threads or int(run_profile["execution"].get("intra_op_threads") or os.cpu_count() or 1)
+    say = (lambda m: None) if quiet else (lambda m: print(m, flush=True))
+
+    # accuracy: every (variant, precision), SW re-tuned per point on validation
+    host_precs = sorted({score.host_precision(p) for p in precisions})
+    points: List[Dict[str, Any]] = []
+    total = len(variants) * len(host_precs) * (sum(len(s) for s in test) + sum(len(s) for s in val))
+    with progress_bar(total, "frontier: segment sequences", disable=quiet) as bar:
+        for v in variants:
+            bundle = score.export_variant(Path(source["path"]), source["sha256"], v, host_precs, None, quiet=True)
+            for hp in host_precs:
+                vm = score.raw_masks(bundle, hp, val, score.data_key(val_path, frames), threads, bar.update)
+                tm = score.raw_masks(bundle, hp, test, score.data_key(test_path, frames), threads, bar.update)
+                points.append({"variant": v, "host_precision": hp, "bundle": bundle, "acc": None, "masks": (vm, tm)})
+    with progress_bar(len(points), "frontier: re-tune SW per point", disable=quiet) as bar:
+        for p in points:
+            p["acc"] = score.tune_and_score(*p.pop("masks"), workers=workers)
+            bar.update(1)
+
+    # latency: every point's pipelines (SW off and on) interleaved in one measurement
+    cam_frames, k = synthetic_frames(24, camera_hw[1], camera_hw[0])
+    pipes, owners = [], []
+    for p in points:
+        for sw_on in (False, True):
+            proj = DepthProjector(k["fx"], k["fy"], k["cx"], k["cy"], voxel_size=0.02)
+            pipes.append(Pipeline.from_bundle(p["bundle"], precision=p["host_precision"], threads=threads,
+                                              providers=run_profile["execution"]["providers"] if on_target else None,
+                                              sw=p["acc"]["sw"] if sw_on else False, projector=proj))
+            owners.append((p, sw_on))
+    protocol = dict(run_profile["protocol"])
+    protocol["duration_s"] = duration_s if duration_s is not None else min(float(protocol.get("duration_s", 3.0)), 2.0)
+    protocol["min_iterations"] = min(int(protocol.get("min_iterations", 10)), 20)
+    say(f"measuring {len(pipes)} pipelines interleaved on {'the device' if on_target else 'this host'}")
+    with progress_bar(0, "frontier: latency (rounds)", disable=quiet) as bar:
+        measured = measure_pipelines(pipes, cam_frames, protocol, bar.update)
+    del pipes
+
+    est = None
+    if profile["name"] != "host" and not on_target:
+        est = estimate.Estimator(profile)
+        if not est.usable():
+            raise AscswError(f"profile {profile['name']} lacks peak and bandwidth figures to estimate from")
+        donor = DONOR.get(profile["name"])
+        est.calibrate(load_profile(donor) if donor else None)
+
+    rows: List[Dict[str, Any]] = []
+    stats = {(id(p), sw_on): m for (p, sw_on), m in zip(owners, measured)}
+    device_backend = "TensorRT" if profile["name"] != "host" else "onnxruntime CPU"
+    from ascsw.runtime.bundle import Bundle
+
+    for p in points:
+        v, acc = p["variant"], p["acc"]
+        nodes = list(Bundle(p["bundle"]).manifest.graph_cost)
+        for precision in [q for q in precisions if score.host_precision(q) == p["host_precision"]]:
+            for sw_on in (False, True):
+                host = stats[(id(p), sw_on)]["stages_ms"]
+                if est is None:
+                    device_lat = {"median": host["total"]["median"], "p99": host["total"]["p99"],
+                                  "source": "measured", "backend": device_backend if on_target else "onnxruntime CPU"}
+                else:
+                    e = estimate.device_pipeline(est, nodes, "tensorrt", precision, host, sw_on)
+                    if e is None:
+                        raise AscswError(f"profile {profile['name']} has no TensorRT {precision} estimate; leave "
+                                         f"{precision} out of --precision")
+                    device_lat = {"median": e["total_ms"], "inference": e["inference_ms"], "source": "estimated",
+                                  "backend": device_backend, "note": e["note"]}
+                t = acc["test_on" if sw_on else "test_off"]
+                va = acc["validation_on" if sw_on else "validation_off"]
+                label = f"{v.label} {precision}{' SW' if sw_on else ''}"
+                rows.append({
+                    "label": label, "input_size": list(v.input_size), "resize": v.resize, "precision": precision,
+                    "backend": device_backend, "host_artifact": p["host_precision"],
+                    "accuracy_from": f"onnxruntime CPU, {p['host_precision']} artifact" + (
+                        " (fp16 runs on the GPU; scored with the fp32 graph)" if precision == "fp16" else "") + (
+                        " (host uint8 activations stand for the device's symmetric int8)"
+                        if precision == "int8" and profile["software"]["int8_activations"] == "int8_symmetric" else ""),
+                    "sw": acc["sw"] if sw_on else None, "cable_iou": t["cable_iou"], "miou": t["miou"],
+                    "mean_frame_cable_iou": t["mean_frame_cable_iou"],
+                    "validation": {"cable_iou": va["cable_iou"], "miou": va["miou"]},
+                    "sw_effect": {"test": acc["test_sw_effect"], "validation": acc["validation_sw_effect"]} if sw_on else None,
+                    "latency_ms": {"median": host["total"]["median"], "p99": host["total"]["p99"],
+                                   "stages_median": {s: host[s]["median"] for s in host if host[s]}},
+                    "device_latency_ms": device_lat, "fps": 1000.0 / device_lat["median"],
+                    "gflops": sum(n["flops"] for n in nodes if n.get("kind") in ("Conv", "DepthwiseConv")) / 1e9,
+                    "paper_point": tuple(v.input_size) == grid.PAPER_SIZE and v.resize == "stretch",
+                    "bundle": str(p["bundle"]),
+                })
+    for r, f in zip(rows, pareto_flags(rows, "cable_iou")):
+        r["pareto"] = f
+    for r, f in zip(rows, pareto_flags([{**r, "cable_iou": r["validation"]["cable_iou"]} for r in rows], "cable_iou")):
+        r["pareto_validation"] = f
+    rec = recommend(rows, budget)
+    return {
+        "profile": profile["name"], "device": profile.get("device_name", profile["name"]), "on_target": on_target,
+        "budget_ms": budget, "budget_source": "--budget-ms" if budget_ms is not None else f"profile {profile['name']} "
+                                                                                          "deployment.budget_ms",
+        "checkpoint": {k: source[k] for k in ("name", "sha256", "path")}, "rows": rows, "recommended": rec,
+        "data": {"test": score.describe_data(test_path, test, frames), "validation": score.describe_data(val_path, val, frames),
+                 "default_test_seed": DEFAULT_SEED, "validation_seed": VALIDATION_SEED},
+        "sw_grid": {"kernels": [list(k) for k in grid.SW_KERNELS], "windows": list(grid.SW_WINDOWS),
+                    "tolerances": list(grid.SW_TOLERANCES), "match_distances": list(grid.SW_MATCH_DISTANCES),
+                    "rule": "highest lower end of the 95% sequence-bootstrap interval of the mean mIoU change "
+                            "(ascsw.evaluation.most_consistent), on validation"},
+        "host": device.host_info(), "threads": threads, "protocol": protocol,
+        "estimator": {"calibration": est.calibration, "held_out": est.held_out} if est is not None else None,
+        "camera": list(camera_hw), "command": command,
+        "date": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
+    }
+
+
+VALIDATION_SEED = 2025  # the validation sequences the bundled checkpoints' SW was tuned on, never the test seed
