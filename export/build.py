@@ -21,7 +21,7 @@ import numpy as np
 
 from ascsw.errors import AscswError
 from ascsw.export.options import ExportOptions, resolve
-from ascsw.runtime.contract import ArtifactEntry, FileEntry, Manifest, ModelMetadata
+from ascsw.runtime.contract import ArtifactEntry, FileEntry, Manifest, ModelMetadata, version_text
 
 ARTIFACT_FILES = {
     ("onnx", "fp32"): "model.onnx", ("onnx", "fp16"): "model.fp16.onnx", ("onnx", "int8"): "model.int8.onnx",
@@ -122,7 +122,7 @@ def plan_export(opts: ExportOptions) -> ExportPlan:
     if opts.resize:
         config.resize = opts.resize
     metadata = ModelMetadata.from_dict({
-        **reference.config_metadata(config), "sw": sw, "architecture": config.architecture, "options": config.options,
+        **reference.config_metadata(config), "sw": sw, "format_version": version_text(), "architecture": config.architecture, "options": config.options,
         "input_name": "input", "output_name": "logits", "layout": "NCHW",
         "source_checkpoint": {"name": source["name"], "sha256": source["sha256"]},
         "toolchain": versions(), "profile": profile["name"],
@@ -320,18 +320,54 @@ def write_parity_files(plan: ExportPlan, tmp: Path, ref, results, advice: Option
                                                  if advice else ""))
 
 
-def parity_summary(result: Dict[str, Any]) -> Dict[str, Any]:
-    """What an artifact's manifest entry records of its parity result."""
+def _brief(result: Dict[str, Any]) -> Dict[str, Any]:
     m = result["measures"]
     return {"passed": result["passed"], "backend": result["backend"], "inference_precision": result["inference_precision"],
             **{k: m[k] for k in ("logits_max_abs", "mask_agreement", "mask_iou", "cable_iou", "cable_iou_drop") if k in m}}
 
 
-def write_manifest(plan: ExportPlan, tmp: Path, made: List[Made], results, advice) -> Manifest:
+SENSITIVITY_FRAMES = 8
+
+
+def write_int8_report(plan: ExportPlan, tmp: Path, made: List[Made], results) -> Optional[Dict[str, Any]]:
+    """The per-node int8 sensitivity (export/int8_report.py), when asked or when int8 missed its tolerance."""
+    from ascsw.export import int8_report
+
+    i = next((k for k, m in enumerate(made) if m.entry.precision == "int8"), None)
+    if i is None or (results[i]["passed"] and not plan.opts.int8_report):
+        return None
+    fp32 = next(m for m in made if m.entry.format == "onnx" and m.entry.precision == "fp32")
+    t = time.perf_counter()
+    report = int8_report.sensitivity(fp32.path, made[i].path, plan.parity_frames.rgb[:SENSITIVITY_FRAMES], plan.metadata)
+    (tmp / "parity" / "int8_sensitivity.json").write_text(json.dumps(report, indent=2))
+    (tmp / "parity" / "int8_sensitivity.md").write_text(int8_report.markdown(report))
+    plan.timings["int8_sensitivity"] = time.perf_counter() - t
+    plan.say(f"int8 sensitivity: parity/int8_sensitivity.md (most sensitive: {', '.join(report['keep_fp32_suggestion'])})")
+    return report
+
+
+def parity_summary(result: Dict[str, Any], openvino: Optional[List[Dict[str, Any]]] = None) -> Dict[str, Any]:
+    """What an artifact's manifest entry records of its parity: the reference backend's verdict and measures, and
+    each other backend's runs with the precision each really computed in."""
+    from ascsw.export import parity
+
+    out = _brief(result)
+    if openvino:
+        out["backends"] = {"openvino": {"passed": parity.openvino_verdict(openvino),
+                                        "results": [_brief(r) for r in openvino]}}
+    return out
+
+
+def write_manifest(plan: ExportPlan, tmp: Path, made: List[Made], results, advice,
+                   backends: Optional[Dict[str, List[Dict[str, Any]]]] = None) -> Manifest:
     from ascsw.export import parity
     from ascsw.fsutil import sha256_file
 
-    artifacts = [dataclasses.replace(m.entry, parity=parity_summary(r)) for m, r in zip(made, results)]
+    backends = backends or {}
+    artifacts = [dataclasses.replace(m.entry, parity=parity_summary(r, backends.get(m.entry.file)))
+                 for m, r in zip(made, results)]
+    other_ok = all(parity.openvino_verdict(rows) for rows in backends.values())
+    other_failures = [f for rows in backends.values() if not parity.openvino_verdict(rows) for f in parity.failures(rows)]
     cost = next((m.cost for m in made if m.cost is not None), [])
     (tmp / "README.md").write_text(robot_readme(plan.profile, artifacts, plan.metadata))
     files = {str(p.relative_to(tmp).as_posix()): FileEntry(sha256_file(p), p.stat().st_size)
@@ -342,9 +378,10 @@ def write_manifest(plan: ExportPlan, tmp: Path, made: List[Made], results, advic
         profile=plan.profile["name"], source_checkpoint=plan.source, graph_cost=tuple(cost),
         complexity=plan.complexity,
         int8_activations=plan.opts.int8_activations if "int8" in plan.opts.precisions else None,
-        parity={"passed": all(r["passed"] for r in results), "frames": len(plan.parity_frames.rgb),
+        parity={"passed": all(r["passed"] for r in results) and other_ok, "frames": len(plan.parity_frames.rgb),
                 "source": plan.parity_frames.source, "tolerances": plan.tolerances,
-                "failures": parity.failures(results), "report": "parity/parity.md"},
+                "failures": parity.failures(results) + other_failures, "report": "parity/parity.md",
+                "backends": ["onnxruntime"] + (["openvino"] if backends else [])},
         extra={"created": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
                "command": plan.opts.command, "opset": plan.opts.opset, "exporter": plan.opts.exporter,
                "versions": plan.metadata.toolchain, "int8_keep_fp32_suggestion": advice,
@@ -373,9 +410,14 @@ def build(opts: ExportOptions) -> Manifest:
         ref = reference_outputs(plan)
         results = parity.check([m.entry for m in made], StagedFiles(tmp), plan.parity_frames, ref, plan.tolerances)
         made, results, advice = int8_fallback(plan, made, results, ref, tmp)
+        backends = parity.check_openvino([m.entry for m in made], StagedFiles(tmp), plan.parity_frames, ref,
+                                         plan.tolerances)
         plan.timings["parity"] = time.perf_counter() - t
-        write_parity_files(plan, tmp, ref, results, advice)
-        manifest = write_manifest(plan, tmp, made, results, advice)
+        write_parity_files(plan, tmp, ref, results + [r for rows in backends.values() for r in rows], advice)
+        sensitivity = write_int8_report(plan, tmp, made, results)
+        if sensitivity is not None and advice:
+            advice = sensitivity["keep_fp32_suggestion"]
+        manifest = write_manifest(plan, tmp, made, results, advice, backends)
     if plan.opts.archive:
         from ascsw.fsutil import atomic_file
 
@@ -407,7 +449,8 @@ NCHW float32. Output `logits` (1, {len(meta.classes)}, H, W): classes {list(meta
 {meta.cable_channel}, cable where softmax probability > {meta.threshold}.
 
 Every file's sha256 is in `manifest.json` (format {".".join(map(str, meta.format_version))}, documented in
-`ascsw.runtime.contract`); the runtime refuses a file that does not match. On the robot (no torch needed):
+`ascsw.runtime.contract`, described in docs/bundle-format.md of the ascsw source); the runtime refuses a file that
+does not match. On the robot (no torch needed):
 
     from ascsw.runtime import Pipeline
     pipe = Pipeline.from_bundle("THIS_FOLDER", expect_sha256="<sha256 of manifest.json>")

@@ -29,6 +29,7 @@ class ExportOptions:
     parity_data: Optional[str] = None
     parity_frames: int = 16
     auto_fallback: bool = True
+    int8_report: bool = False  # per-node int8 sensitivity in parity/ (always written when int8 misses its tolerance)
     archive: bool = False
     force: bool = False
     command: str = ""

@@ -32,6 +32,8 @@ DEFAULT_TOLERANCES: Dict[str, Dict[str, float]] = {
     "fp32": {"preprocess_max_abs": 0.02, "logits_max_abs": 1e-2, "mask_agreement_min": 0.999},
     "fp16": {"preprocess_max_abs": 0.02, "logits_max_abs": 0.25, "mask_agreement_min": 0.995},
     "int8": {"preprocess_max_abs": 0.02, "mask_iou_min": 0.95, "cable_iou_drop_max": 0.01},
+    # an fp32 graph computed in bfloat16 (OpenVINO's default on CPUs with AMX): 8 mantissa bits, judged like fp16
+    "bf16": {"preprocess_max_abs": 0.02, "logits_max_abs": 0.5, "mask_agreement_min": 0.995},
 }
 
 
@@ -144,12 +146,46 @@ def check(artifacts: Sequence[Any], files, frames: ParityFrames, ref: Reference,
     return [compare(a, runner_for(a, files, threads), frames, ref, tol[a.precision]) for a in artifacts]
 
 
+def check_openvino(artifacts: Sequence[Any], files, frames: ParityFrames, ref: Reference,
+                   tol: Dict[str, Dict[str, float]], threads: int = 2) -> Dict[str, List[Dict[str, Any]]]:
+    """Parity of every ONNX artifact on OpenVINO when it is installed ({} otherwise), in the precision the
+    runtime would pick; where that is bf16 and it fails, f32 is checked too (the runtime then uses f32).
+    A bf16 run is judged by the bf16 tolerances, an int8 artifact by int8's."""
+    from ascsw.export.runners import runner_for
+    from ascsw.runtime.sessions import openvino_available
+
+    if not openvino_available():
+        return {}
+    out: Dict[str, List[Dict[str, Any]]] = {}
+    for a in artifacts:
+        if a.format != "onnx" or a.precision == "fp16":  # fp16 graphs are for GPUs
+            continue
+        rows = []
+        for hint in ("auto", "f32"):
+            runner = runner_for(a, files, threads, backend="openvino", inference_precision=hint)
+            if rows and runner.inference_precision == rows[0]["inference_precision"]:
+                break
+            key = "bf16" if runner.inference_precision == "bf16" else a.precision
+            rows.append(compare(a, runner, frames, ref, tol[key]))
+            if rows[-1]["passed"]:
+                break
+        out[a.file] = rows
+    return out
+
+
+def openvino_verdict(rows: List[Dict[str, Any]]) -> bool:
+    """An artifact passes on OpenVINO when the precision the runtime will use there passed."""
+    return any(r["passed"] for r in rows)
+
+
 def failures(results: Sequence[Dict[str, Any]]) -> List[str]:
     out = []
     for r in results:
         for c in r["checks"]:
             if not c["passed"]:
-                out.append(f"{r['file']} ({r['precision']}): {c['measure']} = {c['value']:.6g}, "
+                where = "" if r.get("backend", "onnxruntime") in ("onnxruntime", "torch") else \
+                    f" on {r['backend']} {r['inference_precision']}"
+                out.append(f"{r['file']} ({r['precision']}){where}: {c['measure']} = {c['value']:.6g}, "
                            f"needs {c['rule']} (off by {abs(c['by']):.3g})")
     return out
 
@@ -164,7 +200,8 @@ def markdown(results: Sequence[Dict[str, Any]], frames: ParityFrames,
         m = r["measures"]
         gt = (f"{m['cable_iou']:.4f} ({m['reference_cable_iou']:.4f})", f"{m['miou']:.4f} ({m['reference_miou']:.4f})") \
             if "cable_iou" in m else ("-", "-")
-        lines.append(f"| {r['file']} | {r['precision']} | {m['logits_max_abs']:.3g} | {m['logits_mean_abs']:.3g} | "
+        lines.append(f"| {r['file']} | {r['precision']} | {r.get('backend', 'onnxruntime')} "
+                     f"({r.get('inference_precision') or r['precision']}) | {m['logits_max_abs']:.3g} | {m['logits_mean_abs']:.3g} | "
                      f"{m['preprocess_max_abs']:.3g} | {100 * m['mask_agreement']:.3f}% | {m['mask_iou']:.4f} | "
                      f"{gt[0]} | {gt[1]} | {'pass' if r['passed'] else 'FAIL'} |")
     lines.append("\nTolerances (per precision): " + "; ".join(

@@ -27,18 +27,24 @@ class StagedFiles:
         return (self.path / artifact.file).read_bytes(), {n: (self.path / n).read_bytes() for n in artifact.external_data}
 
 
-class OnnxRunner:
-    def __init__(self, model: bytes, name: str, threads: int = 2, external: Dict[str, bytes] = None):
-        from ascsw.runtime.segmenter import read_onnx_metadata
-        from ascsw.runtime.sessions import create_session
+class EngineRunner:
+    """An ONNX artifact on one of the runtime's engines (onnxruntime CPU, or OpenVINO in a given precision)."""
 
-        self.session, _ = create_session(model, name, ["CPUExecutionProvider"], threads, external=external)
-        self.metadata: ModelMetadata = read_onnx_metadata(self.session, name)
-        self.input_name = self.session.get_inputs()[0].name
-        self.backend, self.device, self.inference_precision = "onnxruntime", "CPU", None
+    def __init__(self, model: bytes, name: str, threads: int = 2, external: Dict[str, bytes] = None,
+                 backend: str = "onnxruntime", precision: str = "fp32", inference_precision: str = "auto"):
+        from ascsw.runtime.engines import OnnxruntimeEngine, OpenVinoEngine
+        from ascsw.runtime.segmenter import read_onnx_metadata
+
+        self.metadata: ModelMetadata = read_onnx_metadata(model, name)
+        if backend == "openvino":
+            self.engine = OpenVinoEngine(model, name, threads, external, precision, inference_precision)
+        else:
+            self.engine = OnnxruntimeEngine(model, name, ["CPUExecutionProvider"], threads, False, external, precision)
+        self.backend, self.device = self.engine.backend, self.engine.device
+        self.inference_precision = self.engine.inference_precision
 
     def infer(self, x: np.ndarray) -> np.ndarray:
-        return self.session.run(None, {self.input_name: x})[0]
+        return self.engine.infer(x)
 
 
 class TorchRunner:
@@ -62,12 +68,13 @@ def torch_available() -> bool:
     return True
 
 
-def runner_for(artifact: ArtifactEntry, files, threads: int = 2):
-    """A runner for one artifact, from ``files`` (a Bundle or StagedFiles)."""
+def runner_for(artifact: ArtifactEntry, files, threads: int = 2, backend: str = "onnxruntime",
+               inference_precision: str = "auto"):
+    """A runner for one artifact, from ``files`` (a Bundle or StagedFiles); ONNX artifacts on ``backend``."""
     model, external = files.read_artifact(artifact)
     name = f"{files.path}/{artifact.file}"
     if artifact.format == "onnx":
-        return OnnxRunner(model, name, threads, external)
+        return EngineRunner(model, name, threads, external, backend, artifact.precision, inference_precision)
     if artifact.format in TORCH_FORMATS:
         if not torch_available():
             raise AscswError(f"{name} is a {artifact.format} artifact: checking it needs torch "

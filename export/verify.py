@@ -92,6 +92,10 @@ def verify(bundle_dir: str, threads: int = 2, tolerance_overrides: Optional[Dict
                             bundle.manifest_sha256)
     results = parity.check(checked, bundle, frames, ref, tol, threads)
     bad = parity.failures(results)
+    for rows in parity.check_openvino(checked, bundle, frames, ref, tol, threads).values():
+        results += rows
+        if not parity.openvino_verdict(rows):
+            bad += parity.failures(rows)
     return VerifyReport(not bad, bad, results, note, skipped, warnings, bundle.manifest_sha256)
 
 

@@ -53,13 +53,14 @@ class Pipeline:
                     providers: Optional[Sequence[str]] = None, threads: Optional[int] = None,
                     expect_sha256: Optional[str] = None, sw: Union[bool, Dict[str, Any], SWSettings] = True,
                     projector: Optional[DepthProjector] = None, camera_info: Any = None, spin: bool = False,
-                    **projector_options: Any) -> "Pipeline":
+                    inference_precision: str = "auto", **projector_options: Any) -> "Pipeline":
         """``sw``: True for the bundle's recommended settings (the paper's when it has none), a dict of
         overrides on top of them (e.g. ``{"window": 25}``), a SWSettings, or False.
         ``expect_sha256``: the manifest's sha256 this application was configured with; anything else is refused.
+        ``backend`` / ``inference_precision``: see Segmenter (auto: OpenVINO on a CPU when installed).
         Give a projector, or a camera_info (CameraInfo message or dict with K) and projector options."""
         seg = Segmenter(path, precision=precision, providers=providers, threads=threads, spin=spin,
-                        expect_sha256=expect_sha256, backend=backend)
+                        expect_sha256=expect_sha256, backend=backend, inference_precision=inference_precision)
         chosen = sw_settings(seg.metadata.sw, sw)
         filt = SlidingWindowFilter(**chosen.filter_options()) if chosen is not None else None
         if projector is None and camera_info is not None:

@@ -23,11 +23,13 @@ from ascsw.runtime.preprocess import Preprocessor, cable_score, score_threshold
 
 PROVIDER_ORDER = ("TensorrtExecutionProvider", "CUDAExecutionProvider", "CPUExecutionProvider")
 PRECISION_CHOICES = ("auto",) + PRECISIONS
-BACKENDS = ("auto", "onnxruntime")
 
 
-def read_onnx_metadata(session, name: str = "the ONNX model") -> ModelMetadata:
-    custom = session.get_modelmeta().custom_metadata_map
+def read_onnx_metadata(model: bytes, name: str = "the ONNX model") -> ModelMetadata:
+    """The ascsw metadata an artifact embeds (metadata_props["ascsw"]), validated by the bundle contract."""
+    from ascsw.runtime.onnx_proto import metadata_props
+
+    custom = metadata_props(model, name)
     if "ascsw" not in custom:
         raise AscswError(f"{name} carries no ascsw metadata (input size, mean/std, colour order); "
                          "export it with ascsw-export")
@@ -38,9 +40,8 @@ def read_onnx_metadata(session, name: str = "the ONNX model") -> ModelMetadata:
     return ModelMetadata.from_dict(raw, f"{name} (embedded metadata)")
 
 
-def check_graph_matches(session, meta: ModelMetadata, name: str) -> None:
+def check_graph_matches(shape: List[Any], meta: ModelMetadata, name: str) -> None:
     """The graph's static input size must be the metadata's, or every frame would fail (or be misread)."""
-    shape = session.get_inputs()[0].shape
     dims = [d for d in shape[-2:] if isinstance(d, int)]
     if len(shape) != 4 or (len(dims) == 2 and tuple(dims) != tuple(meta.input_size)):
         raise AscswError(f"{name}: the graph takes input {shape} but its metadata says input_size "
@@ -103,21 +104,26 @@ def pick_precision(bundle: Bundle, precision: str, first_provider: str) -> str:
 
 
 class Segmenter:
-    """Open a bundle once; call :meth:`segment` per frame."""
+    """Open a bundle once; call :meth:`segment` per frame.
+
+    ``backend``: "auto" (onnxruntime with GPU providers; else OpenVINO when installed; else onnxruntime),
+    "onnxruntime" or "openvino". ``inference_precision`` (OpenVINO): "auto" (what OpenVINO picks: bf16 on CPUs
+    with AMX), "f32" or "bf16"; a precision the bundle's parity record shows failing is refused.
+    """
 
     def __init__(self, bundle: Union[str, Path, Bundle], precision: str = "auto",
                  providers: Optional[Sequence[str]] = None, threads: Optional[int] = None,
                  engine_cache: Optional[str] = None, model_file: Optional[str] = None, spin: bool = False,
-                 expect_sha256: Optional[str] = None, backend: str = "auto"):
-        from ascsw.runtime.sessions import available_providers, create_session
+                 expect_sha256: Optional[str] = None, backend: str = "auto", inference_precision: str = "auto"):
+        from ascsw.runtime.engines import OnnxruntimeEngine, OpenVinoEngine, choose_backend
+        from ascsw.runtime.sessions import available_providers
 
         if precision not in PRECISION_CHOICES:
             raise AscswError(f"precision {precision!r} is not one of {', '.join(PRECISION_CHOICES)}")
-        if backend not in BACKENDS:
-            raise AscswError(f"backend {backend!r} is not one of {', '.join(BACKENDS)}")
-        self.backend = "onnxruntime"
         self.bundle = bundle if isinstance(bundle, Bundle) else Bundle(bundle, expect_sha256=expect_sha256)
-        chosen = choose_providers(available_providers(), providers)
+        available = available_providers()
+        self.backend = choose_backend(backend, providers, available)
+        chosen = choose_providers(available, providers) if self.backend == "onnxruntime" else ["CPUExecutionProvider"]
         if model_file is None:
             self.precision = pick_precision(self.bundle, precision, chosen[0])
             artifact = self.bundle.artifact("onnx", self.precision)
@@ -128,33 +134,36 @@ class Segmenter:
             self.precision = artifact.precision
         model, external = self.bundle.read_artifact(artifact)
         name = f"{self.bundle.path}/{artifact.file}"
-        specs: List[Any] = []
+        self.metadata: ModelMetadata = read_onnx_metadata(model, name)
         self.engine_cache: Optional[str] = None
-        for p in chosen:
-            if p == "TensorrtExecutionProvider":
-                self.engine_cache = engine_cache or str(engine_cache_dir(model, self.precision,
-                                                                         self.bundle.manifest.metadata.input_size))
-                Path(self.engine_cache).mkdir(parents=True, exist_ok=True)
-            specs.append((p, provider_options(p, self.precision, self.engine_cache)))
-        self.session, self.session_create_s = create_session(model, name, specs, threads, spin, external)
-        self.providers = self.session.get_providers()
+        if self.backend == "openvino":
+            inference_precision = refuse_failed_precision(artifact, inference_precision)
+            self.engine = OpenVinoEngine(model, name, threads, external, self.precision, inference_precision)
+        else:
+            specs: List[Any] = []
+            for p in chosen:
+                if p == "TensorrtExecutionProvider":
+                    self.engine_cache = engine_cache or str(engine_cache_dir(model, self.precision, self.metadata.input_size))
+                    Path(self.engine_cache).mkdir(parents=True, exist_ok=True)
+                specs.append((p, provider_options(p, self.precision, self.engine_cache)))
+            self.engine = OnnxruntimeEngine(model, name, specs, threads, spin, external, self.precision)
+        self.session_create_s = self.engine.create_s
+        self.providers = self.engine.providers
+        self.inference_precision = self.engine.inference_precision
+        check_graph_matches(self.engine.input_shape, self.metadata, name)
         self.model_file = artifact.file
-        self.metadata: ModelMetadata = read_onnx_metadata(self.session, name)
-        check_graph_matches(self.session, self.metadata, name)
         self.preprocess = Preprocessor.from_metadata(self.metadata)
-        self.input_name = self.session.get_inputs()[0].name
-        self.output_name = self.session.get_outputs()[0].name
         self.cable_channel = self.metadata.cable_channel
         self.threshold_score = score_threshold(self.metadata.threshold)
 
     def describe(self) -> str:
-        return f"{self.model_file} ({self.precision}) on {', '.join(self.providers)}"
+        return f"{self.model_file} ({self.precision}) on {self.engine.describe()}"
 
     def infer(self, x: np.ndarray) -> np.ndarray:
-        return self.session.run([self.output_name], {self.input_name: x})[0]
+        return self.engine.infer(x)
 
     def score(self, rgb: np.ndarray) -> np.ndarray:
-        return cable_score(self.infer(self.preprocess(rgb)), self.cable_channel)
+        return cable_score(self.engine.infer(self.preprocess(rgb), copy=False), self.cable_channel)
 
     def segment(self, rgb: np.ndarray) -> np.ndarray:
         """uint8 {0, 255} cable mask at the frame's resolution."""
@@ -164,8 +173,25 @@ class Segmenter:
         t0 = time.perf_counter()
         x = self.preprocess(rgb)
         t1 = time.perf_counter()
-        logits = self.infer(x)
+        logits = self.engine.infer(x, copy=False)
         t2 = time.perf_counter()
         mask = self.preprocess.mask(cable_score(logits, self.cable_channel), rgb.shape[:2], self.threshold_score)
         t3 = time.perf_counter()
         return mask, {"preprocess": (t1 - t0) * 1e3, "inference": (t2 - t1) * 1e3, "resize_back": (t3 - t2) * 1e3}
+
+
+def refuse_failed_precision(artifact, inference_precision: str) -> str:
+    """An OpenVINO inference precision the bundle's parity shows failing is not used: 'auto' falls back to f32,
+    an explicit request is refused."""
+    record = (artifact.parity.get("backends") or {}).get("openvino") or {}
+    failed = {r["inference_precision"] for r in record.get("results", []) if not r.get("passed")}
+    if inference_precision == "auto":
+        from ascsw.runtime.sessions import openvino_default_precision
+
+        if openvino_default_precision() in failed:
+            return "f32"
+        return inference_precision
+    if inference_precision in failed:
+        raise AscswError(f"{artifact.file} failed its parity check on OpenVINO in {inference_precision} (see the "
+                         "bundle's parity/parity.md); use inference_precision='f32' or the onnxruntime backend")
+    return inference_precision

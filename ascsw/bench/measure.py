@@ -51,23 +51,47 @@ def measure_pipelines(pipelines: Sequence[Pipeline], frames, protocol: Dict[str,
 
 
 def measure(bundle: str, precisions: Sequence[str], sw_modes: Sequence[bool], frames, intrinsics: Dict[str, float],
-            protocol: Dict[str, Any], threads: int, providers=None) -> List[Dict[str, Any]]:
+            protocol: Dict[str, Any], threads: int, providers=None,
+            backends: Sequence[str] = ("onnxruntime",), power: bool = False) -> List[Dict[str, Any]]:
+    """Every (backend, precision, SW) pipeline of the bundle, interleaved frame by frame. With ``power`` (on a
+    Jetson), each pipeline then runs alone for the protocol's duration while tegrastats is sampled: power cannot
+    be told apart between interleaved pipelines."""
     configs: List[Tuple[str, bool, Pipeline, Dict[str, Any]]] = []
-    for p in precisions:
-        for sw in sw_modes:
-            proj = DepthProjector(intrinsics["fx"], intrinsics["fy"], intrinsics["cx"], intrinsics["cy"], voxel_size=0.02)
-            t0 = time.perf_counter()
-            pipe = Pipeline.from_bundle(bundle, precision=p, threads=threads, providers=providers, sw=sw, projector=proj)
-            created = time.perf_counter() - t0
-            t1 = time.perf_counter()
-            pipe.segmenter.segment(frames[0][0])
-            first = time.perf_counter() - t1
-            seg = pipe.segmenter
-            configs.append((p, sw, pipe, {"session_create_ms": created * 1e3, "first_inference_ms": first * 1e3,
-                                          "providers": seg.providers, "file": seg.model_file,
-                                          "sw_params": pipe.sw.settings().to_dict() if pipe.sw is not None else None}))
+    for backend, p, sw in [(b, p, sw) for b in backends for p in precisions for sw in sw_modes]:
+        if backend == "openvino" and p == "fp16":
+            continue  # fp16 graphs are for GPUs
+        proj = DepthProjector(intrinsics["fx"], intrinsics["fy"], intrinsics["cx"], intrinsics["cy"], voxel_size=0.02)
+        t0 = time.perf_counter()
+        pipe = Pipeline.from_bundle(bundle, precision=p, threads=threads, providers=providers, sw=sw, projector=proj,
+                                    backend=backend)
+        created = time.perf_counter() - t0
+        t1 = time.perf_counter()
+        pipe.segmenter.segment(frames[0][0])
+        first = time.perf_counter() - t1
+        seg = pipe.segmenter
+        configs.append((p, sw, pipe, {"session_create_ms": created * 1e3, "first_inference_ms": first * 1e3,
+                                      "providers": seg.providers, "file": seg.model_file, "backend": seg.backend,
+                                      "inference_precision": seg.inference_precision, "engine": seg.describe(),
+                                      "sw_params": pipe.sw.settings().to_dict() if pipe.sw is not None else None}))
     stats = measure_pipelines([c[2] for c in configs], frames, protocol)
     rows = []
     for (p, sw, pipe, info), st in zip(configs, stats):
         rows.append({"precision": p, "sw": sw, **st, **info, "peak_rss_mb": peak_rss_mb()})
+    for row, (_, _, pipe, _) in zip(rows, configs):
+        row["power"] = measure_power(pipe, frames, protocol) if power else {
+            "measured": False, "note": "not measured (tegrastats is on Jetsons only)"}
     return rows
+
+
+def measure_power(pipe: Pipeline, frames, protocol: Dict[str, Any]) -> Dict[str, Any]:
+    from ascsw.bench.power import TegrastatsSampler, summarize
+
+    if not TegrastatsSampler.available():
+        return {"measured": False, "note": "not measured (no tegrastats on this device)"}
+    with TegrastatsSampler() as sampler:
+        end, n, t0 = time.perf_counter() + float(protocol.get("duration_s", 3.0)), 0, time.perf_counter()
+        while time.perf_counter() < end or n < 10:
+            pipe.process(*frames[n % len(frames)])
+            n += 1
+        fps = n / (time.perf_counter() - t0)
+    return summarize(sampler.lines, fps)

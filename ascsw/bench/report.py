@@ -74,6 +74,9 @@ def markdown(report: Dict[str, Any]) -> str:
               table2(report["rows"]), "\n## Table I layout\n",
               table1(report["rows"], report.get("complexity", {}), report.get("mean_iou", {})),
               "\n## Stages (measured rows, median ms)\n", stage_table(report["rows"])]
+    backends = backend_table(report["rows"])
+    if backends:
+        parts += ["\n## Backends on this machine (interleaved in one run)\n", backends]
     if est:
         parts += ["\n## Estimator\n", "Calibration points:\n"]
         for c in est.get("calibration", []):
@@ -90,18 +93,46 @@ def markdown(report: Dict[str, Any]) -> str:
     return "\n".join(parts) + "\n"
 
 
+def backend_table(rows: Sequence[Dict[str, Any]]) -> str:
+    """Median pipeline and inference per backend for each precision and SW mode, with the ratio to onnxruntime."""
+    measured = [r for r in rows if r["source"] == "measured" and r.get("backend")]
+    if len({r["backend"] for r in measured}) < 2:
+        return ""
+    lines = ["| precision | SW | backend (computes in) | pipeline p50 (ms) | p99 | inference p50 (ms) | speed-up vs "
+             "onnxruntime (pipeline / inference) |", "|" + "---|" * 7]
+    for r in measured:
+        base = next((b for b in measured if b["backend"] == "onnxruntime" and b["precision"] == r["precision"]
+                     and b["sw"] == r["sw"]), None)
+        ratio = "-" if base is None else (f"{base['latency_ms']['median'] / r['latency_ms']['median']:.2f}x / "
+                                         f"{base['inference_ms']['median'] / r['inference_ms']['median']:.2f}x")
+        lines.append(f"| {r['precision']} | {'W/' if r['sw'] else 'W/O'} | {r['backend']} ({r.get('inference_precision')}) | "
+                     f"{_ms(r['latency_ms']['median'])} | {_ms(r['latency_ms'].get('p99'))} | "
+                     f"{_ms(r['inference_ms']['median'])} | {ratio} |")
+    return "\n".join(lines)
+
+
 def stage_table(rows: Sequence[Dict[str, Any]]) -> str:
     stages = STAGES
-    lines = ["| precision | SW | " + " | ".join(stages) + " | session create (ms) | first inference (ms) |",
-             "|" + "---|" * (len(stages) + 4)]
+    lines = ["| backend | precision | SW | " + " | ".join(stages) + " | session create (ms) | first inference (ms) | "
+             "power, input rail W (mean / peak) | FPS per W |",
+             "|" + "---|" * (len(stages) + 7)]
     for r in rows:
         if r["source"] != "measured":
             continue
         s = r["stages_ms"]
-        lines.append(f"| {r['precision']} | {'W/' if r['sw'] else 'W/O'} | "
+        lines.append(f"| {r.get('backend', 'onnxruntime')} | {r['precision']} | {'W/' if r['sw'] else 'W/O'} | "
                      + " | ".join(_ms(s[k].get("median")) if s.get(k) else "-" for k in stages)
-                     + f" | {r.get('session_create_ms', 0):.0f} | {r.get('first_inference_ms', 0):.0f} |")
+                     + f" | {r.get('session_create_ms', 0):.0f} | {r.get('first_inference_ms', 0):.0f} | "
+                     + power_cells(r.get("power")) + " |")
     return "\n".join(lines)
+
+
+def power_cells(power) -> str:
+    if not power or not power.get("measured"):
+        return "not measured | not measured"
+    rail = power["rails"].get(power.get("input_rail") or "", {})
+    w = f"{rail['mean_w']:.2f} / {rail['peak_w']:.2f} ({power['input_rail']})" if rail else "-"
+    return f"{w} | {power['fps_per_watt']:.1f}" if "fps_per_watt" in power else f"{w} | -"
 
 
 def to_csv(rows: Sequence[Dict[str, Any]]) -> str:
@@ -123,7 +154,7 @@ def stage_svg(rows: Sequence[Dict[str, Any]], title: str) -> str:
     bars: List[tuple] = []
     for r in rows:
         if r.get("stages_ms"):
-            label = f"{r['precision']} {'W/' if r['sw'] else 'W/O'} SW ({r['source']}, {r['device']})"
+            label = f"{r['precision']} {'W/' if r['sw'] else 'W/O'} SW ({r['source']}, {r['provider']})"
             bars.append((label, [(r["stages_ms"].get(s) or {}).get("median", 0.0) or 0.0 for s in stages]))
     width, left, bar_h, top = 900, 330, 22, 50
     scale = (width - left - 60) / max([sum(v) for _, v in bars] + [1e-9])

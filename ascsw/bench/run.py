@@ -66,7 +66,7 @@ def _row(model: str, sw: bool, resolution: str, precision: str, provider: str, d
 
 def run_bench(profile_name: str, bundle_dir: Optional[str], precisions: Optional[Sequence[str]], sw_modes: Sequence[bool],
               frame_hw=(480, 640), threads: Optional[int] = None, duration_s: Optional[float] = None,
-              quiet: bool = False, eval_json: Optional[str] = None) -> Dict[str, Any]:
+              quiet: bool = False, eval_json: Optional[str] = None, backends: Optional[Sequence[str]] = None) -> Dict[str, Any]:
     import numpy as np
     import onnxruntime as ort
 
@@ -89,8 +89,14 @@ def run_bench(profile_name: str, bundle_dir: Optional[str], precisions: Optional
         protocol["duration_s"] = duration_s
     threads = threads or int(run_profile["execution"].get("intra_op_threads") or os.cpu_count() or 1)
     providers = run_profile["execution"]["providers"] if on_target else ["CPUExecutionProvider"]
+    if backends is None:  # every backend this machine has, so the report shows how they compare here
+        from ascsw.runtime.sessions import openvino_available
+
+        backends = ["onnxruntime"] + (["openvino"] if openvino_available() and not on_target else [])
     frames, k = measure.synthetic_frames(24, frame_hw[1], frame_hw[0])
-    measured = measure.measure(str(bundle_path), wanted, sw_modes, frames, k, protocol, threads, providers)
+    measured = measure.measure(str(bundle_path), wanted, sw_modes, frames, k, protocol, threads, providers, backends,
+                               power=on_target)
+    after = device.jetson_state() if on_target else state
     host = device.host_info()
     device_name = (state.get("model") or profile["description"]) if on_target else f"host: {host['cpu']}"
     res = "x".join(str(v) for v in bundle.manifest.metadata.input_size)
@@ -98,14 +104,20 @@ def run_bench(profile_name: str, bundle_dir: Optional[str], precisions: Optional
     if on_target and not state.get("clocks_pinned"):
         warnings.append("clocks are not pinned: run `sudo nvpmodel -m <id> && sudo jetson_clocks` first "
                         f"({profile['protocol'].get('pin_clocks', '')})")
+    if on_target and (after.get("clocks") != state.get("clocks") or after.get("nvpmodel") != state.get("nvpmodel")
+                      or any(m["power"].get("clocks_changed") for m in measured)):
+        warnings.append("the clocks or the power mode changed during the measurement (thermal throttling, or "
+                        "another process): the figures mix clock states; pin the clocks and re-run")
     rows: List[Dict[str, Any]] = []
     for m in measured:
-        provider = f"onnxruntime {m['providers'][0].replace('ExecutionProvider', '')}"
+        provider = f"onnxruntime {m['providers'][0].replace('ExecutionProvider', '')}" if m["backend"] == "onnxruntime" \
+            else f"OpenVINO CPU ({m['inference_precision']})"
         rows.append(_row(model, m["sw"], res, m["precision"], provider, device_name, "measured",
                          m["stages_ms"]["total"], inference_ms=m["stages_ms"]["inference"], stages_ms=m["stages_ms"],
                          session_create_ms=m["session_create_ms"], first_inference_ms=m["first_inference_ms"],
                          peak_rss_mb=m["peak_rss_mb"], iterations=m["iterations"], threads=threads,
-                         power_mode=state.get("nvpmodel") if on_target else None,
+                         backend=m["backend"], inference_precision=m["inference_precision"], engine=m["engine"],
+                         power_mode=state.get("nvpmodel") if on_target else None, power=m["power"],
                          clocks_pinned=state.get("clocks_pinned") if on_target else None))
     est_info: Dict[str, Any] = {}
     if profile["name"] != "host" and not on_target:

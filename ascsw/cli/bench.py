@@ -22,6 +22,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--bundle", help="bundle folder (default: the default export, made on first use)")
     p.add_argument("--precision", nargs="+", help="fp32, int8, fp16 (default: what the bundle and device support)")
     p.add_argument("--sw", default="both", choices=("on", "off", "both"))
+    p.add_argument("--backend", nargs="+", choices=("onnxruntime", "openvino"),
+                   help="measured backends (default: every one installed here, interleaved)")
     p.add_argument("--resolution", default="480x640", help="camera frame HEIGHTxWIDTH (network input is the bundle's)")
     p.add_argument("--threads", type=int, help="inference threads (default: the profile's)")
     p.add_argument("--duration", type=float, help="seconds of measurement per configuration (default: the profile's)")
@@ -64,8 +66,13 @@ def body(argv: Optional[List[str]]) -> int:
         check_writable(path, args.force)
     if args.eval_json and not Path(args.eval_json).is_file():
         raise AscswError(f"--eval-json {args.eval_json} does not exist")
+    if args.backend and "openvino" in args.backend:
+        from ascsw.runtime.sessions import openvino_available
+
+        if not openvino_available():
+            raise AscswError("--backend openvino needs the [openvino] extra: pip install 'ascsw[openvino]'")
     report = run_bench(args.profile, args.bundle, args.precision, sw_modes, hw, args.threads, args.duration,
-                       args.quiet, args.eval_json)
+                       args.quiet, args.eval_json, args.backend)
     texts = {"md": rep.markdown(report), "csv": rep.to_csv(report["rows"]),
              "json": json.dumps({**report, "mean_iou": [{"model": m, "sw": s, "mean_frame_cable_iou": v}
                                                         for (m, s), v in report["mean_iou"].items()]},

@@ -36,6 +36,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--calib-method", default="minmax", help="minmax, entropy or percentile")
     p.add_argument("--calib-frames", type=int, default=64)
     p.add_argument("--keep-fp32", nargs="+", default=[], metavar="NODE", help="nodes to leave in fp32 in the int8 graph")
+    p.add_argument("--int8-report", action="store_true", help="write the per-node int8 sensitivity report "
+                   "(parity/int8_sensitivity.md; always written when int8 misses its tolerance)")
     p.add_argument("--no-auto-fallback", action="store_true",
                    help="do not retry int8 with the decoder's last convs in fp32 when it misses its tolerance")
     p.add_argument("--parity-data", help="frames for parity: image folder (with masks/ for IoU) or 'synthetic'")
@@ -90,7 +92,7 @@ def body(argv: Optional[List[str]]) -> int:
         input_size=parse_hw(args.input_size, "--input-size") if args.input_size else None, resize=args.resize,
         dynamic_batch=args.dynamic_batch, calib=args.calib, calib_method=args.calib_method,
         calib_frames=args.calib_frames, keep_fp32=args.keep_fp32, parity_data=args.parity_data,
-        parity_frames=args.parity_frames, auto_fallback=not args.no_auto_fallback, archive=args.archive, force=args.force, quiet=args.quiet,
+        parity_frames=args.parity_frames, auto_fallback=not args.no_auto_fallback, int8_report=args.int8_report, archive=args.archive, force=args.force, quiet=args.quiet,
         command=" ".join(shlex.quote(a) for a in ["ascsw-export"] + list(sys.argv[1:] if argv is None else argv)))
     opts.tolerance_overrides = _overrides(args.tol)
     manifest = build(opts)

@@ -31,6 +31,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--sizes", nargs="+", help="network input sizes HxW, multiples of 16 (default: 224x224 240x320 "
                    "288x384 352x480 480x640)")
     p.add_argument("--precision", nargs="+", help="default: what the profile runs (fp16 rather than fp32 on GPUs, int8)")
+    p.add_argument("--backend", nargs="+", choices=("onnxruntime", "openvino"),
+                   help="host profile: the CPU backends to compare (default: every one installed)")
     p.add_argument("--resize", nargs="+", default=["stretch", "letterbox"],
                    help="resize policies (letterbox only where it differs from stretch)")
     p.add_argument("--budget-ms", type=float, help="device pipeline budget (default: the profile's, 30 FPS with a margin)")
@@ -79,7 +81,7 @@ def body(argv: Optional[List[str]]) -> int:
     command = " ".join(shlex.quote(a) for a in ["ascsw-frontier"] + list(sys.argv[1:] if argv is None else argv))
     report = run_frontier(args.profile, args.checkpoint, args.data, args.val_data, sizes, args.precision, args.resize,
                           args.budget_ms, args.frames or None, args.duration, args.threads, max(1, args.workers),
-                          args.quiet, command)
+                          args.quiet, command, args.backend)
     texts = {"md": rep.markdown(report), "json": rep.to_json(report), "csv": rep.to_csv(report)}
     for kind in ("md", "json", "csv"):
         with atomic_file(outputs[kind], force=args.force) as tmp:

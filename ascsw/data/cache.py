@@ -18,7 +18,8 @@ def default_oblique(sequences: int = DEFAULT_SEQUENCES, frames: int = DEFAULT_FR
 
     path = cache_root() / f"oblique-s{seed}-{sequences}x{frames}"
     if not (path / "dataset.json").is_file():
-        with progress_bar(sequences * frames, "render oblique test sequences", disable=quiet) as bar, \
+        what = "test" if seed == DEFAULT_SEED else f"seed {seed}"
+        with progress_bar(sequences * frames, f"render oblique {what} sequences", disable=quiet) as bar, \
                 atomic_dir(path, force=True) as tmp:
             write_oblique(tmp, sequences, frames, seed, progress=bar.update, workers=os.cpu_count() or 1)
     return path

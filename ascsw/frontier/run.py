@@ -43,7 +43,8 @@ def recommend(rows: List[Dict[str, Any]], budget_ms: float) -> Dict[str, Any]:
 def run_frontier(profile_name: str, checkpoint: Optional[str], data: Optional[str], val_data: Optional[str],
                  sizes: Sequence, precisions: Optional[Sequence[str]], resizes: Sequence[str],
                  budget_ms: Optional[float], frames: Optional[int], duration_s: Optional[float],
-                 threads: Optional[int], workers: int, quiet: bool, command: str) -> Dict[str, Any]:
+                 threads: Optional[int], workers: int, quiet: bool, command: str,
+                 backends: Optional[Sequence[str]] = None) -> Dict[str, Any]:
     from ascsw.bench import device, estimate
     from ascsw.bench.measure import measure_pipelines, synthetic_frames
     from ascsw.bench.run import DONOR
@@ -78,17 +79,27 @@ def run_frontier(profile_name: str, checkpoint: Optional[str], data: Optional[st
     threads = threads or int(run_profile["execution"].get("intra_op_threads") or os.cpu_count() or 1)
     say = (lambda m: None) if quiet else (lambda m: print(m, flush=True))
 
-    # accuracy: every (variant, precision), SW re-tuned per point on validation
+    # the host profile compares the CPU backends installed here; a device profile's backend is the device's
+    if profile["name"] != "host":
+        backends = ["onnxruntime"]
+    elif not backends:
+        from ascsw.runtime.sessions import openvino_available
+
+        backends = ["onnxruntime"] + (["openvino"] if openvino_available() else [])
+    # accuracy: every (variant, precision, backend), SW re-tuned per point on validation
     host_precs = sorted({score.host_precision(p) for p in precisions})
     points: List[Dict[str, Any]] = []
-    total = len(variants) * len(host_precs) * (sum(len(s) for s in test) + sum(len(s) for s in val))
-    with progress_bar(total, "frontier: segment sequences", disable=quiet) as bar:
+    per = sum(len(s) for s in test) + sum(len(s) for s in val)
+    with progress_bar(len(variants) * len(host_precs) * len(backends) * per, "frontier: segment sequences",
+                      disable=quiet) as bar:
         for v in variants:
             bundle = score.export_variant(Path(source["path"]), source["sha256"], v, host_precs, None, quiet=True)
-            for hp in host_precs:
-                vm = score.raw_masks(bundle, hp, val, score.data_key(val_path, frames), threads, bar.update)
-                tm = score.raw_masks(bundle, hp, test, score.data_key(test_path, frames), threads, bar.update)
-                points.append({"variant": v, "host_precision": hp, "bundle": bundle, "acc": None, "masks": (vm, tm)})
+            for backend in backends:
+                for hp in host_precs:
+                    vm = score.raw_masks(bundle, hp, val, score.data_key(val_path, frames), threads, bar.update, backend)
+                    tm = score.raw_masks(bundle, hp, test, score.data_key(test_path, frames), threads, bar.update, backend)
+                    points.append({"variant": v, "host_precision": hp, "bundle": bundle, "backend": backend,
+                                   "acc": None, "masks": (vm, tm)})
     with progress_bar(len(points), "frontier: re-tune SW per point", disable=quiet) as bar:
         for p in points:
             p["acc"] = score.tune_and_score(*p.pop("masks"), workers=workers)
@@ -101,6 +112,7 @@ def run_frontier(profile_name: str, checkpoint: Optional[str], data: Optional[st
         for sw_on in (False, True):
             proj = DepthProjector(k["fx"], k["fy"], k["cx"], k["cy"], voxel_size=0.02)
             pipes.append(Pipeline.from_bundle(p["bundle"], precision=p["host_precision"], threads=threads,
+                                              backend=p["backend"],
                                               providers=run_profile["execution"]["providers"] if on_target else None,
                                               sw=p["acc"]["sw"] if sw_on else False, projector=proj))
             owners.append((p, sw_on))
@@ -122,18 +134,19 @@ def run_frontier(profile_name: str, checkpoint: Optional[str], data: Optional[st
 
     rows: List[Dict[str, Any]] = []
     stats = {(id(p), sw_on): m for (p, sw_on), m in zip(owners, measured)}
-    device_backend = "TensorRT" if profile["name"] != "host" else "onnxruntime CPU"
     from ascsw.runtime.bundle import Bundle
 
     for p in points:
         v, acc = p["variant"], p["acc"]
+        host_backend = {"onnxruntime": "onnxruntime CPU", "openvino": "OpenVINO CPU"}[p["backend"]]
+        device_backend = "TensorRT" if profile["name"] != "host" else host_backend
         nodes = list(Bundle(p["bundle"]).manifest.graph_cost)
         for precision in [q for q in precisions if score.host_precision(q) == p["host_precision"]]:
             for sw_on in (False, True):
                 host = stats[(id(p), sw_on)]["stages_ms"]
                 if est is None:
                     device_lat = {"median": host["total"]["median"], "p99": host["total"]["p99"],
-                                  "source": "measured", "backend": device_backend if on_target else "onnxruntime CPU"}
+                                  "source": "measured", "backend": device_backend}
                 else:
                     e = estimate.device_pipeline(est, nodes, "tensorrt", precision, host, sw_on)
                     if e is None:
@@ -143,11 +156,11 @@ def run_frontier(profile_name: str, checkpoint: Optional[str], data: Optional[st
                                   "backend": device_backend, "note": e["note"]}
                 t = acc["test_on" if sw_on else "test_off"]
                 va = acc["validation_on" if sw_on else "validation_off"]
-                label = f"{v.label} {precision}{' SW' if sw_on else ''}"
+                label = f"{v.label} {precision}" + (f" {p['backend']}" if len(backends) > 1 else "") + (" SW" if sw_on else "")
                 rows.append({
                     "label": label, "input_size": list(v.input_size), "resize": v.resize, "precision": precision,
                     "backend": device_backend, "host_artifact": p["host_precision"],
-                    "accuracy_from": f"onnxruntime CPU, {p['host_precision']} artifact" + (
+                    "accuracy_from": f"{host_backend}, {p['host_precision']} artifact" + (
                         " (fp16 runs on the GPU; scored with the fp32 graph)" if precision == "fp16" else "") + (
                         " (host uint8 activations stand for the device's symmetric int8)"
                         if precision == "int8" and profile["software"]["int8_activations"] == "int8_symmetric" else ""),

@@ -107,14 +107,16 @@ def _load(path: Path):
     return out
 
 
-def raw_masks(bundle: Path, precision: str, sequences, key: str, threads: Optional[int], progress=None):
+def raw_masks(bundle: Path, precision: str, sequences, key: str, threads: Optional[int], progress=None,
+              backend: str = "onnxruntime"):
     """Packed raw masks (and labels) of every frame, from the cache when this export already saw this data."""
     from ascsw.fsutil import cache_root
     from ascsw.runtime.bundle import Bundle
     from ascsw.runtime.pipeline import Pipeline
 
     sha = Bundle(bundle).manifest_sha256[:16]
-    path = cache_root() / "frontier" / "masks" / f"{sha}-{precision}-{key}.npz"
+    tag = "" if backend == "onnxruntime" else f"-{backend}"
+    path = cache_root() / "frontier" / "masks" / f"{sha}-{precision}{tag}-{key}.npz"
     if path.is_file():
         try:
             masks = _load(path)
@@ -123,7 +125,7 @@ def raw_masks(bundle: Path, precision: str, sequences, key: str, threads: Option
             return masks
         except (OSError, ValueError, KeyError):
             pass  # a damaged cache entry is re-made
-    seg = Pipeline.from_bundle(bundle, precision=precision, threads=threads, sw=False).segmenter
+    seg = Pipeline.from_bundle(bundle, precision=precision, threads=threads, sw=False, backend=backend).segmenter
     masks = ev.raw_masks(lambda rgb: seg.segment(rgb) > 0, sequences, progress)
     if not any(g is not None for seq in masks for _, g, _ in seq):
         raise AscswError("the data hold no labelled frame: the frontier needs ground truth (mask/ per sequence)")

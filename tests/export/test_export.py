@@ -46,7 +46,8 @@ def test_bundle_is_complete_hashed_checked_and_loadable(tiny_bundle):
     assert fp32["opset"] == 18 and fp32["inputs"][0]["shape"] == [1, 3, 224, 224]
     assert "BatchNormalization" not in fp32["nodes"]["ops"]
     assert b.manifest.extra["command"] == "pytest fixture" and b.manifest.parity["passed"]
-    assert b.manifest.format_version == (2, 0) and len(b.manifest.graph_cost) == len(onnx.load(
+    assert b.manifest.format_version == (2, 0) and b.manifest.metadata.format_version == (2, 0)
+    assert len(b.manifest.graph_cost) == len(onnx.load(
         str(tiny_bundle / "model.onnx")).graph.node)
     assert (tiny_bundle / "README.md").is_file() and (tiny_bundle / "parity" / "parity.md").is_file()
 

@@ -1,6 +1,8 @@
-"""Which external-data files an ONNX model refers to, read from its bytes without the onnx package.
+"""What the runtime must know of an ONNX model before loading it, read from its bytes without the onnx package:
+the external-data files it refers to, and its metadata_props (where ascsw keeps the model's metadata).
 
-The robot side has onnxruntime but not onnx, and onnxruntime offers no way to ask. It matters: a model loaded
+The robot side has onnxruntime (or OpenVINO) but not onnx, and neither offers a way to ask for the first. It
+matters: a model loaded
 from bytes resolves its external data against the *working directory* (onnxruntime reads ``w.bin`` from
 wherever the process runs), so the runtime must know every file a model pulls in, check each against the
 manifest, and give onnxruntime only those. This walks the protobuf wire format over the few messages that can
@@ -10,12 +12,12 @@ AttributeProto.t / tensors / g / graphs, TensorProto.external_data) and skips ev
 """
 from __future__ import annotations
 
-from typing import Iterator, List, Tuple
+from typing import Dict, Iterator, List, Tuple
 
 from ascsw.errors import AscswError
 
 # field numbers from onnx.proto3
-MODEL_GRAPH = 7
+MODEL_GRAPH, MODEL_METADATA_PROPS = 7, 14
 GRAPH_NODE, GRAPH_INITIALIZER, GRAPH_SPARSE_INITIALIZER = 1, 5, 15
 NODE_ATTRIBUTE = 5
 ATTR_T, ATTR_G, ATTR_TENSORS, ATTR_GRAPHS, ATTR_SPARSE_TENSOR, ATTR_SPARSE_TENSORS = 5, 6, 10, 11, 22, 23
@@ -125,3 +127,22 @@ def external_data_locations(model: bytes, name: str = "model") -> List[str]:
     except (ValueError, IndexError) as exc:
         raise AscswError(f"{name} is not a readable ONNX model ({exc}); the file is damaged") from None
     return sorted(set(out))
+
+
+def metadata_props(model: bytes, name: str = "model") -> Dict[str, str]:
+    """ModelProto.metadata_props as a dict (the top level only: no graph walk)."""
+    buf = memoryview(model)
+    out: Dict[str, str] = {}
+    try:
+        for f, w, a, b in _fields(buf, 0, len(buf)):
+            if f == MODEL_METADATA_PROPS and w == 2:
+                key = value = ""
+                for f2, w2, a2, b2 in _fields(buf, a, b):
+                    if w2 == 2 and f2 == ENTRY_KEY:
+                        key = bytes(buf[a2:b2]).decode("utf-8", "replace")
+                    elif w2 == 2 and f2 == ENTRY_VALUE:
+                        value = bytes(buf[a2:b2]).decode("utf-8", "replace")
+                out[key] = value
+    except (ValueError, IndexError) as exc:
+        raise AscswError(f"{name} is not a readable ONNX model ({exc}); the file is damaged") from None
+    return out

@@ -1,0 +1,76 @@
+"""The OpenVINO backend: same bundle, parity-checked precision, the auto rule, and agreement with onnxruntime."""
+import numpy as np
+import pytest
+
+pytest.importorskip("openvino")
+from ascsw.errors import AscswError  # noqa: E402
+from ascsw.runtime import Pipeline, Segmenter  # noqa: E402
+from ascsw.runtime.engines import choose_backend  # noqa: E402
+
+
+def test_auto_rule():
+    cpu = ["CPUExecutionProvider"]
+    assert choose_backend("auto", None, cpu) == "openvino"
+    assert choose_backend("auto", None, cpu + ["CUDAExecutionProvider"]) == "onnxruntime"
+    assert choose_backend("auto", ["CPUExecutionProvider"], cpu) == "onnxruntime"  # providers asked for: onnxruntime
+    assert choose_backend("onnxruntime", None, cpu) == "onnxruntime"
+    with pytest.raises(AscswError, match="not one of auto, onnxruntime, openvino"):
+        choose_backend("tensorflow", None, cpu)
+
+
+@pytest.mark.parametrize("precision", ["fp32", "int8"])
+def test_openvino_agrees_with_onnxruntime_on_the_same_artifact(tiny_bundle, precision):
+    ov = Segmenter(tiny_bundle, precision=precision, backend="openvino", threads=2)
+    ort = Segmenter(tiny_bundle, precision=precision, backend="onnxruntime", threads=2)
+    assert ov.backend == "openvino" and "OpenVINO CPU" in ov.describe()
+    assert ov.inference_precision in (("f32", "bf16") if precision == "fp32" else ("int8",))
+    rng = np.random.default_rng(0)
+    agree = []
+    for _ in range(4):
+        rgb = rng.integers(0, 256, (240, 320, 3), dtype=np.uint8)
+        agree.append(np.mean(ov.segment(rgb) == ort.segment(rgb)))
+    assert min(agree) > 0.99
+
+
+def test_f32_is_bit_close_and_a_failed_precision_is_refused(tiny_bundle, tmp_path):
+    import json
+    import shutil
+
+    from ascsw.fsutil import sha256_file
+
+    ov = Segmenter(tiny_bundle, precision="fp32", backend="openvino", inference_precision="f32")
+    ort = Segmenter(tiny_bundle, precision="fp32", backend="onnxruntime")
+    x = ort.preprocess(np.random.default_rng(1).integers(0, 256, (224, 224, 3), dtype=np.uint8))
+    assert ov.inference_precision == "f32" and np.abs(ov.infer(x) - ort.infer(x)).max() < 1e-2
+    b = tmp_path / "b"
+    shutil.copytree(tiny_bundle, b)
+    m = json.loads((b / "manifest.json").read_text())
+    art = next(a for a in m["artifacts"] if a["file"] == "model.onnx")
+    art["parity"]["backends"] = {"openvino": {"passed": True, "results": [
+        {"inference_precision": "bf16", "passed": False}, {"inference_precision": "f32", "passed": True}]}}
+    (b / "manifest.json").write_text(json.dumps(m))
+    with pytest.raises(AscswError, match="failed its parity check on OpenVINO in bf16"):
+        Segmenter(b, precision="fp32", backend="openvino", inference_precision="bf16")
+    auto = Segmenter(b, precision="fp32", backend="openvino")
+    assert auto.inference_precision == "f32"  # auto falls back from the failed bf16
+    assert sha256_file(b / "model.onnx") == sha256_file(tiny_bundle / "model.onnx")
+
+
+def test_export_and_verify_record_openvino_parity(tiny_bundle, capsys):
+    from ascsw.cli import export as export_cli
+    from ascsw.runtime.bundle import Bundle
+
+    for a in Bundle(tiny_bundle).artifacts:
+        if a.format == "onnx":
+            rows = a.parity["backends"]["openvino"]["results"]
+            assert rows and all(r["backend"] == "openvino" for r in rows)
+            assert rows[0]["inference_precision"] in (("int8",) if a.precision == "int8" else ("f32", "bf16"))
+    assert export_cli.main(["--verify", str(tiny_bundle)]) == 0
+    out = capsys.readouterr().out
+    assert "openvino/CPU (int8)" in out and ("openvino/CPU (bf16)" in out or "openvino/CPU (f32)" in out)
+
+
+def test_pipeline_from_bundle_with_openvino(tiny_bundle):
+    pipe = Pipeline.from_bundle(tiny_bundle, backend="openvino", camera_info={"k": [380, 0, 320, 0, 380, 240, 0, 0, 1]})
+    r = pipe.process(np.zeros((480, 640, 3), np.uint8), np.full((480, 640), 1000, np.uint16))
+    assert r.filtered_mask.shape == (480, 640) and set(r.timings) >= {"inference", "sw", "total"}
