@@ -279,9 +279,11 @@ def make_artifacts(plan: ExportPlan, fused, tmp: Path) -> List[Made]:
     return made + export_torch_artifacts(plan, fused, tmp)
 
 
-def int8_fallback(plan: ExportPlan, made: List[Made], results: List[Dict[str, Any]], ref, tmp: Path):
-    """Accuracy-aware fallback (NNCF's max_drop in spirit): when int8 misses its tolerance, keep the decoder's
-    last convs in fp32, one more each try, until it holds. Returns (made, results, suggestion or None)."""
+def int8_fallback(plan: ExportPlan, made: List[Made], results: List[Dict[str, Any]], ref, tmp: Path,
+                  ranked: Optional[List[str]] = None):
+    """Accuracy-aware fallback (NNCF's max_drop in spirit): when int8 misses its tolerance, keep nodes in fp32,
+    one more each try, until it holds: the most sensitive ones first when the int8 report ranked them, else the
+    decoder's last convs. Returns (made, results, suggestion or None)."""
     from ascsw.export import parity
     from ascsw.export.runners import StagedFiles
 
@@ -289,16 +291,17 @@ def int8_fallback(plan: ExportPlan, made: List[Made], results: List[Dict[str, An
     if i is None or results[i]["passed"]:
         return made, results, None
     fp32 = next(m for m in made if m.entry.format == "onnx" and m.entry.precision == "fp32")
-    candidates = suggest_keep_fp32(fp32.path, count=4)
+    candidates = list(ranked[:4]) if ranked else suggest_keep_fp32(fp32.path, count=4)[::-1]
     if plan.opts.auto_fallback and not plan.opts.keep_fp32:
         fallback: Dict[str, Any] = {}
         for k in range(1, len(candidates) + 1):
-            keep = candidates[-k:]
+            keep = candidates[:k]
             plan.say(f"int8 outside tolerance; retrying with {', '.join(keep)} in fp32")
             made[i] = export_int8_onnx(plan, fp32, tmp, keep)
             results[i] = parity.check([made[i].entry], StagedFiles(tmp), plan.parity_frames, ref,
                                       plan.tolerances)[0]
-            fallback = {"kept_fp32": keep, "tries": k, "passed": results[i]["passed"]}
+            fallback = {"kept_fp32": keep, "tries": k, "passed": results[i]["passed"],
+                        "order": "int8 sensitivity report" if ranked else "the decoder's last convs"}
             if results[i]["passed"]:
                 break
         made[i].entry = dataclasses.replace(made[i].entry, details={**made[i].entry.details, "fallback": fallback})
@@ -329,8 +332,9 @@ def _brief(result: Dict[str, Any]) -> Dict[str, Any]:
 SENSITIVITY_FRAMES = 8
 
 
-def write_int8_report(plan: ExportPlan, tmp: Path, made: List[Made], results) -> Optional[Dict[str, Any]]:
-    """The per-node int8 sensitivity (export/int8_report.py), when asked or when int8 missed its tolerance."""
+def int8_sensitivity(plan: ExportPlan, made: List[Made], results) -> Optional[Dict[str, Any]]:
+    """The per-node int8 sensitivity of the int8 graph as first made (export/int8_report.py), when asked or when
+    it missed its tolerance; the fallback then keeps its most sensitive nodes in fp32 first."""
     from ascsw.export import int8_report
 
     i = next((k for k, m in enumerate(made) if m.entry.precision == "int8"), None)
@@ -339,11 +343,17 @@ def write_int8_report(plan: ExportPlan, tmp: Path, made: List[Made], results) ->
     fp32 = next(m for m in made if m.entry.format == "onnx" and m.entry.precision == "fp32")
     t = time.perf_counter()
     report = int8_report.sensitivity(fp32.path, made[i].path, plan.parity_frames.rgb[:SENSITIVITY_FRAMES], plan.metadata)
-    (tmp / "parity" / "int8_sensitivity.json").write_text(json.dumps(report, indent=2))
-    (tmp / "parity" / "int8_sensitivity.md").write_text(int8_report.markdown(report))
     plan.timings["int8_sensitivity"] = time.perf_counter() - t
-    plan.say(f"int8 sensitivity: parity/int8_sensitivity.md (most sensitive: {', '.join(report['keep_fp32_suggestion'])})")
+    plan.say(f"int8 sensitivity: most sensitive {', '.join(report['keep_fp32_suggestion'])}")
     return report
+
+
+def write_int8_report(tmp: Path, report: Optional[Dict[str, Any]]) -> None:
+    from ascsw.export import int8_report
+
+    if report is not None:
+        (tmp / "parity" / "int8_sensitivity.json").write_text(json.dumps(report, indent=2))
+        (tmp / "parity" / "int8_sensitivity.md").write_text(int8_report.markdown(report))
 
 
 def parity_summary(result: Dict[str, Any], openvino: Optional[List[Dict[str, Any]]] = None) -> Dict[str, Any]:
@@ -409,14 +419,14 @@ def build(opts: ExportOptions) -> Manifest:
         t = time.perf_counter()
         ref = reference_outputs(plan)
         results = parity.check([m.entry for m in made], StagedFiles(tmp), plan.parity_frames, ref, plan.tolerances)
-        made, results, advice = int8_fallback(plan, made, results, ref, tmp)
+        sensitivity = int8_sensitivity(plan, made, results)
+        ranked = [r["node"] for r in sensitivity["ranked"]] if sensitivity is not None else None
+        made, results, advice = int8_fallback(plan, made, results, ref, tmp, ranked)
         backends = parity.check_openvino([m.entry for m in made], StagedFiles(tmp), plan.parity_frames, ref,
                                          plan.tolerances)
         plan.timings["parity"] = time.perf_counter() - t
         write_parity_files(plan, tmp, ref, results + [r for rows in backends.values() for r in rows], advice)
-        sensitivity = write_int8_report(plan, tmp, made, results)
-        if sensitivity is not None and advice:
-            advice = sensitivity["keep_fp32_suggestion"]
+        write_int8_report(tmp, sensitivity)
         manifest = write_manifest(plan, tmp, made, results, advice, backends)
     if plan.opts.archive:
         from ascsw.fsutil import atomic_file

@@ -52,9 +52,18 @@ def quantised_nodes(int8_model) -> List[Dict[str, Any]]:
         q_node = producer.get(act.input[0])
         src = q_node.input[0] if q_node is not None and q_node.op_type == "QuantizeLinear" else None
         out.append({"name": n.name, "op": n.op_type, "output": n.output[0], "activation_source": src,
+                    "dequantized_output": _dequantized(g, n.output[0]),
                     "activation_scale": act.input[1], "activation_zero_point": act.input[2] if len(act.input) > 2 else None,
                     "weights": weights, "inits": inits})
     return out
+
+
+def _dequantized(graph, tensor: str) -> str:
+    """The int8 graph's view of a node's output: DQ(Q(output)), which carries the quantiser's clamp (it drops a
+    Relu/Clip after a conv and names the conv's output after it); the tensor itself when it is not quantised."""
+    q = next((n for n in graph.node if n.op_type == "QuantizeLinear" and n.input[0] == tensor), None)
+    dq = next((n for n in graph.node if q is not None and n.op_type == "DequantizeLinear" and n.input[0] == q.output[0]), None)
+    return dq.output[0] if dq is not None else tensor
 
 
 def _with_outputs(model, names: Sequence[str]) -> bytes:
@@ -100,8 +109,9 @@ def sensitivity(fp32_path: Path, int8_path: Path, frames: Sequence[np.ndarray], 
     nodes = quantised_nodes(int8)
     out_name = fp32.graph.output[0].name
     tensors = [n["output"] for n in nodes]
+    seen = [n["dequantized_output"] for n in nodes]
     ref = _run(_with_outputs(fp32, tensors), xs, [out_name] + tensors, "fp32 graph")
-    got = _run(_with_outputs(int8, tensors), xs, [out_name] + tensors, "int8 graph")
+    got = _run(_with_outputs(int8, seen), xs, [out_name] + seen, "int8 graph")
     ref_masks = _masks([r[0] for r in ref], meta, hw)
     int8_masks = _masks([g[0] for g in got], meta, hw)
     for k, n in enumerate(nodes, start=1):

@@ -80,11 +80,11 @@ def test_bundles_on_disk(tiny_bundle, tmp_path):
     rng = random.Random(3)
     for _ in range(40):
         (b / "manifest.json").write_text(json.dumps(mutate(good, rng)))
-        accepts_or_refuses(Segmenter, b)
+        accepts_or_refuses(lambda: Segmenter(b, precision="fp32", threads=1, backend="onnxruntime"))
     for cut in (0, 1, 10, 1000):
         (b / "manifest.json").write_bytes(json.dumps(good).encode()[:cut])
         with pytest.raises(AscswError):
-            Segmenter(b)
+            Segmenter(b, backend="onnxruntime")
 
 
 def test_image_messages():

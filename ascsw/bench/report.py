@@ -32,8 +32,16 @@ def table2(rows: Sequence[Dict[str, Any]]) -> str:
         inf = r.get("inference_ms") or {}
         lines.append(f"| {MODEL_NAMES.get(r['model'], r['model'])} | {r['backbone']} | {'W/' if r['sw'] else 'W/O'} | "
                      f"{r['resolution']} | {_ms(lat.get('median'))} | {r['fps']:.2f} | {r['device']} | {r['precision']} | "
-                     f"{r['provider']} | {r['source']} | {_ms(lat.get('p99'))} | {_ms(inf.get('median'))} |")
+                     f"{r['provider']} | {source_cell(r)} | {_ms(lat.get('p99'))} | {_ms(inf.get('median'))} |")
     return "\n".join(lines)
+
+
+def source_cell(r: Dict[str, Any]) -> str:
+    """'estimated' with the held-out error band that applies to the row (runtime, precision, device family)."""
+    b = r.get("error_band")
+    if r["source"] != "estimated" or not b:
+        return r["source"]
+    return f"estimated (held-out error median {b['median_abs_pct']:.0f}%, max {b['max_abs_pct']:.0f}%, {b['points']} pts)"
 
 
 def table1(rows: Sequence[Dict[str, Any]], complexity: Dict[str, Any], mean_iou: Dict[Any, float]) -> str:
@@ -78,18 +86,31 @@ def markdown(report: Dict[str, Any]) -> str:
     if backends:
         parts += ["\n## Backends on this machine (interleaved in one run)\n", backends]
     if est:
-        parts += ["\n## Estimator\n", "Calibration points:\n"]
+        parts += ["\n## Estimator\n", "Calibration:\n"]
         for c in est.get("calibration", []):
-            what = c.get("model", "") or f"transferred from {c.get('transferred_from')}"
-            parts.append(f"- {c['key']}: {what} {c.get('published_ms', '')} ms -> compute scale {c['compute_scale']:.3f} "
-                         f"({c.get('status', '')}; {c.get('source', 'utilisation of the donor profile')})")
-        parts.append("\nHeld-out points (not used to calibrate):\n")
-        for h in est.get("held_out", []) or [{"model": "none"}]:
-            if h["model"] == "none":
-                parts.append("- none for this profile: its estimates are unchecked")
+            if c.get("transferred_from"):
+                what = f"transferred from {c['transferred_from']} (unconfirmed on this device)"
+            elif c.get("points"):
+                what = f"fitted on {c['points']} published points ({c.get('source')})"
             else:
-                parts.append(f"- {h['model']} {h['runtime']} {h['precision']}: predicted {h['predicted_ms']:.2f} ms, "
-                             f"published {h['published_ms']} ms, error {h['error_pct']:+.1f}% ({h['source']})")
+                what = f"{c.get('model')} {c.get('published_ms')} ms ({c.get('source')})"
+            extra = f", per-kernel {c['per_kernel_ms']:.3f} ms" if "per_kernel_ms" in c else ""
+            parts.append(f"- {c['key']}: compute scale {c['compute_scale']:.3f}{extra}; {what}")
+        bands = est.get("bands") or {}
+        if bands:
+            parts.append("\nHeld-out error bands (each published point predicted from a fit without it):\n")
+            for p, b in sorted(bands.items()):
+                parts.append(f"- TensorRT {p}: median |error| {b['median_abs_pct']:.1f}%, max {b['max_abs_pct']:.1f}% "
+                             f"over {b['points']} points" + (f" (transferred from {est['transferred_from']}: no "
+                                                            "held-out point on this device)" if est.get("transferred_from") else ""))
+        parts.append("\nHeld-out points:\n")
+        if not est.get("held_out"):
+            parts.append("- none for this profile: its estimates are unchecked")
+        for h in est.get("held_out", []):
+            parts.append(f"- {h['model']} {h['runtime']} {h['precision']}"
+                         + (f" ({h['measure']}, {h['power_mode']})" if "measure" in h else "")
+                         + f": predicted {h['predicted_ms']:.2f} ms, published {h['published_ms']} ms, error "
+                         f"{h['error_pct']:+.1f}% ({h['source']})")
     return "\n".join(parts) + "\n"
 
 

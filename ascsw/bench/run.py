@@ -133,15 +133,19 @@ def run_bench(profile_name: str, bundle_dir: Optional[str], precisions: Optional
                                       ("pytorch", "PyTorch eager (estimated)", ["fp32"])):
             for p in precs:
                 for sw in sw_modes:
-                    e = estimate.device_pipeline(est, nodes, runtime, p, base["stages_ms"], sw)
+                    e = estimate.device_pipeline(est, nodes, runtime, p, base["stages_ms"], sw,
+                                                 estimate.io_bytes_of(bundle.manifest.metadata.input_size,
+                                                                      len(bundle.manifest.metadata.classes)))
                     if e is None:
                         continue
                     lat = {"median": e["total_ms"], **{q: e["total_ms"] * f for q, f in spread.items()}}
                     rows.append(_row(model, sw, res, p, label, profile.get("device_name", profile["name"]), "estimated", lat,
                                      inference_ms={"median": e["inference_ms"]},
                                      stages_ms={s: {"median": v} for s, v in e["stages_ms"].items()},
+                                     error_band=e["error_band"],
                                      note=e["note"] + "; percentiles: host dispersion applied"))
-        est_info = {"calibration": est.calibration, "held_out": est.held_out,
+        est_info = {"calibration": est.calibration, "held_out": est.held_out, "bands": est.bands,
+                    "transferred_from": est.transferred_from,
                     "kind_efficiency": estimate.KIND_EFFICIENCY, "other_efficiency": estimate.OTHER_EFFICIENCY,
                     "memory_efficiency": estimate.MEMORY_EFFICIENCY}
     for r in profile.get("reference", []):

@@ -93,7 +93,8 @@ def run_frontier(profile_name: str, checkpoint: Optional[str], data: Optional[st
     with progress_bar(len(variants) * len(host_precs) * len(backends) * per, "frontier: segment sequences",
                       disable=quiet) as bar:
         for v in variants:
-            bundle = score.export_variant(Path(source["path"]), source["sha256"], v, host_precs, None, quiet=True)
+            bundle = score.export_variant(Path(source["path"]), source["sha256"], v, host_precs, str(val[0].root),
+                                          quiet=True, parity_from=str(val[0].root) if len(val[0]) >= 16 else None)
             for backend in backends:
                 for hp in host_precs:
                     vm = score.raw_masks(bundle, hp, val, score.data_key(val_path, frames), threads, bar.update, backend)
@@ -148,12 +149,13 @@ def run_frontier(profile_name: str, checkpoint: Optional[str], data: Optional[st
                     device_lat = {"median": host["total"]["median"], "p99": host["total"]["p99"],
                                   "source": "measured", "backend": device_backend}
                 else:
-                    e = estimate.device_pipeline(est, nodes, "tensorrt", precision, host, sw_on)
+                    e = estimate.device_pipeline(est, nodes, "tensorrt", precision, host, sw_on,
+                                                 estimate.io_bytes_of(v.input_size))
                     if e is None:
                         raise AscswError(f"profile {profile['name']} has no TensorRT {precision} estimate; leave "
                                          f"{precision} out of --precision")
                     device_lat = {"median": e["total_ms"], "inference": e["inference_ms"], "source": "estimated",
-                                  "backend": device_backend, "note": e["note"]}
+                                  "backend": device_backend, "note": e["note"], "error_band": e["error_band"]}
                 t = acc["test_on" if sw_on else "test_off"]
                 va = acc["validation_on" if sw_on else "validation_off"]
                 label = f"{v.label} {precision}" + (f" {p['backend']}" if len(backends) > 1 else "") + (" SW" if sw_on else "")

@@ -52,14 +52,18 @@ def data_key(path: str, limit: Optional[int]) -> str:
 
 
 def export_variant(checkpoint: Path, checkpoint_sha: str, variant: Variant, precisions: Sequence[str],
-                   calib: Optional[str], quiet: bool) -> Path:
-    """The variant's host bundle, exported once and reused while checkpoint, size, policy and format agree."""
+                   frames_from: Optional[str], quiet: bool, parity_from: Optional[str] = None) -> Path:
+    """The variant's host bundle, exported once and reused while checkpoint, size, policy, frames and format agree.
+    ``frames_from``: a labelled sequence (of the validation set: the camera's own frames, never the test set)
+    for int8 calibration, and ``parity_from`` (one with 16 frames or more) for parity, which then also reports
+    the cable IoU the artifact costs."""
     from ascsw.fsutil import cache_root
     from ascsw.runtime.bundle import Bundle
     from ascsw.runtime.contract import FORMAT_VERSION
 
     want = sorted({"fp32"} | ({"int8"} if "int8" in precisions else set()))
-    out = cache_root() / "frontier" / "exports" / f"{checkpoint_sha[:16]}-{variant.key}-{'-'.join(want)}"
+    key = hashlib.sha256(f"{frames_from and Path(frames_from).resolve()}|{parity_from}".encode()).hexdigest()[:8]
+    out = cache_root() / "frontier" / "exports" / f"{checkpoint_sha[:16]}-{variant.key}-{'-'.join(want)}-{key}"
     try:
         m = Bundle(out).manifest
         if m.format_version == FORMAT_VERSION and sorted(m.precisions()) == want:
@@ -70,7 +74,8 @@ def export_variant(checkpoint: Path, checkpoint_sha: str, variant: Variant, prec
     from ascsw.export.options import ExportOptions
 
     build(ExportOptions(checkpoint=str(checkpoint), out=str(out), profile="host", formats=["onnx"], precisions=want,
-                        input_size=variant.input_size, resize=variant.resize, calib=calib, calib_frames=CALIB_FRAMES,
+                        input_size=variant.input_size, resize=variant.resize, calib=frames_from, parity_data=parity_from,
+                        calib_frames=CALIB_FRAMES,
                         force=True, quiet=quiet, command=f"ascsw-frontier (export {variant.label})"))
     return out
 

@@ -37,9 +37,29 @@ def test_a_broken_profile_names_the_file_and_key(tmp_path):
 def test_estimator_calibrated_on_one_model_predicts_the_other_within_10_percent(name):
     est = Estimator(load_profile(name))
     est.calibrate()
-    assert est.held_out, "the profile has a second published point to hold out"
-    for h in est.held_out:
+    pytorch = [h for h in est.held_out if h["runtime"] == "pytorch"]
+    assert pytorch, "the profile has a second published point to hold out"
+    for h in pytorch:
         assert abs(h["error_pct"]) < 10, h
+
+
+def test_tensorrt_estimates_hold_on_points_left_out_of_the_fit():
+    """The target: median |error| <= 15%, max <= 30% over >= 6 held-out fp16 and int8 Orin Nano points."""
+    import numpy as np
+
+    from ascsw.bench.estimate import leave_one_out
+
+    rows = [r for r in leave_one_out(load_profile("orin-nano")) if r["precision"] in ("fp16", "int8")]
+    errors = [abs(r["error_pct"]) for r in rows]
+    assert len(rows) >= 6 and {r["precision"] for r in rows} == {"fp16", "int8"}
+    assert np.median(errors) <= 15 and max(errors) <= 30, rows
+    est = Estimator(load_profile("orin-nano"))
+    est.calibrate()
+    assert est.bands["fp16"]["points"] == len([r for r in rows if r["precision"] == "fp16"])
+    # a profile without points of its own borrows the fit, and says so
+    tx1 = Estimator(load_profile("tx1"))
+    tx1.calibrate(load_profile("orin-nano"))
+    assert tx1.transferred_from == "orin-nano" and "transferred" in tx1.band_text("tensorrt", "fp16")
 
 
 def test_roofline_charges_the_strip_convs():

@@ -1,4 +1,5 @@
 """The int8 sensitivity report finds a node whose quantisation was made deliberately bad."""
+import dataclasses
 import shutil
 
 import numpy as np
@@ -18,24 +19,29 @@ def frames(n=4):
 
 
 def test_the_damaged_node_ranks_first(tiny_bundle, tmp_path):
+    from ascsw.runtime import Segmenter
+
     b = tmp_path / "b"
     shutil.copytree(tiny_bundle, b)
     m = onnx.load(str(b / "model.int8.onnx"))
     nodes = int8_report.quantised_nodes(m)
-    victim = nodes[len(nodes) // 2]["name"]  # a conv in the middle of the encoder
+    victim = nodes[1]["name"]  # an early conv: its error reaches the whole mask
     producer = {o: n for n in m.graph.node for o in n.output}
     conv = next(n for n in m.graph.node if n.name == victim)
-    wdq = producer[conv.input[1]]
-    init = next(i for i in m.graph.initializer if i.name == wdq.input[1])
-    init.CopyFrom(numpy_helper.from_array(numpy_helper.to_array(init) * 25.0, init.name))  # weights 25x too large
+    init = next(i for i in m.graph.initializer if i.name == producer[conv.input[1]].input[1])
+    init.CopyFrom(numpy_helper.from_array(-4.0 * numpy_helper.to_array(init), init.name))  # a broken weight scale
     onnx.save(m, str(b / "damaged.int8.onnx"))
-    meta = Bundle(tiny_bundle).manifest.metadata
-    report = int8_report.sensitivity(b / "model.onnx", b / "damaged.int8.onnx", frames(), meta)
-    assert report["ranked"][0]["node"] == victim
-    assert report["ranked"][0]["iou_lost_alone"] > 0.05
-    assert report["keep_fp32_suggestion"][0] == victim
-    # the undamaged graph: nothing stands out like that
-    clean = int8_report.sensitivity(b / "model.onnx", b / "model.int8.onnx", frames(), meta)
-    assert clean["ranked"][0]["iou_lost_alone"] < report["ranked"][0]["iou_lost_alone"] / 3
-    assert victim in int8_report.markdown(report) and "--keep-fp32" in int8_report.markdown(report)
+    # the tiny random model calls nothing cable at 0.5: threshold at its 90th percentile score instead
+    fs = frames()
+    seg = Segmenter(tiny_bundle, precision="fp32", backend="onnxruntime")
+    cut = float(np.percentile(np.concatenate([seg.score(f).ravel() for f in fs]), 90))
+    meta = dataclasses.replace(Bundle(tiny_bundle).manifest.metadata, threshold=float(1 / (1 + np.exp(-cut))))
+    report = int8_report.sensitivity(b / "model.onnx", b / "damaged.int8.onnx", fs, meta)
+    assert report["ranked"][0]["node"] == victim and report["keep_fp32_suggestion"][0] == victim
+    assert report["ranked"][0]["iou_lost_alone"] > 0.9
+    clean = int8_report.sensitivity(b / "model.onnx", b / "model.int8.onnx", fs, meta)
+    before = next(r for r in clean["ranked"] if r["node"] == victim)
+    assert before["iou_lost_alone"] < 0.2 and clean["ranked"][0]["node"] != victim
+    text = int8_report.markdown(report)
+    assert victim in text.split("| 1 |")[1].splitlines()[0] and f"--keep-fp32 {victim}" in text
     assert report["nodes"] == len(nodes) == 67 and np.isfinite(report["ranked"][-1]["activation_error"])

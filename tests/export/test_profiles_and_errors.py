@@ -106,5 +106,9 @@ def test_int8_outside_tolerance_falls_back_then_names_nodes(session_checkpoint, 
     m = json.loads((out / "manifest.json").read_text())
     int8 = next(a for a in m["artifacts"] if a["precision"] == "int8")
     assert int8["fallback"]["tries"] == 4 and not int8["fallback"]["passed"]
+    # the fallback kept the nodes the sensitivity report ranked first, and the report is in the bundle
+    report = json.loads((out / "parity" / "int8_sensitivity.json").read_text())
+    assert int8["fallback"]["kept_fp32"] == [r["node"] for r in report["ranked"][:4]]
+    assert int8["fallback"]["order"] == "int8 sensitivity report" and (out / "parity" / "int8_sensitivity.md").is_file()
     assert int8["cpu_structure"]["fp32_convs"] >= 1 and int8["cpu_structure"]["int8_convs"] < 67  # recorded
     assert m["int8_keep_fp32_suggestion"] == int8["fallback"]["kept_fp32"]

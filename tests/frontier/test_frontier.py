@@ -82,6 +82,7 @@ def test_bad_input_fails_before_work_and_writes_nothing(tmp_path, small_data, se
         assert not list(tmp_path.glob("r.*")) and not list(tmp_path.glob(".r.*"))
 
 
+@pytest.mark.slow
 def test_a_small_frontier_end_to_end(tmp_path, small_data, session_checkpoint, monkeypatch, capsys):
     """Two sizes, host and orin-nano: consistent figures, exports and masks cached, the choice recorded for export."""
     import shutil
@@ -120,7 +121,8 @@ def test_a_small_frontier_end_to_end(tmp_path, small_data, session_checkpoint, m
     exports = sorted((tmp_path / "cache" / "frontier" / "exports").iterdir())
     masks = sorted((tmp_path / "cache" / "frontier" / "masks").iterdir())
     assert len(exports) == 3 and len(masks) == 3 * 2 * 2
-    assert cli.main(common + ["--profile", "host", "-o", str(tmp_path / "host"), "--record", "--budget-ms", "1000"]) == 0
+    assert cli.main(common + ["--profile", "host", "-o", str(tmp_path / "host"), "--record", "--budget-ms", "1000",
+                              "--backend", "onnxruntime"]) == 0
     assert sorted((tmp_path / "cache" / "frontier" / "exports").iterdir()) == exports
     assert sorted((tmp_path / "cache" / "frontier" / "masks").iterdir()) == masks
     h = json.loads((tmp_path / "host.json").read_text())

@@ -38,8 +38,8 @@ def test_bgr_metadata_swaps_channels():
 
 
 def test_segment_returns_mask_at_camera_resolution_and_names_providers(tiny_bundle):
-    seg = Segmenter(tiny_bundle, threads=1)
-    assert seg.precision == "int8" and seg.providers == ["CPUExecutionProvider"]
+    seg = Segmenter(tiny_bundle, threads=1, backend="onnxruntime")
+    assert seg.precision == "int8" and seg.providers == ["CPUExecutionProvider"] and seg.inference_precision == "int8"
     assert "model.int8.onnx" in seg.describe()
     rgb = np.random.default_rng(1).integers(0, 256, (240, 320, 3), dtype=np.uint8)
     mask = seg.segment(rgb)
