@@ -135,10 +135,9 @@ def unpack(packed: np.ndarray, shape) -> np.ndarray:
     return np.unpackbits(packed, count=shape[0] * shape[1]).reshape(shape).astype(bool)
 
 
-def score(masks, sw: Optional[Dict[str, Any]], per_sequence: bool = False) -> Dict[str, Any]:
-    """Dataset-level scores; with ``per_sequence`` also each sequence's 2-class mIoU and cable IoU, because
-    whether SW helps varies from sequence to sequence and a handful of them decide a pooled figure.
-    Frames are (packed mask, packed label or None, shape), or already unpacked with shape None."""
+def count(masks, sw: Optional[Dict[str, Any]]) -> List[Counts]:
+    """Confusion counts per sequence, SW run in temporal order when ``sw`` is given. Frames are (packed mask,
+    packed label or None, shape), or already unpacked with shape None."""
     sequences = []
     for seq in masks:
         filt = SlidingWindowFilter(**sw) if sw is not None else None
@@ -151,10 +150,21 @@ def score(masks, sw: Optional[Dict[str, Any]], per_sequence: bool = False) -> Di
             if gt is not None:  # unlabelled: filtered, so SW keeps its history, but not scored
                 own.add(pred, gt)
         sequences.append(own)
+    return sequences
+
+
+def scores_of(sequences: Sequence[Counts], per_sequence: bool = False) -> Dict[str, Any]:
+    """Pooled scores of per-sequence counts (and each sequence's own, with ``per_sequence``)."""
     out: Dict[str, Any] = Counts.pooled(sequences).scores()
     if per_sequence:
         out["per_sequence"] = [_sequence_row(c.scores()) for c in sequences]
     return out
+
+
+def score(masks, sw: Optional[Dict[str, Any]], per_sequence: bool = False) -> Dict[str, Any]:
+    """Dataset-level scores; with ``per_sequence`` also each sequence's 2-class mIoU and cable IoU, because
+    whether SW helps varies from sequence to sequence and a handful of them decide a pooled figure."""
+    return scores_of(count(masks, sw), per_sequence)
 
 
 def _sequence_row(scores: Dict[str, float]) -> Dict[str, float]:

@@ -103,6 +103,15 @@ class Bundle:
             external[rel] = self.read(name)
         return self.read(artifact.file), external
 
+    def snapshot(self) -> Dict[str, bytes]:
+        """Every file of the bundle, checked, manifest included: what a remote worker needs to rebuild it (and
+        re-check it against ``manifest_sha256``)."""
+        files = {name: self.read(name) for name in self.files}
+        files[MANIFEST] = self._read_confined(MANIFEST)
+        if sha256_bytes(files[MANIFEST]) != self.manifest_sha256:
+            raise AscswError(f"{self.path}/{MANIFEST} changed while the bundle was being read; try again")
+        return files
+
     def check_all(self) -> List[str]:
         """Problems with any listed file (missing, link, size or hash), as messages; empty when all is well."""
         problems = []

@@ -40,7 +40,11 @@ def build_parser() -> argparse.ArgumentParser:
                         "0.05 x mask diagonal only)")
     p.add_argument("--sw-match-distance", type=float, help="default: the model's recommended value, else "
                    "0.05 x the mask diagonal")
-    p.add_argument("--workers", type=int, default=os.cpu_count() or 1, help="processes for the sweep")
+    p.add_argument("--workers", type=int, default=os.cpu_count() or 1, help="processes for the sweep and the corpus")
+    p.add_argument("--corpus", nargs="+", metavar="SPEC", help="evaluate a corpus: folders, globs or list files of bags "
+                   "and labelled sequence folders (needs --bundle and -o OUTDIR; resumable)")
+    p.add_argument("--ray", metavar="ADDRESS", help="with --corpus: run each recording as a Ray task on the cluster at "
+                   "HOST:PORT ('auto': the one this machine joined); needs the [cluster] extra")
     p.add_argument("--format", default="md", choices=("md", "json"))
     p.add_argument("-o", "--out", help="write the report here (the sweep plot goes beside it)")
     p.add_argument("--force", action="store_true")
@@ -77,6 +81,8 @@ def body(argv: Optional[List[str]]) -> int:
     from ascsw.runtime.contract import PAPER_SW
 
     args = build_parser().parse_args(argv)
+    if args.corpus or args.ray:
+        return corpus_main(args)
     if args.out:
         check_writable(args.out, args.force)
     data = args.data or str(default_oblique(quiet=args.quiet))
@@ -130,6 +136,37 @@ def body(argv: Optional[List[str]]) -> int:
             tmp.write_text(text)
     print(text)
     return 0
+
+
+def corpus_main(args) -> int:
+    """ascsw-eval --corpus: one unit per recording, local processes or Ray; results under -o, resumable."""
+    from ascsw.corpus.jobs import markdown as corpus_md
+    from ascsw.corpus.jobs import run_corpus
+    from ascsw.corpus.units import Job
+    from ascsw.errors import AscswError
+    from ascsw.fsutil import atomic_file
+    from ascsw.runtime.bundle import Bundle
+    from ascsw.runtime.contract import PAPER_SW
+
+    if not args.corpus:
+        raise AscswError("--ray goes with --corpus SPEC ...")
+    if len(args.bundle) != 1 or not args.out:
+        raise AscswError("--corpus needs one --bundle DIR and -o OUTDIR (per-recording results are kept there)")
+    bundle = Bundle(args.bundle[0])
+    base = PAPER_SW if args.paper_sw else bundle.manifest.metadata.sw_settings
+    sw = base.replace(window=args.sw_window, tolerance=args.sw_tolerance, match_distance=args.sw_match_distance,
+                      kernel=tuple(args.sw_kernel) if args.sw_kernel else None).filter_options()
+    job = Job(kind="eval", manifest_sha256=bundle.manifest_sha256, bundle_path=str(Path(args.bundle[0]).resolve()),
+              precision=args.precision, backend=args.backend, threads=1 if (args.workers > 1 or args.ray) else None,
+              sw=sw, mask_topic=args.mask_topic, colour_topic=args.colour_topic)
+    report = run_corpus(args.corpus, job, args.out, workers=max(1, args.workers), ray_address=args.ray,
+                        quiet=args.quiet)
+    text = json.dumps(report, indent=2, default=str) if args.format == "json" else corpus_md(report)
+    for name, content in (("report.json", json.dumps(report, indent=2, default=str)), ("report.md", corpus_md(report))):
+        with atomic_file(Path(args.out) / name, force=True) as tmp:
+            tmp.write_text(content)
+    print(text)
+    return 0 if not report["failed"] else 3
 
 
 def describe_sw(params: Dict[str, Any]) -> str:

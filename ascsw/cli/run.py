@@ -14,7 +14,11 @@ from ascsw.cli._common import run_cli
 
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="ascsw-run", description=__doc__)
-    p.add_argument("input", help="ROS 1 .bag, ROS 2 bag (folder, .mcap or .db3), image folder, or video file")
+    p.add_argument("input", nargs="?", help="ROS 1 .bag, ROS 2 bag (folder, .mcap or .db3), image folder, or video file")
+    p.add_argument("--corpus", nargs="+", metavar="SPEC", help="replay a corpus (folders, globs or list files of "
+                   "recordings) into -o OUTDIR/bags/NAME, resumable")
+    p.add_argument("--workers", type=int, default=1, help="with --corpus: local processes")
+    p.add_argument("--ray", metavar="ADDRESS", help="with --corpus: Ray tasks on the cluster at HOST:PORT or 'auto'")
     p.add_argument("--bundle", required=True, help="bundle folder from ascsw-export")
     p.add_argument("-o", "--out", required=True, help="output ROS 2 bag folder (mcap)")
     p.add_argument("--colour-topic", "--color-topic", dest="colour_topic")
@@ -52,6 +56,10 @@ def body(argv: Optional[List[str]]) -> int:
     from ascsw.runtime.replay import replay
 
     args = build_parser().parse_args(argv)
+    if args.corpus or args.ray:
+        return corpus_main(args)
+    if not args.input:
+        raise AscswError("give an INPUT recording, or --corpus SPEC ...")
     if args.constant_z is not None and args.height is None:
         raise AscswError("--constant-z is a base-frame height: give --height (and --pitch) too")
     check_writable(args.out, args.force, inputs=[args.input, args.bundle])  # before any work
@@ -97,6 +105,33 @@ def body(argv: Optional[List[str]]) -> int:
         print("no frame could be processed (see summary.json)")
         return 1
     return 0 if s["complete"] else EXIT_PARTIAL
+
+
+def corpus_main(args) -> int:
+    import json
+    from pathlib import Path
+
+    from ascsw.corpus.jobs import markdown, run_corpus
+    from ascsw.corpus.units import Job
+    from ascsw.errors import AscswError
+    from ascsw.fsutil import atomic_file
+    from ascsw.runtime.bundle import Bundle
+
+    if not args.corpus:
+        raise AscswError("--ray goes with --corpus SPEC ...")
+    bundle = Bundle(args.bundle, expect_sha256=args.expect_sha256)
+    overrides = {k: v for k, v in (("window", args.sw_window), ("tolerance", args.sw_tolerance),
+                                   ("kernel", tuple(args.sw_kernel) if args.sw_kernel else None)) if v is not None}
+    sw = None if not overrides else bundle.manifest.metadata.sw_settings.replace(**overrides).filter_options()
+    job = Job(kind="run", manifest_sha256=bundle.manifest_sha256, bundle_path=str(Path(args.bundle).resolve()),
+              precision=args.precision, backend=args.backend, threads=1 if (args.workers > 1 or args.ray) else args.threads,
+              sw=sw, out_dir=str(Path(args.out).resolve()))
+    report = run_corpus(args.corpus, job, args.out, workers=max(1, args.workers), ray_address=args.ray, quiet=args.quiet)
+    for name, content in (("report.json", json.dumps(report, indent=2, default=str)), ("report.md", markdown(report))):
+        with atomic_file(Path(args.out) / name, force=True) as tmp:
+            tmp.write_text(content)
+    print(markdown(report))
+    return 0 if not report["failed"] else 3
 
 
 def main(argv: Optional[List[str]] = None) -> int:

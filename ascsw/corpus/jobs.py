@@ -1,0 +1,152 @@
+"""Evaluation and replay over a corpus: one unit per recording, results stored per recording, pooled at the end.
+
+OUT/recordings/<name>.json holds each finished recording's result (written atomically, with the job's key:
+bundle, precision, backend, SW, topics). A re-run with the same job skips every recording whose result is
+there, so an interrupted corpus run resumes where it stopped; a failed recording is not stored and is tried
+again. The driver reports recordings done / failed / left and frames per second as results arrive, then
+pools: confusion counts summed over recordings (exactly what one big evaluation would count), per-recording
+scores, and the SW effect with its interval over recordings.
+"""
+from __future__ import annotations
+
+import json
+import sys
+import time
+from pathlib import Path
+from typing import Any, Dict, List, Optional, Sequence
+
+from ascsw.corpus.recordings import find_recordings, result_name
+from ascsw.corpus.units import Job
+from ascsw.errors import AscswError
+
+
+class Progress:
+    def __init__(self, total: int, quiet: bool):
+        self.total, self.done, self.failed, self.frames, self.quiet = total, 0, 0, 0, quiet
+        self.t0 = time.perf_counter()
+
+    def add(self, result: Dict[str, Any]) -> None:
+        self.done += 1
+        self.failed += 0 if result.get("ok") else 1
+        self.frames += int(result.get("frames") or 0)
+        if not self.quiet:
+            dt = time.perf_counter() - self.t0
+            state = "ok" if result.get("ok") else f"FAILED: {result.get('error', '')[:120]}"
+            print(f"corpus: {self.done}/{self.total} done, {self.failed} failed, {self.total - self.done} left, "
+                  f"{self.frames / dt if dt > 0 else 0:.1f} frames/s; {Path(result['recording']).name}: {state}",
+                  file=sys.stderr, flush=True)
+
+
+def _load_done(results_dir: Path, key: str) -> Dict[str, Dict[str, Any]]:
+    done = {}
+    for p in results_dir.glob("*.json"):
+        try:
+            r = json.loads(p.read_text())
+        except ValueError:
+            continue  # a damaged result is redone
+        if isinstance(r, dict) and r.get("job_key") == key and r.get("ok"):
+            done[r["recording"]] = r
+    return done
+
+
+def run_corpus(specs: Sequence[str], job: Job, out: str, workers: int = 1, ray_address: Optional[str] = None,
+               quiet: bool = False) -> Dict[str, Any]:
+    from ascsw.corpus import execute
+    from ascsw.fsutil import atomic_file
+    from ascsw.runtime.bundle import Bundle
+
+    recordings, skipped = find_recordings(specs)
+    out_dir = Path(out)
+    bundle = Bundle(str(job.bundle_path), expect_sha256=job.manifest_sha256)
+    problems = bundle.check_all()
+    if problems:
+        raise AscswError(problems[0])
+    results_dir = out_dir / "recordings"
+    results_dir.mkdir(parents=True, exist_ok=True)
+    key = job.key()
+    done = _load_done(results_dir, key)
+    todo = [str(r) for r in recordings if str(r) not in done]
+    progress = Progress(len(todo), quiet)
+    failures: List[Dict[str, Any]] = []
+
+    def keep(result: Dict[str, Any]) -> None:
+        progress.add(result)
+        if not result.get("ok"):
+            failures.append({"recording": result["recording"], "error": result.get("error")})
+            return
+        result = {**result, "job_key": key}
+        with atomic_file(results_dir / f"{result_name(Path(result['recording']))}.json", force=True) as tmp:
+            tmp.write_text(json.dumps(result))
+        done[result["recording"]] = result
+
+    if not quiet:
+        print(f"corpus: {len(recordings)} recordings ({len(recordings) - len(todo)} already done), {len(skipped)} "
+              f"entries skipped; running on {'Ray ' + ray_address if ray_address else f'{workers} local process(es)'}",
+              file=sys.stderr, flush=True)
+    t0 = time.perf_counter()
+    cluster = None
+    if ray_address:
+        files = bundle.snapshot()  # checked bytes, shipped once
+        cluster = execute.run_ray(ray_address, todo, job, files, keep)
+    else:
+        execute.run_local(todo, job, workers, keep)
+    wall = time.perf_counter() - t0
+    finished = [done[str(r)] for r in recordings if str(r) in done]
+    report = pooled(finished, job) if job.kind == "eval" and finished else {}
+    return {"job": {"kind": job.kind, "key": key, "bundle": str(job.bundle_path), "manifest_sha256": job.manifest_sha256,
+                    "precision": job.precision, "backend": job.backend},
+            "recordings": len(recordings), "finished": len(finished), "failed": failures, "skipped_entries": skipped,
+            "resumed": len(recordings) - len(todo), "wall_s": wall, "frames_this_run": progress.frames,
+            "frames_per_s": progress.frames / wall if wall > 0 else 0.0, "execution": cluster or {"local_workers": workers},
+            "per_recording": [summary_row(r, job) for r in finished], **report}
+
+
+def summary_row(r: Dict[str, Any], job: Job) -> Dict[str, Any]:
+    row = {"recording": r["recording"], "frames": r.get("frames")}
+    if job.kind == "eval":
+        from ascsw import evaluation as ev
+
+        for mode in ("off", "on"):
+            row[mode] = {k: v for k, v in ev.scores_of([_counts(c) for c in r[mode]]).items()}
+    else:
+        row.update({k: r.get(k) for k in ("processed", "failed_frames", "bag", "complete", "pipeline_fps")})
+    return row
+
+
+def _counts(d: Dict[str, Any]):
+    from ascsw.evaluation import Counts
+
+    return Counts(**d)
+
+
+def pooled(results: List[Dict[str, Any]], job: Job) -> Dict[str, Any]:
+    """Counts summed over every recording's sequences; the SW effect over recordings."""
+    from ascsw import evaluation as ev
+
+    off = [_counts(c) for r in results for c in r["off"]]
+    on = [_counts(c) for r in results for c in r["on"]]
+    a, b = ev.scores_of(off, per_sequence=True), ev.scores_of(on, per_sequence=True)
+    effect = ev.sw_effect(a, b) if len(off) > 1 else None
+    strip = {k: v for k, v in a.items() if k != "per_sequence"}, {k: v for k, v in b.items() if k != "per_sequence"}
+    return {"pooled": {"without_sw": strip[0], "with_sw": strip[1], "sw": results[0]["sw"]}, "sw_effect": effect}
+
+
+def markdown(report: Dict[str, Any]) -> str:
+    lines = [f"# ascsw corpus {report['job']['kind']}\n",
+             f"{report['recordings']} recordings: {report['finished']} finished ({report['resumed']} from an earlier run), "
+             f"{len(report['failed'])} failed, {len(report['skipped_entries'])} corpus entries skipped. "
+             f"{report['frames_per_s']:.1f} frames/s this run ({report['wall_s']:.0f} s).\n"]
+    if "pooled" in report:
+        p = report["pooled"]
+        lines += ["| | cable IoU | 2-class mIoU | mean per-frame cable IoU | frames |", "|---|---|---|---|---|"]
+        for label, s in (("without SW", p["without_sw"]), ("with SW", p["with_sw"])):
+            lines.append(f"| {label} | {s['cable_iou']:.4f} | {s['miou']:.4f} | {s['mean_frame_cable_iou']:.4f} | {s['frames']} |")
+        e = report.get("sw_effect")
+        if e:
+            lines.append(f"\nSW effect: mIoU {e['delta_miou']:+.4f}, better on {e['sequences_improved']} of {e['sequences']} "
+                         f"recordings, 95% interval [{e['interval_95'][0]:+.4f}, {e['interval_95'][1]:+.4f}]")
+    for f in report["failed"]:
+        lines.append(f"- failed: {f['recording']}: {f['error']}")
+    for e, why in report["skipped_entries"]:
+        lines.append(f"- skipped: {e}: {why}")
+    return "\n".join(lines) + "\n"

@@ -1,0 +1,120 @@
+"""One recording's work, the same wherever it runs (a local process or a Ray worker).
+
+The bundle reaches a worker either as a path it can read (local processes, or a path the cluster shares) or as
+its files' bytes, shipped once through Ray's object store; either way the worker loads it pinned to the
+manifest sha256 the driver checked, so a worker never runs another bundle than the one the job names.
+A unit returns plain data (JSON-ready), so results are identical however they travel.
+"""
+from __future__ import annotations
+
+import dataclasses
+import os
+import tempfile
+import time
+from pathlib import Path
+from typing import Any, Dict, Optional
+
+from ascsw.errors import AscswError
+
+_MATERIALIZED: Dict[str, str] = {}  # manifest sha256 -> this process's copy of a shipped bundle
+FAULT_ENV = "ASCSW_TEST_LOSE_WORKER_ONCE"  # tests: a flag file; the first unit to see it absent dies like a lost worker
+
+
+@dataclasses.dataclass
+class Job:
+    kind: str  # "eval" or "run"
+    manifest_sha256: str
+    bundle_path: Optional[str] = None
+    precision: str = "auto"
+    backend: str = "auto"
+    threads: Optional[int] = 1
+    sw: Optional[Dict[str, Any]] = None  # SlidingWindowFilter options; None: the bundle's recommended setting
+    mask_topic: Optional[str] = None
+    colour_topic: Optional[str] = None
+    out_dir: Optional[str] = None  # replay: where each recording's bag goes
+
+    def key(self) -> str:
+        """What a stored result must match to be reused on resume."""
+        import hashlib
+        import json
+
+        fields = {k: v for k, v in dataclasses.asdict(self).items() if k not in ("bundle_path", "threads", "out_dir")}
+        return hashlib.sha256(json.dumps(fields, sort_keys=True, default=str).encode()).hexdigest()[:16]
+
+
+def bundle_dir(job: Job, files: Optional[Dict[str, bytes]]) -> str:
+    """A folder holding the job's bundle in this process: its shared path, or a private copy of shipped bytes."""
+    if files is None:
+        return str(job.bundle_path)
+    if job.manifest_sha256 not in _MATERIALIZED:
+        root = Path(tempfile.mkdtemp(prefix="ascsw-bundle-"))
+        for name, data in files.items():
+            (root / name).parent.mkdir(parents=True, exist_ok=True)
+            (root / name).write_bytes(data)
+        _MATERIALIZED[job.manifest_sha256] = str(root)
+    return _MATERIALIZED[job.manifest_sha256]
+
+
+def _maybe_lose_worker() -> None:
+    flag = os.environ.get(FAULT_ENV)
+    if flag and not Path(flag).exists():
+        Path(flag).write_text("lost once")
+        os._exit(1)  # what a worker killed mid-task looks like to its driver
+
+
+def run_unit(recording: str, job: Job, files: Optional[Dict[str, bytes]] = None) -> Dict[str, Any]:
+    """Evaluate or replay one recording: {"recording", "ok", ...} and never an exception for the recording's own
+    faults (they come back as ``ok: False`` with the reason)."""
+    _maybe_lose_worker()
+    t0 = time.perf_counter()
+    try:
+        out = evaluate(recording, job, files) if job.kind == "eval" else replay(recording, job, files)
+        return {"recording": recording, "ok": True, "seconds": time.perf_counter() - t0, **out}
+    except AscswError as exc:
+        return {"recording": recording, "ok": False, "error": str(exc), "seconds": time.perf_counter() - t0}
+    except Exception as exc:  # a recording that breaks the code is still one recording: report it, keep the rest
+        return {"recording": recording, "ok": False, "error": f"{type(exc).__name__}: {exc}"[:500],
+                "seconds": time.perf_counter() - t0}
+
+
+def _counts(c) -> Dict[str, Any]:
+    return dataclasses.asdict(c)
+
+
+def evaluate(recording: str, job: Job, files) -> Dict[str, Any]:
+    from ascsw import evaluation as ev
+    from ascsw.data.io import load_sequences
+    from ascsw.evaluation import BundlePredictor
+    from ascsw.runtime.contract import PAPER_SW
+
+    predictor = BundlePredictor(bundle_dir(job, files), job.precision, job.threads, job.backend)
+    if predictor.seg.bundle.manifest_sha256 != job.manifest_sha256:
+        raise AscswError(f"the bundle here has manifest sha256 {predictor.seg.bundle.manifest_sha256}, not the "
+                         f"job's {job.manifest_sha256}")
+    sequences = load_sequences(recording, job.mask_topic, job.colour_topic)
+    masks = ev.raw_masks(predictor, sequences)
+    if not any(gt is not None for seq in masks for _, gt, _ in seq):
+        raise AscswError(f"{recording}: no labelled frame")
+    sw = job.sw or (predictor.sw or PAPER_SW).filter_options()
+    off, on = ev.count(masks, None), ev.count(masks, sw)
+    return {"frames": sum(len(s) for s in masks), "sw": {**sw, "kernel": list(sw["kernel"])},
+            "skipped_frames": sum(getattr(s, "skipped", 0) for s in sequences),
+            "off": [_counts(c) for c in off], "on": [_counts(c) for c in on]}
+
+
+def replay(recording: str, job: Job, files) -> Dict[str, Any]:
+    from ascsw.corpus.recordings import result_name
+    from ascsw.runtime import Pipeline
+    from ascsw.runtime.io.sources import input_kind, open_source
+    from ascsw.runtime.replay import replay as replay_source
+
+    out = Path(str(job.out_dir)) / "bags" / result_name(Path(recording))
+    with open_source(recording) as source:
+        info = source.camera_info() if source.has_depth else None
+        pipe = Pipeline.from_bundle(bundle_dir(job, files), precision=job.precision, backend=job.backend,
+                                    threads=job.threads, expect_sha256=job.manifest_sha256,
+                                    sw=job.sw if job.sw is not None else True, camera_info=info)
+        s = replay_source(source, pipe, str(out), force=True, progress=False)
+    kind = input_kind(recording)
+    return {"frames": s["frames"], "processed": s["processed"], "failed_frames": s["failed"], "kind": kind,
+            "bag": str(out), "complete": s["complete"], "pipeline_fps": s["pipeline_fps"]}
