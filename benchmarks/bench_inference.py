@@ -3,7 +3,6 @@
 Run: python -m benchmarks.bench_inference [BUNDLE]   (default: out/bundle from scripts/demo.sh)
 Writes benchmarks/results/inference.{json,md}. The int8 quality figures come from the bundle's parity report.
 """
-import json
 import sys
 import time
 from pathlib import Path
@@ -13,6 +12,7 @@ import onnxruntime as ort
 import torch
 
 from ascsw import checkpoint
+from ascsw.runtime.bundle import Bundle
 from benchmarks.common import machine, save, stats
 
 THREADS, ROUNDS = 2, 300
@@ -20,7 +20,7 @@ THREADS, ROUNDS = 2, 300
 
 def main():
     bundle = Path(sys.argv[1] if len(sys.argv) > 1 else "out/bundle")
-    manifest = json.loads((bundle / "manifest.json").read_text())
+    manifest = Bundle(bundle).manifest.to_dict()  # read through the contract (checked), used as data below
     torch.set_num_threads(THREADS)
     model = checkpoint.load(manifest["source_checkpoint"]["path"])
     so = ort.SessionOptions()

@@ -1,0 +1,77 @@
+"""Corpus evaluation throughput: 1 and 2 local worker processes, and a local Ray head with 2 CPUs.
+
+A corpus of synthetic oblique sequences (seed 61, 640x480) through the default export, each run into a fresh
+output folder so nothing is resumed. Frames per second of the driver's wall time. Run:
+    python -m benchmarks.bench_corpus [SEQUENCES] [FRAMES]        (default 8 x 40)
+Writes benchmarks/results/corpus.md and .json.
+"""
+import datetime
+import json
+import os
+import secrets
+import shutil
+import socket
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+from ascsw.bench.device import host_info
+
+OUT = Path(__file__).resolve().parent / "results"
+
+
+def main():
+    from ascsw.bench.run import default_bundle
+    from ascsw.corpus.jobs import run_corpus
+    from ascsw.corpus.units import Job
+    from ascsw.data.io import write_oblique
+    from ascsw.runtime.bundle import Bundle
+
+    n, frames = (int(sys.argv[1]), int(sys.argv[2])) if len(sys.argv) > 2 else (8, 40)
+    work = Path(tempfile.mkdtemp())
+    write_oblique(work / "corpus", n, frames, seed=61, workers=os.cpu_count() or 1)
+    bundle = default_bundle(quiet=True)
+    sha = Bundle(bundle).manifest_sha256
+    rows = []
+    for label, workers, address in (("local, 1 process", 1, None), ("local, 2 processes", 2, None),
+                                    ("Ray, local head, 2 CPUs", 1, "ray")):
+        job = Job(kind="eval", manifest_sha256=sha, bundle_path=str(bundle), threads=2 if workers == 1 and not address else 1,
+                  backend="onnxruntime", precision="int8")
+        out = work / label.replace(" ", "_").replace(",", "")
+        if address:
+            os.environ.setdefault("RAY_AUTH_TOKEN", secrets.token_hex(16))
+            os.environ["RAY_USAGE_STATS_ENABLED"] = "0"
+            with socket.socket() as s:
+                s.bind(("127.0.0.1", 0))
+                port = s.getsockname()[1]
+            ray = shutil.which("ray") or os.path.join(os.path.dirname(sys.executable), "ray")
+            subprocess.run([ray, "start", "--head", "--node-ip-address=127.0.0.1", f"--port={port}", "--num-cpus=2",
+                            "--include-dashboard=false", "--disable-usage-stats"], check=True, capture_output=True)
+            try:
+                r = run_corpus([str(work / "corpus")], job, str(out), ray_address=f"127.0.0.1:{port}", quiet=True)
+            finally:
+                subprocess.run([ray, "stop", "--force"], capture_output=True)
+        else:
+            r = run_corpus([str(work / "corpus")], job, str(out), workers=workers, quiet=True)
+        rows.append({"run": label, "recordings": r["recordings"], "frames": r["frames_this_run"], "wall_s": r["wall_s"],
+                     "frames_per_s": r["frames_per_s"], "miou_with_sw": r["pooled"]["with_sw"]["miou"]})
+        print(rows[-1], flush=True)
+    same = len({round(x["miou_with_sw"], 12) for x in rows}) == 1
+    record = {"date": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"), "host": host_info(),
+              "corpus": {"sequences": n, "frames_each": frames, "resolution": "640x480"}, "rows": rows,
+              "identical_pooled_miou": same}
+    (OUT / "corpus.json").write_text(json.dumps(record, indent=2))
+    lines = [f"# Corpus evaluation throughput ({record['host']['cpu']}, {record['host']['cores']} cores), {record['date']}\n",
+             f"{n} synthetic sequences x {frames} frames at 640x480, default export int8 on onnxruntime, SW on and off. "
+             "`python -m benchmarks.bench_corpus`.\n", "| run | recordings | frames | wall (s) | frames/s |", "|---|---|---|---|---|"]
+    for x in rows:
+        lines.append(f"| {x['run']} | {x['recordings']} | {x['frames']} | {x['wall_s']:.1f} | {x['frames_per_s']:.1f} |")
+    lines.append(f"\nPooled mIoU with SW identical in every run: {same}.")
+    (OUT / "corpus.md").write_text("\n".join(lines) + "\n")
+    print("\n".join(lines))
+    shutil.rmtree(work, ignore_errors=True)
+
+
+if __name__ == "__main__":
+    main()
