@@ -246,6 +246,22 @@ class Estimator:
                        else "")
 
 
+DONOR = {"tx1": "orin-nano", "orin-nano-4gb": "orin-nano"}  # where a profile has no TensorRT points of its own
+
+
+def calibrated(profile: Dict[str, Any]) -> Estimator:
+    """The profile's estimator, fitted (or given its donor's fit), or one message when it cannot estimate."""
+    from ascsw.errors import AscswError
+    from ascsw.profiles import load_profile
+
+    est = Estimator(profile)
+    if not est.usable():
+        raise AscswError(f"profile {profile['name']} lacks peak and bandwidth figures to estimate from")
+    donor = DONOR.get(profile["name"])
+    est.calibrate(load_profile(donor) if donor else None)
+    return est
+
+
 CPU_STAGES = ("preprocess", "resize_back", "sw", "projection")
 
 

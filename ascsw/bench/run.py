@@ -13,7 +13,6 @@ from ascsw.errors import AscswError
 from ascsw.profiles import load_profile
 from ascsw.runtime.bundle import Bundle
 
-DONOR = {"tx1": "orin-nano", "orin-nano-4gb": "orin-nano"}  # where a profile has no TensorRT points of its own
 
 
 def default_bundle(quiet: bool = False) -> Path:
@@ -121,11 +120,7 @@ def run_bench(profile_name: str, bundle_dir: Optional[str], precisions: Optional
                          clocks_pinned=state.get("clocks_pinned") if on_target else None))
     est_info: Dict[str, Any] = {}
     if profile["name"] != "host" and not on_target:
-        est = estimate.Estimator(profile)
-        if not est.usable():
-            raise AscswError(f"profile {profile['name']} lacks peak and bandwidth figures to estimate from")
-        donor = DONOR.get(profile["name"])
-        est.calibrate(load_profile(donor) if donor else None)
+        est = estimate.calibrated(profile)
         nodes = list(bundle.manifest.graph_cost) or estimate.reference_graphs()[model]["nodes"]
         base = next((m for m in measured if m["sw"]), measured[0])
         spread = {q: base["stages_ms"]["total"][q] / base["stages_ms"]["total"]["median"] for q in ("mean", "p90", "p95", "p99")}

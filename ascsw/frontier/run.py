@@ -47,7 +47,6 @@ def run_frontier(profile_name: str, checkpoint: Optional[str], data: Optional[st
                  backends: Optional[Sequence[str]] = None) -> Dict[str, Any]:
     from ascsw.bench import device, estimate
     from ascsw.bench.measure import measure_pipelines, synthetic_frames
-    from ascsw.bench.run import DONOR
     from ascsw.data.cache import DEFAULT_SEED, default_oblique
     from ascsw.export.build import load_source
     from ascsw.profiles import load_profile
@@ -127,11 +126,7 @@ def run_frontier(profile_name: str, checkpoint: Optional[str], data: Optional[st
 
     est = None
     if profile["name"] != "host" and not on_target:
-        est = estimate.Estimator(profile)
-        if not est.usable():
-            raise AscswError(f"profile {profile['name']} lacks peak and bandwidth figures to estimate from")
-        donor = DONOR.get(profile["name"])
-        est.calibrate(load_profile(donor) if donor else None)
+        est = estimate.calibrated(profile)
 
     rows: List[Dict[str, Any]] = []
     stats = {(id(p), sw_on): m for (p, sw_on), m in zip(owners, measured)}
