@@ -1,0 +1,69 @@
+"""Each malformed input named in the hardening issue gets one message naming the file or field."""
+import json
+import struct
+
+import numpy as np
+import pytest
+
+from ascsw.errors import AscswError
+
+
+def write_safetensors(path, ascsw_meta):
+    header = {"__metadata__": {"format": "ascsw-checkpoint", "ascsw": ascsw_meta},
+              "w": {"dtype": "F32", "shape": [1], "data_offsets": [0, 4]}}
+    h = json.dumps(header).encode()
+    path.write_bytes(struct.pack("<Q", len(h)) + h + b"\x00" * 4)
+
+
+@pytest.mark.parametrize("meta, words", [
+    (json.dumps(["not", "an", "object"]), "is a list, not an object"),
+    (json.dumps({"format": "ascsw-checkpoint", "format_version": 1}), "has no `config` object"),
+    ("{not json", "not valid JSON"),
+])
+def test_checkpoint_metadata_that_is_not_usable(tmp_path, meta, words):
+    pytest.importorskip("safetensors")
+    from ascsw import checkpoint
+
+    path = tmp_path / "c.safetensors"
+    write_safetensors(path, meta)
+    with pytest.raises(AscswError, match=words):
+        checkpoint.load(path)
+
+
+@pytest.mark.parametrize("change, words", [
+    (lambda t: t.replace("schema = 1", "schema = 99"), "schema 99 is not the one this ascsw reads (1); upgrade ascsw"),
+    (lambda t: t.replace("peak_fp32_tflops = { value = 2.09", "peak_fp32_tflops = { value = -2.09"),
+     "hardware.peak_fp32_tflops must be a finite number >= 0"),
+    (lambda t: t.replace("max_onnx_opset = 20", "max_onnx_opset = 99"), "outside what the exporter can write (11..20)"),
+    (lambda t: t.replace("budget_ms = 30.0", "budget_ms = 0"), "deployment.budget_ms"),
+])
+def test_profiles_that_would_fail_late_fail_first(tmp_path, change, words):
+    from ascsw.profiles import PROFILE_DIR, load_profile
+
+    path = tmp_path / "p.toml"
+    path.write_text(change((PROFILE_DIR / "orin-nano.toml").read_text()))
+    with pytest.raises(AscswError, match=words.replace("(", r"\(").replace(")", r"\)")):
+        load_profile(str(path))
+
+
+def test_filter_and_projector_refuse_what_they_cannot_use():
+    from ascsw.runtime import DepthProjector, SlidingWindowFilter
+
+    with pytest.raises(AscswError, match="non-empty 2-D mask"):
+        SlidingWindowFilter().update(np.zeros((0, 0), np.uint8))
+    proj = DepthProjector(100, 100, 8, 6)
+    with pytest.raises(AscswError, match="the mask must be a non-empty 2-D image"):
+        proj.project(np.zeros((12, 16, 3), np.uint8), np.zeros((12, 16), np.uint16))
+    # a wrong depth dtype is refused even when the mask has no cable pixel (it used to pass silently then)
+    with pytest.raises(AscswError, match="depth dtype int32 unsupported"):
+        proj.project(np.zeros((12, 16), np.uint8), np.zeros((12, 16), np.int32))
+    with pytest.raises(AscswError, match="match_distance must be a finite number"):
+        SlidingWindowFilter(match_distance=float("nan"))
+
+
+def test_sw_overrides_are_validated_like_a_file():
+    from ascsw.runtime.contract import PAPER_SW
+
+    with pytest.raises(AscswError, match="`window` must be an integer >= 1"):
+        PAPER_SW.replace(window=0)
+    assert PAPER_SW.replace(window=25).window == 25
