@@ -65,7 +65,7 @@ def main():
     bundle = sys.argv[1] if len(sys.argv) > 1 else "out/bundle"
     seq = render_sequence(42, 0, frames=60)
     frames, k = list(seq), seq.info["intrinsics"]
-    segs = {p: Segmenter(bundle, precision=p, threads=2) for p in ("fp32", "int8")}
+    segs = {p: Segmenter(bundle, precision=p, threads=2, backend="onnxruntime") for p in ("fp32", "int8")}
     masks = [segs["int8"].segment(f.rgb) for f in frames]
     proj = DepthProjector(k["fx"], k["fy"], k["cx"], k["cy"], voxel_size=0.02)
     ours_sw, paper_sw = SlidingWindowFilter(), PaperSW()

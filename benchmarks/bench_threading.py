@@ -60,7 +60,7 @@ def run_mode(bundle, mode):
     sw = SlidingWindowFilter()
     latencies = []
     if mode in ("latency", "latency_spin"):
-        pipe = Pipeline(Segmenter(bundle, precision="int8", threads=2, spin=mode == "latency_spin"), sw, proj)
+        pipe = Pipeline(Segmenter(bundle, precision="int8", threads=2, spin=mode == "latency_spin", backend="onnxruntime"), sw, proj)
         for f in frames[:10]:
             pipe.process(f.rgb, f.depth)
         t0 = time.perf_counter()
@@ -70,7 +70,7 @@ def run_mode(bundle, mode):
             pipe.process(f.rgb, f.depth)
             latencies.append(time.perf_counter() - s)
     else:  # two 1-thread sessions segment alternate frames; SW and projection run in frame order here
-        segs = [Segmenter(bundle, precision="int8", threads=1) for _ in range(2)]
+        segs = [Segmenter(bundle, precision="int8", threads=1, backend="onnxruntime") for _ in range(2)]
         for s in segs:
             s.segment(frames[0].rgb)
         pool, inflight = ThreadPoolExecutor(2), deque()
