@@ -121,7 +121,8 @@ def operating_points(checkpoint_path: Path | str) -> Dict[str, Dict[str, Any]]:
         if resize not in RESIZE_POLICIES:
             raise AscswError(f"{where}: resize {resize!r} is not one of {', '.join(RESIZE_POLICIES)}")
         sw = None if p.get("sw") is None else SWSettings.from_dict(p["sw"], f"{where}.sw").to_dict()
-        out[profile] = {"input_size": list(size), "resize": resize, "sw": sw, "provenance": p["provenance"]}
+        out[profile] = {"input_size": list(size), "resize": resize, "sw": sw, "provenance": p["provenance"],
+                        **{k: p[k] for k in ("precision", "backend") if isinstance(p.get(k), str)}}
     return out
 
 

@@ -37,9 +37,9 @@ def default_bundle(quiet: bool = False) -> Path:
 
 
 def _current(bundle: Path) -> bool:
-    """False when the cached default export is stale: unreadable, an older bundle format, or made from a bundled
-    checkpoint that changed since (a new release re-tuned its SW setting, say). A user's own export cached there
-    is kept."""
+    """False when the cached default export is stale: unreadable, an older bundle format, made from a bundled
+    checkpoint that changed since (a new release re-tuned its SW setting, say), or before another host operating
+    point was recorded for it. A user's own export cached there is kept."""
     from ascsw import checkpoint
     from ascsw.fsutil import sha256_file
     from ascsw.runtime.contract import FORMAT_VERSION
@@ -53,7 +53,9 @@ def _current(bundle: Path) -> bool:
         return False
     if name not in checkpoint.list_bundled():
         return True
-    return sha256_file(checkpoint.bundled(name)) == manifest.source_checkpoint.get("sha256")
+    path = checkpoint.bundled(name)
+    chosen = checkpoint.operating_points(path).get("host", {}).get("provenance")
+    return sha256_file(path) == manifest.source_checkpoint.get("sha256") and manifest.metadata.operating_point == chosen
 
 
 def _row(model: str, sw: bool, resolution: str, precision: str, provider: str, device_name: str, source: str,

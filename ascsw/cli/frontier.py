@@ -101,18 +101,11 @@ def body(argv: Optional[List[str]]) -> int:
         return 0
     if args.record:
         from ascsw.checkpoint import record_operating_point
+        from ascsw.frontier.run import operating_point
 
-        r = rec["row"]
-        path = record_operating_point(report["checkpoint"]["path"], report["profile"], {
-            "input_size": r["input_size"], "resize": r["resize"], "sw": r["sw"],
-            "precision": r["precision"], "backend": r["backend"],
-            "provenance": {"command": command, "date": report["date"], "rule": rec["rule"],
-                           "budget_ms": rec["budget_ms"], "report": str(outputs["json"]),
-                           "validation": report["data"]["validation"], "test": report["data"]["test"],
-                           "validation_cable_iou": r["validation"]["cable_iou"], "test_cable_iou": r["cable_iou"],
-                           "device_latency_ms": r["device_latency_ms"]["median"],
-                           "device_latency_source": r["device_latency_ms"]["source"]}})
-        print(f"recorded {r['label']} for profile {report['profile']} in {path}")
+        path = record_operating_point(report["checkpoint"]["path"], report["profile"],
+                                      operating_point(report, str(outputs["json"])))
+        print(f"recorded {rec['row']['label']} for profile {report['profile']} in {path}")
     return 0
 
 

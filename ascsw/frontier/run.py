@@ -40,6 +40,20 @@ def recommend(rows: List[Dict[str, Any]], budget_ms: float) -> Dict[str, Any]:
                     f"({best['device_latency_ms']['source']}) within {budget_ms:g} ms", "row": best}
 
 
+def operating_point(report: Dict[str, Any], report_path: str) -> Dict[str, Any]:
+    """What --record keeps of a report's recommendation: the point and how it was chosen."""
+    rec = report["recommended"]
+    r = rec["row"]
+    return {"input_size": r["input_size"], "resize": r["resize"], "sw": r["sw"], "precision": r["precision"],
+            "backend": r["backend"],
+            "provenance": {"command": report["command"], "date": report["date"], "rule": rec["rule"],
+                           "budget_ms": rec["budget_ms"], "report": report_path,
+                           "validation": report["data"]["validation"], "test": report["data"]["test"],
+                           "validation_cable_iou": r["validation"]["cable_iou"], "test_cable_iou": r["cable_iou"],
+                           "device_latency_ms": r["device_latency_ms"]["median"],
+                           "device_latency_source": r["device_latency_ms"]["source"]}}
+
+
 def run_frontier(profile_name: str, checkpoint: Optional[str], data: Optional[str], val_data: Optional[str],
                  sizes: Sequence, precisions: Optional[Sequence[str]], resizes: Sequence[str],
                  budget_ms: Optional[float], frames: Optional[int], duration_s: Optional[float],

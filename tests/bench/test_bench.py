@@ -122,15 +122,20 @@ def test_cached_default_export_is_stale_once_the_bundled_checkpoint_changes(tiny
     b = tmp_path / "b"
     shutil.copytree(tiny_bundle, b)
 
-    def cached_from(name, sha):
+    chosen = checkpoint.operating_points(checkpoint.bundled("ascnet")).get("host", {}).get("provenance")
+
+    def cached_from(name, sha, point=chosen):
         m = json.loads((tiny_bundle / "manifest.json").read_text())
         m["source_checkpoint"].update(name=name, sha256=sha)
+        m["metadata"]["operating_point"] = point
         (b / "manifest.json").write_text(json.dumps(m))
         return _current(b)
 
     current = sha256_file(checkpoint.bundled("ascnet"))
     assert cached_from("ascnet", current) is True
     assert cached_from("ascnet", "0" * 64) is False
+    # a host operating point recorded (or changed) since the cached export: re-made
+    assert cached_from("ascnet", current, {"command": "an older choice"}) is False
     assert cached_from("mine.safetensors", "1" * 64) is True  # a user's own export cached there is kept
     m = json.loads((tiny_bundle / "manifest.json").read_text())
     m["format_version"] = 1  # an older format is re-made
