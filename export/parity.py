@@ -193,9 +193,9 @@ def failures(results: Sequence[Dict[str, Any]]) -> List[str]:
 def markdown(results: Sequence[Dict[str, Any]], frames: ParityFrames,
              tol: Optional[Dict[str, Dict[str, float]]] = None) -> str:
     lines = ["# Parity report\n", f"Frames: {len(frames.rgb)} ({frames.source}); reference: PyTorch fp32 eager.\n",
-             "| artifact | precision | logits max abs | logits mean abs | preprocess max abs | mask agreement | "
-             "mask IoU vs ref | cable IoU (ref) | mIoU (ref) | verdict |",
-             "|---|---|---|---|---|---|---|---|---|---|"]
+             "| artifact | precision | backend (computes in) | logits max abs | logits mean abs | preprocess max abs | "
+             "mask agreement | mask IoU vs ref | cable IoU (ref) | mIoU (ref) | verdict |",
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in results:
         m = r["measures"]
         gt = (f"{m['cable_iou']:.4f} ({m['reference_cable_iou']:.4f})", f"{m['miou']:.4f} ({m['reference_miou']:.4f})") \

@@ -50,6 +50,8 @@ def test_bundle_is_complete_hashed_checked_and_loadable(tiny_bundle):
     assert len(b.manifest.graph_cost) == len(onnx.load(
         str(tiny_bundle / "model.onnx")).graph.node)
     assert (tiny_bundle / "README.md").is_file() and (tiny_bundle / "parity" / "parity.md").is_file()
+    table = [line for line in (tiny_bundle / "parity" / "parity.md").read_text().splitlines() if line.startswith("|")]
+    assert len({line.count("|") for line in table}) == 1, "every row of the parity table has the header's columns"
 
 
 def test_independent_onnxruntime_run_agrees_with_the_report(tiny_bundle):
