@@ -122,12 +122,18 @@ def fit_tensorrt(terms: Sequence[TensorRTTerms], observed: Sequence[float]) -> T
     return float(S_GRID[i]), float(L_GRID[j])
 
 
+def terms_at(nodes: Sequence[Dict[str, Any]], profile: Dict[str, Any], precision: str, gpu_clock_mhz: float,
+             bandwidth_gbs: float, io_bytes: float = 0.0, host: bool = False) -> TensorRTTerms:
+    """A graph's TensorRT terms at a stated GPU clock and memory bandwidth (a power mode) of the profile's GPU."""
+    ratio = float(gpu_clock_mhz) / (max_gpu_clock(profile) or float(gpu_clock_mhz))
+    return TensorRTTerms(nodes, peak_flops(profile, precision) * ratio, float(bandwidth_gbs), precision, io_bytes,
+                         host=host, clock_ratio=ratio)
+
+
 def point_terms(point: Dict[str, Any], graphs: Dict[str, Any], profile: Dict[str, Any]) -> TensorRTTerms:
     g = graphs[point["model"]]
-    ratio = float(point["gpu_clock_mhz"]) / (max_gpu_clock(profile) or float(point["gpu_clock_mhz"]))
-    return TensorRTTerms(g["nodes"], peak_flops(profile, point["precision"]) * ratio, float(point["memory_bandwidth_gbs"]),
-                         point["precision"], g.get("io_bytes", 0.0), host=point["measure"] != "gpu_compute",
-                         clock_ratio=ratio)
+    return terms_at(g["nodes"], profile, point["precision"], point["gpu_clock_mhz"], point["memory_bandwidth_gbs"],
+                    g.get("io_bytes", 0.0), host=point["measure"] != "gpu_compute")
 
 
 def leave_one_out(profile: Dict[str, Any], points: Optional[List[Dict[str, Any]]] = None) -> List[Dict[str, Any]]:
@@ -231,6 +237,16 @@ class Estimator:
         if key not in self.scales:
             return None
         return roofline_ms(nodes, peak, self.bandwidth, precision, self.scales[key])
+
+    def predict_at(self, nodes, precision: str, gpu_clock_mhz: float, bandwidth_gbs: float, io_bytes: float = 0.0,
+                   host: bool = False) -> Optional[float]:
+        """TensorRT ms at a stated clock and bandwidth, as a published point would be predicted (GPU compute
+        time, or with the host copies of ``io_bytes`` when ``host``)."""
+        if precision not in self.tensorrt:
+            return None
+        s, overhead = self.tensorrt[precision]
+        terms = terms_at(nodes, self.profile, precision, gpu_clock_mhz, bandwidth_gbs, io_bytes, host)
+        return float(terms.ms(s, overhead))
 
     def band_text(self, runtime: str, precision: str) -> str:
         if runtime != "tensorrt":

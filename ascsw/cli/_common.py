@@ -2,7 +2,8 @@
 from __future__ import annotations
 
 import sys
-from typing import Callable, List, Optional
+from pathlib import Path
+from typing import Callable, List, Optional, Sequence
 
 from ascsw.errors import AscswError
 
@@ -52,3 +53,13 @@ def require_export_extra(what: str) -> None:
     except ImportError:
         raise AscswError(f"{what} needs the [export] extra: pip install torch==2.13.0 first (pinned: an unpinned "
                          "torch pulls a multi-GB CUDA build), then pip install 'ascsw[export]'") from None
+
+
+def report_stem(out: Optional[str], default_dir: str, name: str, suffixes: Sequence[str]) -> Path:
+    """The stem reports are written under: -o without its suffix, else DEFAULT_DIR/NAME-DATE."""
+    import datetime
+
+    if out:
+        stem = Path(out)
+        return stem.with_suffix("") if stem.suffix in suffixes else stem
+    return Path(default_dir) / f"{name}-{datetime.datetime.now().strftime('%Y%m%d-%H%M%S')}"

@@ -6,12 +6,11 @@ own measurement is reported, plus an estimate for the target, labelled "estimate
 from __future__ import annotations
 
 import argparse
-import datetime
 import json
 from pathlib import Path
 from typing import List, Optional
 
-from ascsw.cli._common import parse_hw, run_cli
+from ascsw.cli._common import parse_hw, report_stem, run_cli
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -53,13 +52,7 @@ def body(argv: Optional[List[str]]) -> int:
     load_profile(args.profile)  # a mistyped profile fails before any work
     hw = parse_hw(args.resolution, "--resolution")
     sw_modes = {"on": [True], "off": [False], "both": [True, False]}[args.sw]
-    if args.out:
-        base = Path(args.out)
-        stem = base.with_suffix("")
-    else:
-        stamp = datetime.datetime.now().strftime("%Y%m%d-%H%M%S")
-        stem = Path("bench-results") / f"{args.profile}-{stamp}"
-        base = stem.with_suffix("." + args.format)
+    stem = report_stem(args.out, "bench-results", args.profile, (".md", ".json", ".csv"))
     outputs = {"md": stem.with_suffix(".md"), "json": stem.with_suffix(".json"), "csv": stem.with_suffix(".csv"),
                "svg": Path(f"{stem}_stages.svg")}
     for path in outputs.values():

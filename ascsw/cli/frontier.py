@@ -9,14 +9,13 @@ Default data: the synthetic validation (seed 2025) and test (seed 2026) sequence
 from __future__ import annotations
 
 import argparse
-import datetime
 import os
 import shlex
 import sys
 from pathlib import Path
 from typing import List, Optional
 
-from ascsw.cli._common import run_cli
+from ascsw.cli._common import report_stem, run_cli
 
 DEFAULT_FRAMES = 75
 
@@ -69,9 +68,7 @@ def body(argv: Optional[List[str]]) -> int:
     for path, opt in ((args.data, "--data"), (args.val_data, "--val-data")):
         if path is not None and not Path(path).exists():
             raise AscswError(f"{opt} {path} does not exist")
-    stem = Path(args.out) if args.out else Path("frontier-results") / (
-        f"{profile['name']}-{datetime.datetime.now().strftime('%Y%m%d-%H%M%S')}")
-    stem = stem.with_suffix("") if stem.suffix in (".md", ".json", ".csv", ".png") else stem
+    stem = report_stem(args.out, "frontier-results", profile["name"], (".md", ".json", ".csv", ".png"))
     outputs = {k: Path(f"{stem}.{k}") for k in ("md", "json", "csv", "png")}
     for path in outputs.values():
         check_writable(path, args.force)

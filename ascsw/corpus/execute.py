@@ -11,7 +11,7 @@ import socket
 import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from concurrent.futures.process import BrokenProcessPool
-from typing import Any, Callable, Dict, List, Optional, Sequence
+from typing import Any, Callable, Dict, Optional, Sequence
 
 from ascsw.corpus.units import Job, run_unit
 from ascsw.errors import AscswError

@@ -62,9 +62,30 @@ def test_tensorrt_estimates_hold_on_points_left_out_of_the_fit():
     assert tx1.transferred_from == "orin-nano" and "transferred" in tx1.band_text("tensorrt", "fp16")
 
 
+def test_a_point_stated_by_clock_and_bandwidth_is_predicted_as_the_fit_predicts_published_ones():
+    """predict_at (benchmarks/predict_point.py's path for points the fit never saw) is the fitted model itself:
+    at a published point's own clock, bandwidth and timing it gives what the fit gives that point, and a lower
+    clock or the copies make it slower."""
+    from ascsw.bench.estimate import point_terms, published_points
+
+    orin = load_profile("orin-nano")
+    est = Estimator(orin)
+    est.calibrate()
+    graphs = reference_graphs()
+    for p in [q for q in published_points() if q["model"] in graphs][:6]:
+        g = graphs[p["model"]]
+        expected = float(point_terms(p, graphs, orin).ms(*est.tensorrt[p["precision"]]))
+        got = est.predict_at(g["nodes"], p["precision"], p["gpu_clock_mhz"], p["memory_bandwidth_gbs"],
+                             g["io_bytes"], host=p["measure"] != "gpu_compute")
+        assert got == pytest.approx(expected, rel=1e-12)
+    nodes, io = graphs["yolov8s"]["nodes"], graphs["yolov8s"]["io_bytes"]
+    fast = est.predict_at(nodes, "fp16", 1020, 102, io)
+    assert est.predict_at(nodes, "fp16", 625, 102, io) > fast
+    assert est.predict_at(nodes, "fp16", 1020, 102, io, host=True) > fast
+
+
 def test_roofline_charges_the_strip_convs():
     g = reference_graphs()
-    orin = load_profile("orin-nano")
     args = (2.09e12, 102.0, "fp32")
     assert roofline_ms(g["ascnet"]["nodes"], *args) > roofline_ms(g["deeplabv3plus_mobilenetv2"]["nodes"], *args)
 

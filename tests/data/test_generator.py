@@ -1,7 +1,6 @@
 import json
 
 import numpy as np
-import pytest
 
 from ascsw.data.io import find_pairs, find_sequences, read_mask
 from ascsw.data.oblique import render_sequence

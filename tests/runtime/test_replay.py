@@ -1,6 +1,5 @@
 """ascsw-run on RealSense-style ROS 1 and ROS 2 bags, read back with an independent mcap reader."""
 import json
-import shutil
 
 import numpy as np
 import pytest

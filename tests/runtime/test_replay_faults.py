@@ -1,6 +1,5 @@
 """Field data: a bad frame never costs the good ones; nothing is lost without a word; interrupted runs leave nothing."""
 import json
-import os
 import signal
 import subprocess
 import sys

@@ -1,4 +1,3 @@
-import json
 import shutil
 import subprocess
 import sys
@@ -14,7 +13,7 @@ from ascsw.runtime.segmenter import choose_providers
 
 
 def test_preprocessing_matches_the_export_reference(tiny_bundle):
-    torch = pytest.importorskip("torch")  # the reference is torch's own bilinear resize
+    pytest.importorskip("torch")  # the reference is torch's own bilinear resize
     from ascsw.export.reference import reference_preprocess
     from ascsw.models import ModelConfig
 
