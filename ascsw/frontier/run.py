@@ -60,12 +60,10 @@ def run_frontier(profile_name: str, checkpoint: Optional[str], data: Optional[st
                  threads: Optional[int], workers: int, quiet: bool, command: str,
                  backends: Optional[Sequence[str]] = None) -> Dict[str, Any]:
     from ascsw.bench import device, estimate
-    from ascsw.bench.measure import measure_pipelines, synthetic_frames
     from ascsw.data.cache import DEFAULT_SEED, default_oblique
     from ascsw.export.build import load_source
     from ascsw.profiles import load_profile
-    from ascsw.progress import progress_bar
-    from ascsw.runtime import DepthProjector, Pipeline
+    from ascsw.runtime.bundle import Bundle
 
     profile = load_profile(profile_name)
     host_profile = load_profile("host")
@@ -99,53 +97,17 @@ def run_frontier(profile_name: str, checkpoint: Optional[str], data: Optional[st
         from ascsw.runtime.sessions import openvino_available
 
         backends = ["onnxruntime"] + (["openvino"] if openvino_available() else [])
-    # accuracy: every (variant, precision, backend), SW re-tuned per point on validation
-    host_precs = sorted({score.host_precision(p) for p in precisions})
-    points: List[Dict[str, Any]] = []
-    per = sum(len(s) for s in test) + sum(len(s) for s in val)
-    with progress_bar(len(variants) * len(host_precs) * len(backends) * per, "frontier: segment sequences",
-                      disable=quiet) as bar:
-        for v in variants:
-            bundle = score.export_variant(Path(source["path"]), source["sha256"], v, host_precs, str(val[0].root),
-                                          quiet=True, parity_from=str(val[0].root) if len(val[0]) >= 16 else None)
-            for backend in backends:
-                for hp in host_precs:
-                    vm = score.raw_masks(bundle, hp, val, score.data_key(val_path, frames), threads, bar.update, backend)
-                    tm = score.raw_masks(bundle, hp, test, score.data_key(test_path, frames), threads, bar.update, backend)
-                    points.append({"variant": v, "host_precision": hp, "bundle": bundle, "backend": backend,
-                                   "acc": None, "masks": (vm, tm)})
-    with progress_bar(len(points), "frontier: re-tune SW per point", disable=quiet) as bar:
-        for p in points:
-            p["acc"] = score.tune_and_score(*p.pop("masks"), workers=workers)
-            bar.update(1)
+    points = score_points(source, variants, precisions, backends, val, test, val_path, test_path, frames, threads,
+                          workers, quiet)
 
-    # latency: every point's pipelines (SW off and on) interleaved in one measurement
-    cam_frames, k = synthetic_frames(24, camera_hw[1], camera_hw[0])
-    pipes, owners = [], []
-    for p in points:
-        for sw_on in (False, True):
-            proj = DepthProjector(k["fx"], k["fy"], k["cx"], k["cy"], voxel_size=0.02)
-            pipes.append(Pipeline.from_bundle(p["bundle"], precision=p["host_precision"], threads=threads,
-                                              backend=p["backend"],
-                                              providers=run_profile["execution"]["providers"] if on_target else None,
-                                              sw=p["acc"]["sw"] if sw_on else False, projector=proj))
-            owners.append((p, sw_on))
-    protocol = dict(run_profile["protocol"])
-    protocol["duration_s"] = duration_s if duration_s is not None else min(float(protocol.get("duration_s", 3.0)), 2.0)
-    protocol["min_iterations"] = min(int(protocol.get("min_iterations", 10)), 20)
-    say(f"measuring {len(pipes)} pipelines interleaved on {'the device' if on_target else 'this host'}")
-    with progress_bar(0, "frontier: latency (rounds)", disable=quiet) as bar:
-        measured = measure_pipelines(pipes, cam_frames, protocol, bar.update)
-    del pipes
+    say(f"measuring {2 * len(points)} pipelines interleaved on {'the device' if on_target else 'this host'}")
+    stats, protocol = measure_points(points, camera_hw, run_profile, on_target, threads, duration_s, quiet)
 
     est = None
     if profile["name"] != "host" and not on_target:
         est = estimate.calibrated(profile)
 
     rows: List[Dict[str, Any]] = []
-    stats = {(id(p), sw_on): m for (p, sw_on), m in zip(owners, measured)}
-    from ascsw.runtime.bundle import Bundle
-
     for p in points:
         v, acc = p["variant"], p["acc"]
         host_backend = {"onnxruntime": "onnxruntime CPU", "openvino": "OpenVINO CPU"}[p["backend"]]
@@ -207,6 +169,60 @@ def run_frontier(profile_name: str, checkpoint: Optional[str], data: Optional[st
         "camera": list(camera_hw), "command": command,
         "date": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
     }
+
+
+def score_points(source: Dict[str, Any], variants, precisions: Sequence[str], backends: Sequence[str], val, test,
+                 val_path: str, test_path: str, frames: Optional[int], threads: int, workers: int,
+                 quiet: bool) -> List[Dict[str, Any]]:
+    """Accuracy of every (variant, host precision, backend): exported (cached), validation and test segmented
+    (masks cached), SW re-tuned on validation and the test scored with that choice."""
+    from ascsw.progress import progress_bar
+
+    host_precs = sorted({score.host_precision(p) for p in precisions})
+    points: List[Dict[str, Any]] = []
+    per = sum(len(s) for s in test) + sum(len(s) for s in val)
+    with progress_bar(len(variants) * len(host_precs) * len(backends) * per, "frontier: segment sequences",
+                      disable=quiet) as bar:
+        for v in variants:
+            bundle = score.export_variant(Path(source["path"]), source["sha256"], v, host_precs, str(val[0].root),
+                                          quiet=True, parity_from=str(val[0].root) if len(val[0]) >= 16 else None)
+            for backend in backends:
+                for hp in host_precs:
+                    vm = score.raw_masks(bundle, hp, val, score.data_key(val_path, frames), threads, bar.update, backend)
+                    tm = score.raw_masks(bundle, hp, test, score.data_key(test_path, frames), threads, bar.update, backend)
+                    points.append({"variant": v, "host_precision": hp, "bundle": bundle, "backend": backend,
+                                   "masks": (vm, tm)})
+    with progress_bar(len(points), "frontier: re-tune SW per point", disable=quiet) as bar:
+        for p in points:
+            p["acc"] = score.tune_and_score(*p.pop("masks"), workers=workers)
+            bar.update(1)
+    return points
+
+
+def measure_points(points: List[Dict[str, Any]], camera_hw, run_profile: Dict[str, Any], on_target: bool,
+                   threads: int, duration_s: Optional[float], quiet: bool):
+    """Every point's pipelines (SW off and on) interleaved in one measurement, so that the points' latencies are
+    compared under the same machine load. Returns {(id(point), sw_on): stats} and the protocol used."""
+    from ascsw.bench.measure import measure_pipelines, synthetic_frames
+    from ascsw.progress import progress_bar
+    from ascsw.runtime import DepthProjector, Pipeline
+
+    cam_frames, k = synthetic_frames(24, camera_hw[1], camera_hw[0])
+    pipes, owners = [], []
+    for p in points:
+        for sw_on in (False, True):
+            proj = DepthProjector(k["fx"], k["fy"], k["cx"], k["cy"], voxel_size=0.02)
+            pipes.append(Pipeline.from_bundle(p["bundle"], precision=p["host_precision"], threads=threads,
+                                              backend=p["backend"],
+                                              providers=run_profile["execution"]["providers"] if on_target else None,
+                                              sw=p["acc"]["sw"] if sw_on else False, projector=proj))
+            owners.append((id(p), sw_on))
+    protocol = dict(run_profile["protocol"])
+    protocol["duration_s"] = duration_s if duration_s is not None else min(float(protocol.get("duration_s", 3.0)), 2.0)
+    protocol["min_iterations"] = min(int(protocol.get("min_iterations", 10)), 20)
+    with progress_bar(0, "frontier: latency (rounds)", disable=quiet) as bar:
+        measured = measure_pipelines(pipes, cam_frames, protocol, bar.update)
+    return dict(zip(owners, measured)), protocol
 
 
 VALIDATION_SEED = 2025  # the validation sequences the bundled checkpoints' SW was tuned on, never the test seed
