@@ -109,19 +109,28 @@ def plot(report: Dict[str, Any], path: str) -> Optional[str]:
             if boxed:
                 ax.plot([r["device_latency_ms"]["median"] for r in boxed], [r["cable_iou"] for r in boxed], linestyle="",
                         marker="s", **style)
-            for r in pts:
-                ax.annotate(f"{r['input_size'][0]}x{r['input_size'][1]}" + (" lb" if r["resize"] == "letterbox" else ""),
-                            (r["device_latency_ms"]["median"], r["cable_iou"]), fontsize=7, xytext=(3, 3),
-                            textcoords="offset points")
+    # sizes are labelled along one series (the recommendation's, else the first): a label on every point
+    # overprints its neighbours
+    along = report["recommended"].get("row") or report["rows"][0]
+    for r in report["rows"]:
+        if (r["precision"], r["backend"], bool(r["sw"])) == (along["precision"], along["backend"], bool(along["sw"])):
+            ax.annotate(f"{r['input_size'][0]}x{r['input_size'][1]}" + (" letterbox" if r["resize"] == "letterbox"
+                                                                         else ""),
+                        (r["device_latency_ms"]["median"], r["cable_iou"]), fontsize=8, xytext=(6, -10),
+                        textcoords="offset points")
     par = [r for r in report["rows"] if r["pareto"]]
     ax.scatter([r["device_latency_ms"]["median"] for r in par], [r["cable_iou"] for r in par], s=180,
                facecolors="none", edgecolors="black", linewidths=1.2, label="Pareto")
     paper = [r for r in report["rows"] if r["paper_point"]]
     if paper:
         p = min(paper, key=lambda r: r["device_latency_ms"]["median"])
-        ax.annotate("paper's 224x224", (p["device_latency_ms"]["median"], p["cable_iou"]), xytext=(10, -22),
+        ax.annotate("paper's 224x224", (p["device_latency_ms"]["median"], p["cable_iou"]), xytext=(24, -34),
                     textcoords="offset points", arrowprops={"arrowstyle": "->"}, fontsize=8)
-    ax.axvline(report["budget_ms"], color="grey", linestyle="--", label=f"budget {report['budget_ms']:g} ms")
+    title = f"ascsw-frontier: {report['checkpoint']['name']} on {report['profile']}"
+    if report["budget_ms"] <= 1.5 * max(r["device_latency_ms"]["median"] for r in report["rows"]):
+        ax.axvline(report["budget_ms"], color="grey", linestyle="--", label=f"budget {report['budget_ms']:g} ms")
+    else:  # a budget line far right of every point would squash them against the left edge
+        title += f" (budget {report['budget_ms']:g} ms: every point fits)"
     rec = report["recommended"].get("row")
     if rec:
         ax.scatter([rec["device_latency_ms"]["median"]], [rec["cable_iou"]], marker="*", s=260, color="gold",
@@ -129,7 +138,7 @@ def plot(report: Dict[str, Any], path: str) -> Optional[str]:
     source = {r["device_latency_ms"]["source"] for r in report["rows"]}
     ax.set_xlabel(f"device pipeline latency, median (ms, {'/'.join(sorted(source))}) on {report['device']}")
     ax.set_ylabel("test cable IoU")
-    ax.set_title(f"ascsw-frontier: {report['checkpoint']['name']} on {report['profile']}")
+    ax.set_title(title)
     ax.grid(alpha=0.3)
     ax.legend(fontsize=7, loc="lower right")
     fig.tight_layout()
