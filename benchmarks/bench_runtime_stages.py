@@ -66,12 +66,19 @@ def main():
     seq = render_sequence(42, 0, frames=60)
     frames, k = list(seq), seq.info["intrinsics"]
     segs = {p: Segmenter(bundle, precision=p, threads=2, backend="onnxruntime") for p in ("fp32", "int8")}
+    from ascsw.runtime.sessions import openvino_available
+
+    # the backend "auto" picks on a CPU when installed, measured beside onnxruntime in the same rounds
+    ov = Segmenter(bundle, precision="int8", threads=2, backend="openvino") if openvino_available() else None
     masks = [segs["int8"].segment(f.rgb) for f in frames]
     proj = DepthProjector(k["fx"], k["fy"], k["cx"], k["cy"], voxel_size=0.02)
     ours_sw, paper_sw = SlidingWindowFilter(), PaperSW()
     pipe = Pipeline(segs["int8"], SlidingWindowFilter(), proj)
-    t = {name: [] for name in ("preprocess", "inference_fp32", "inference_int8", "resize_back", "sw", "sw_paper_baseline",
-                                "projection_voxel", "projection_naive_baseline", "end_to_end_int8")}
+    ov_pipe = Pipeline(ov, SlidingWindowFilter(), proj) if ov is not None else None
+    names = ["preprocess", "inference_fp32", "inference_int8", "resize_back", "sw", "sw_paper_baseline",
+             "projection_voxel", "projection_naive_baseline", "end_to_end_int8"]
+    names += ["inference_int8_openvino", "end_to_end_int8_openvino"] if ov is not None else []
+    t = {name: [] for name in names}
     for rnd in range(6):
         for f, m in zip(frames, masks):
             s = time.perf_counter(); x = segs["int8"].preprocess(f.rgb); t["preprocess"].append(time.perf_counter() - s)
@@ -85,6 +92,9 @@ def main():
             if rnd == 0:
                 s = time.perf_counter(); naive_projection(o, f.depth, k["fx"], k["fy"], k["cx"], k["cy"]); t["projection_naive_baseline"].append(time.perf_counter() - s)
             s = time.perf_counter(); pipe.process(f.rgb, f.depth); t["end_to_end_int8"].append(time.perf_counter() - s)
+            if ov is not None:
+                s = time.perf_counter(); ov.infer(x); t["inference_int8_openvino"].append(time.perf_counter() - s)
+                s = time.perf_counter(); ov_pipe.process(f.rgb, f.depth); t["end_to_end_int8_openvino"].append(time.perf_counter() - s)
     res = {name: stats(v) for name, v in t.items()}
     non_net = sum(res[s]["p50"] for s in ("preprocess", "resize_back", "sw", "projection_voxel"))
     payload = {"machine": machine(), "frames": "640x480 synthetic oblique, int8 masks", "stages_ms": res,
@@ -92,11 +102,15 @@ def main():
                "mask_fraction": float(np.mean([np.count_nonzero(m) / m.size for m in masks])),
                "end_to_end_fps_p50": 1000 / res["end_to_end_int8"]["p50"]}
     m = payload["machine"]
-    lines = [f"# Runtime stages, 640x480 frames, 224x224 network, {m['cpu']} ({m['cores']} cores), {m['date']}\n",
+    h, w = segs["int8"].metadata.input_size
+    payload["network_input"] = [h, w]
+    lines = [f"# Runtime stages, 640x480 frames, {h}x{w} network, {m['cpu']} ({m['cores']} cores), "
+             f"{m['date']}\n",
              "| stage | p50 ms | p90 ms | p99 ms |", "|---|---|---|---|"]
     lines += [f"| {n} | {v['p50']:.3f} | {v['p90']:.3f} | {v['p99']:.3f} |" for n, v in res.items()]
     lines += [f"\nNon-network stages (p50 sum): {non_net:.2f} ms = {100 * payload['non_network_share_of_int8_inference']:.0f}% "
-              f"of int8 inference; end to end {payload['end_to_end_fps_p50']:.0f} FPS (p50)."]
+              f"of int8 inference; end to end {payload['end_to_end_fps_p50']:.0f} FPS (p50) on onnxruntime"
+              + (f", {1000 / res['end_to_end_int8_openvino']['p50']:.0f} FPS on OpenVINO." if ov is not None else ".")]
     save("runtime_stages", payload, "\n".join(lines) + "\n")
 
 
