@@ -23,8 +23,8 @@ def main():
     n = int(sys.argv[2]) if len(sys.argv) > 2 else 20000
     seq = render_sequence(5, 0, frames=40)
     frames, k = list(seq), seq.info["intrinsics"]
-    pipe = Pipeline(Segmenter(bundle, precision="int8", threads=2), SlidingWindowFilter(),
-                    DepthProjector(k["fx"], k["fy"], k["cx"], k["cy"]))
+    seg = Segmenter(bundle, precision="int8", threads=2)  # backend "auto": OpenVINO on a CPU where installed
+    pipe = Pipeline(seg, SlidingWindowFilter(), DepthProjector(k["fx"], k["fy"], k["cx"], k["cy"]))
     trace = []
     for i in range(n):
         f = frames[i % len(frames)]
@@ -33,9 +33,11 @@ def main():
             trace.append((i, rss_mb()))
     trace.append((n, rss_mb()))
     after_warmup = [r for i, r in trace if i >= 1000]
-    payload = {"machine": machine(), "frames": n, "rss_mb": trace,
+    h, w = seg.metadata.input_size
+    payload = {"machine": machine(), "frames": n, "segmenter": seg.describe(), "network_input": [h, w], "rss_mb": trace,
                "growth_after_1000_frames_mb": max(after_warmup) - min(after_warmup)}
-    save("memory", payload, f"# Resident memory over {n} frames ({payload['machine']['date']})\n\n"
+    save("memory", payload, f"# Resident memory over {n} frames ({payload['machine']['date']}, "
+         f"{payload['machine']['cpu']})\n\n{h}x{w} network input, {seg.describe()}.\n\n"
          f"RSS after warm-up: {min(after_warmup):.1f} .. {max(after_warmup):.1f} MB "
          f"(growth {payload['growth_after_1000_frames_mb']:.2f} MB)\n")
 
