@@ -24,7 +24,11 @@ OUT = Path(__file__).resolve().parents[1] / "ascsw" / "bench" / "reference_graph
 def graph_of(model, size):
     proto = export_onnx(model, size, 18, "dynamo")
     reduce_mean_to_global_pool(proto)
-    proto = simplify(proto)
+    return costs_of(simplify(proto))
+
+
+def costs_of(proto):
+    """(per-node costs, fp32 input + output bytes) of a simplified ONNX graph with static shapes."""
     with tempfile.TemporaryDirectory() as tmp:
         onnx.save(proto, f"{tmp}/m.onnx")
         m = onnx.load(f"{tmp}/m.onnx")

@@ -17,6 +17,7 @@ import sys
 from pathlib import Path
 
 from ascsw.bench import estimate
+from ascsw.cli._common import parse_hw
 from ascsw.errors import AscswError
 from ascsw.profiles import load_profile, value
 
@@ -25,8 +26,8 @@ def graph_of_onnx(path: Path):
     """Per-node costs and fp32 I/O bytes of an ONNX file, simplified as the exporter simplifies its own graphs."""
     import onnx
 
-    from ascsw.export.graph_cost import node_costs
     from ascsw.export.onnx_export import simplify
+    from benchmarks.make_reference_graphs import costs_of
 
     try:
         model = onnx.load(str(path))
@@ -37,9 +38,7 @@ def graph_of_onnx(path: Path):
     if dynamic:
         raise AscswError(f"{path}: inputs/outputs {sorted(set(dynamic))} have dynamic dimensions; export the model with "
                          "static shapes (batch 1, the published resolution)")
-    model = simplify(model)
-    numel = [max(1, _prod(d.dim_value for d in v.type.tensor_type.shape.dim)) for v in io_values]
-    return node_costs(model), 4.0 * sum(numel)
+    return costs_of(simplify(model))
 
 
 def graph_of_reference(name: str, size):
@@ -51,13 +50,6 @@ def graph_of_reference(name: str, size):
     if name not in MODELS:
         raise AscswError(f"--model {name}: not one of {', '.join(sorted(MODELS))}")
     return graph_of(fold_batchnorm(MODELS[name]().eval()), size)
-
-
-def _prod(values) -> int:
-    n = 1
-    for v in values:
-        n *= int(v)
-    return n
 
 
 def main(argv=None) -> int:
@@ -83,8 +75,7 @@ def main(argv=None) -> int:
         clock = float(modes[args.power_mode]["gpu_clock_mhz"])
         bandwidth = args.bandwidth_gbs or float(value(profile["hardware"]["memory_bandwidth_gbs"]))
         if args.model:
-            h, w = (int(x) for x in args.size.lower().split("x"))
-            nodes, io_bytes = graph_of_reference(args.model, (h, w))
+            nodes, io_bytes = graph_of_reference(args.model, parse_hw(args.size, "--size"))
         else:
             if not args.onnx.is_file():
                 raise AscswError(f"{args.onnx} does not exist")

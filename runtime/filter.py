@@ -21,7 +21,6 @@ from ascsw.errors import AscswError
 from ascsw.runtime.contract import MORPHS, SWSettings
 
 
-
 class SlidingWindowFilter:
     def __init__(self, kernel: Tuple[int, int] = (1, 1), window: int = 55, tolerance: int = 10,
                  match_distance: Optional[float] = None, morph: str = "erode", connectivity: int = 8):

@@ -45,8 +45,12 @@ def parse_size(text: str, option: str = "--sizes") -> Tuple[int, int]:
     h, w = parse_hw(text, option)
     if h % ENCODER_STRIDE or w % ENCODER_STRIDE:
         raise AscswError(f"{option} {text}: both sides must be multiples of {ENCODER_STRIDE} (the encoder's output "
-                         f"stride); the nearest are {round(h / 16) * 16 or 16}x{round(w / 16) * 16 or 16}")
+                         f"stride); the nearest are {_nearest(h)}x{_nearest(w)}")
     return h, w
+
+
+def _nearest(side: int) -> int:
+    return round(side / ENCODER_STRIDE) * ENCODER_STRIDE or ENCODER_STRIDE
 
 
 def variants(sizes: Sequence[Tuple[int, int]], resizes: Sequence[str], camera_hw: Tuple[int, int]) -> List[Variant]:

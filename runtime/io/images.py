@@ -65,7 +65,8 @@ def decode_image(msg: Any, topic: str = "") -> np.ndarray:
         if len(buf) < step * h:
             raise AscswError(f"{topic}: depth data holds {len(buf)} bytes, {step * h} expected ({w}x{h} {enc})")
         rows = buf[: step * h].reshape(h, step)[:, : w * dtype.itemsize]
-        return np.ascontiguousarray(rows).view(dtype).reshape(h, w).astype(dtype.newbyteorder("="))
+        # native byte order (the usual little-endian case) needs no copy beyond the row gather
+        return np.ascontiguousarray(rows).view(dtype).reshape(h, w).astype(dtype.newbyteorder("="), copy=False)
     raise AscswError(f"{topic}: unsupported image encoding {enc!r}; supported: "
                      f"{', '.join(COLOUR_ENCODINGS + DEPTH_ENCODINGS)} and sensor_msgs/CompressedImage")
 
