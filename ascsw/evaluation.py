@@ -186,6 +186,14 @@ def sw_effect(without: Dict[str, Any], with_sw: Dict[str, Any], resamples: int =
             "interval_95": [float(np.percentile(means, 2.5)), float(np.percentile(means, 97.5))]}
 
 
+def sw_effect_with_morphology(masks, without: Dict[str, Any], with_sw: Dict[str, Any],
+                              sw: Dict[str, Any]) -> Dict[str, Any]:
+    """:func:`sw_effect`, plus how much of the change the morphology alone makes (the same kernel with a one-frame
+    window: no vote), so a gain that is only the erosion is not credited to the temporal filter."""
+    morphology_only = score(masks, {**sw, "window": 1, "tolerance": 0})
+    return {**sw_effect(without, with_sw), "morphology_only_delta_miou": morphology_only["miou"] - without["miou"]}
+
+
 def most_consistent(sweep_rows: List[Dict[str, Any]], without: Dict[str, Any]) -> Dict[str, Any]:
     """The sweep point whose gain over ``without`` is surest across sequences: the highest lower end of the 95%
     interval of the mean per-sequence change; ties by pooled mIoU, then the shorter window (less lag).

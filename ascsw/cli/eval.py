@@ -108,10 +108,8 @@ def body(argv: Optional[List[str]]) -> int:
             own.append({"model": m.name, "artifact": m.label, "sw": sw, "sw_params": sw_cfg if sw else None,
                         "training_view": m.training_view, "testing_view": "mobile robot (oblique)", **s})
         if len(own) == 2:
-            # how much of the change is the morphology alone (the same kernel, a one-frame window: no vote)
-            morph_only = ev.score(masks, {**sw_cfg, "window": 1, "tolerance": 0})
-            effects.append({"model": m.name, "artifact": m.label, **ev.sw_effect(own[0], own[1]),
-                            "morphology_only_delta_miou": morph_only["miou"] - own[0]["miou"]})
+            effects.append({"model": m.name, "artifact": m.label,
+                            **ev.sw_effect_with_morphology(masks, own[0], own[1], sw_cfg)})
         rows += own
         if args.sweep:
             raw_miou[m.name] = ev.score(masks, None)["miou"]

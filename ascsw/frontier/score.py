@@ -149,9 +149,7 @@ def tune_and_score(val_masks, test_masks, workers: int) -> Dict[str, Any]:
           "match_distance": chosen["match_distance"]}
     test_off = ev.score(test_masks, None, per_sequence=True)
     test_on = ev.score(test_masks, sw, per_sequence=True)
-    morph_only = ev.score(test_masks, {**sw, "window": 1, "tolerance": 0})
-    effect = ev.sw_effect(test_off, test_on)
-    effect["morphology_only_delta_miou"] = morph_only["miou"] - test_off["miou"]
+    effect = ev.sw_effect_with_morphology(test_masks, test_off, test_on, sw)
     return {"sw": {**sw, "kernel": list(sw["kernel"])}, "validation_off": _brief(val_off), "validation_on": _brief(chosen),
             "validation_sw_effect": val_effect, "test_off": _brief(test_off), "test_on": _brief(test_on),
             "test_sw_effect": effect, "sweep_points": len(rows)}
