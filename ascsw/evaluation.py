@@ -66,12 +66,14 @@ class Counts:
 class BundlePredictor:
     """An exported ONNX artifact through the torch-free runtime."""
 
-    def __init__(self, bundle: str, precision: str = "auto", threads: Optional[int] = None, backend: str = "auto"):
+    def __init__(self, bundle: str, precision: str = "auto", threads: Optional[int] = None, backend: str = "auto",
+                 expect_sha256: Optional[str] = None):
         from ascsw.runtime.pipeline import Pipeline
 
         # SW runs here per setting over the stored raw masks (the sweep re-runs it hundreds of times), so the
         # pipeline is built without it
-        self.seg = Pipeline.from_bundle(bundle, precision=precision, threads=threads, backend=backend, sw=False).segmenter
+        self.seg = Pipeline.from_bundle(bundle, precision=precision, threads=threads, backend=backend, sw=False,
+                                        expect_sha256=expect_sha256).segmenter
         meta = self.seg.metadata
         self.sw = meta.sw
         self.name = meta.architecture

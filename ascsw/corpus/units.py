@@ -87,10 +87,8 @@ def evaluate(recording: str, job: Job, files) -> Dict[str, Any]:
     from ascsw.evaluation import BundlePredictor
     from ascsw.runtime.contract import PAPER_SW
 
-    predictor = BundlePredictor(bundle_dir(job, files), job.precision, job.threads, job.backend)
-    if predictor.seg.bundle.manifest_sha256 != job.manifest_sha256:
-        raise AscswError(f"the bundle here has manifest sha256 {predictor.seg.bundle.manifest_sha256}, not the "
-                         f"job's {job.manifest_sha256}")
+    predictor = BundlePredictor(bundle_dir(job, files), job.precision, job.threads, job.backend,
+                                expect_sha256=job.manifest_sha256)
     sequences = load_sequences(recording, job.mask_topic, job.colour_topic)
     masks = ev.raw_masks(predictor, sequences)
     if not any(gt is not None for seq in masks for _, gt, _ in seq):

@@ -117,7 +117,6 @@ def raw_masks(bundle: Path, precision: str, sequences, key: str, threads: Option
     """Packed raw masks (and labels) of every frame, from the cache when this export already saw this data."""
     from ascsw.fsutil import cache_root
     from ascsw.runtime.bundle import Bundle
-    from ascsw.runtime.pipeline import Pipeline
 
     sha = Bundle(bundle).manifest_sha256[:16]
     tag = "" if backend == "onnxruntime" else f"-{backend}"
@@ -130,8 +129,7 @@ def raw_masks(bundle: Path, precision: str, sequences, key: str, threads: Option
             return masks
         except (OSError, ValueError, KeyError):
             pass  # a damaged cache entry is re-made
-    seg = Pipeline.from_bundle(bundle, precision=precision, threads=threads, sw=False, backend=backend).segmenter
-    masks = ev.raw_masks(lambda rgb: seg.segment(rgb) > 0, sequences, progress)
+    masks = ev.raw_masks(ev.BundlePredictor(str(bundle), precision, threads, backend), sequences, progress)
     if not any(g is not None for seq in masks for _, g, _ in seq):
         raise AscswError("the data hold no labelled frame: the frontier needs ground truth (mask/ per sequence)")
     _save(path, masks)
