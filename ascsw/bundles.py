@@ -5,7 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from ascsw.errors import AscswError
-from ascsw.runtime.bundle import Bundle
+from ascsw.runtime.bundle import MANIFEST, Bundle
 
 
 def default_bundle(quiet: bool = False) -> Path:
@@ -13,7 +13,7 @@ def default_bundle(quiet: bool = False) -> Path:
     from ascsw.fsutil import cache_root
 
     path = cache_root() / "bundles" / "default-host"
-    if (path / "manifest.json").is_file() and is_current(path):
+    if (path / MANIFEST).is_file() and is_current(path):
         return path
     try:
         import torch  # noqa: F401

@@ -21,7 +21,9 @@ import numpy as np
 
 from ascsw.errors import AscswError
 from ascsw.export.options import ExportOptions, resolve
-from ascsw.runtime.contract import ArtifactEntry, FileEntry, Manifest, ModelMetadata, version_text
+from ascsw.runtime.bundle import MANIFEST
+from ascsw.runtime.contract import (ArtifactEntry, ArtifactParity, BundleParity, FileEntry, Manifest, ModelMetadata,
+                                    version_text)
 
 ARTIFACT_FILES = {
     ("onnx", "fp32"): "model.onnx", ("onnx", "fp16"): "model.fp16.onnx", ("onnx", "int8"): "model.int8.onnx",
@@ -374,8 +376,8 @@ def write_manifest(plan: ExportPlan, tmp: Path, made: List[Made], results, advic
     from ascsw.fsutil import sha256_file
 
     backends = backends or {}
-    artifacts = [dataclasses.replace(m.entry, parity=parity_summary(r, backends.get(m.entry.file)))
-                 for m, r in zip(made, results)]
+    artifacts = [dataclasses.replace(m.entry, parity=ArtifactParity.from_dict(
+        parity_summary(r, backends.get(m.entry.file)), m.entry.file)) for m, r in zip(made, results)]
     other_ok = all(parity.openvino_verdict(rows) for rows in backends.values())
     other_failures = [f for rows in backends.values() if not parity.openvino_verdict(rows) for f in parity.failures(rows)]
     cost = next((m.cost for m in made if m.cost is not None), [])
@@ -388,10 +390,10 @@ def write_manifest(plan: ExportPlan, tmp: Path, made: List[Made], results, advic
         profile=plan.profile["name"], source_checkpoint=plan.source, graph_cost=tuple(cost),
         complexity=plan.complexity,
         int8_activations=plan.opts.int8_activations if "int8" in plan.opts.precisions else None,
-        parity={"passed": all(r["passed"] for r in results) and other_ok, "frames": len(plan.parity_frames.rgb),
-                "source": plan.parity_frames.source, "tolerances": plan.tolerances,
-                "failures": parity.failures(results) + other_failures, "report": "parity/parity.md",
-                "backends": ["onnxruntime"] + (["openvino"] if backends else [])},
+        parity=BundleParity(passed=all(r["passed"] for r in results) and other_ok, frames=len(plan.parity_frames.rgb),
+                            source=plan.parity_frames.source, tolerances=plan.tolerances,
+                            failures=tuple(parity.failures(results) + other_failures), report="parity/parity.md",
+                            backends_checked=("onnxruntime",) + (("openvino",) if backends else ())),
         extra={"created": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
                "command": plan.opts.command, "opset": plan.opts.opset, "exporter": plan.opts.exporter,
                "versions": plan.metadata.toolchain, "int8_keep_fp32_suggestion": advice,
@@ -399,7 +401,7 @@ def write_manifest(plan: ExportPlan, tmp: Path, made: List[Made], results, advic
                "machine": {"platform": platform.platform(), "processor": platform.processor() or platform.machine()}})
     # the manifest is checked like any reader would check it before it is written
     Manifest.from_dict(json.loads(json.dumps(manifest.to_dict())), "the manifest being written")
-    (tmp / "manifest.json").write_text(json.dumps(manifest.to_dict(), indent=2))
+    (tmp / MANIFEST).write_text(json.dumps(manifest.to_dict(), indent=2))
     return manifest
 
 

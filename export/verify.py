@@ -79,10 +79,10 @@ def verify(bundle_dir: str, threads: int = 2, tolerance_overrides: Optional[Dict
                                 manifest_sha256=bundle.manifest_sha256)
         logits = recomputed
     tol = parity.tolerances(tolerance_overrides)
-    warnings = parity.looser(manifest.parity.get("tolerances"), tol)
+    warnings = parity.looser(manifest.parity.tolerances, tol)
     ref = parity.Reference(x, logits, manifest.metadata)
     frames = parity.ParityFrames(list(ref_data["frames"]), list(gt) if gt.size else None,
-                                 str(manifest.parity.get("source", manifest.reference)))
+                                 manifest.parity.source or manifest.reference)
     can_torch = torch_available()
     checked = [a for a in manifest.artifacts if a.format not in TORCH_FORMATS or can_torch]
     skipped = [f"{a.file}: {a.format} artifact not checked: needs torch (pip install torch==2.13.0, then "

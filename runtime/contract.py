@@ -27,7 +27,7 @@ import dataclasses
 import math
 import re
 from pathlib import PurePosixPath, PureWindowsPath
-from typing import Any, Dict, List, Optional, Sequence, Tuple
+from typing import Any, Dict, FrozenSet, List, Optional, Sequence, Tuple
 
 from ascsw.errors import AscswError
 
@@ -167,23 +167,23 @@ class SWSettings:
     @classmethod
     def from_dict(cls, d: Any, where: str = "sw") -> "SWSettings":
         d = _mapping(d, where)
-        k = _get(d, "kernel", where, [1, 1])
+        k = _get(d, "kernel", where, list(cls.kernel))  # the defaults are the class's: the paper's values
         if not isinstance(k, (list, tuple)) or len(k) != 2 or not all(
                 isinstance(x, int) and not isinstance(x, bool) and 1 <= x <= SW_MAX_KERNEL for x in k):
             raise _fail(where, "kernel", f"[rows, columns], two integers from 1 to {SW_MAX_KERNEL}", k)
         md = _get(d, "match_distance", where, None)
         if md is not None and not (finite(md) and md > 0):
             raise _fail(where, "match_distance", "null or a finite number of pixels > 0", md)
-        conn = _int(d, "connectivity", where, 8)
+        conn = _int(d, "connectivity", where, cls.connectivity)
         if conn not in (4, 8):
             raise _fail(where, "connectivity", "4 or 8", conn)
-        window = _int(d, "window", where, 55, low=1)
+        window = _int(d, "window", where, cls.window, low=1)
         if window > SW_MAX_WINDOW:
             raise _fail(where, "window", f"an integer from 1 to {SW_MAX_WINDOW} frames", window)
         return cls(kernel=(int(k[0]), int(k[1])), window=window,
-                   tolerance=_int(d, "tolerance", where, 10, low=0),
+                   tolerance=_int(d, "tolerance", where, cls.tolerance, low=0),
                    match_distance=None if md is None else float(md),
-                   morph=_str(d, "morph", where, "erode", MORPHS), connectivity=conn)
+                   morph=_str(d, "morph", where, cls.morph, MORPHS), connectivity=conn)
 
     def to_dict(self) -> Dict[str, Any]:
         out: Dict[str, Any] = {"kernel": list(self.kernel), "window": self.window, "tolerance": self.tolerance,
@@ -205,7 +205,7 @@ class SWSettings:
                                         if v is not None}}, "SW override")
 
 
-PAPER_SW = SWSettings(kernel=(1, 1), window=55, tolerance=10)  # the paper's tuned values (SW.md)
+PAPER_SW = SWSettings()  # the paper's tuned values (SW.md) are SWSettings' defaults: their one home
 
 
 def check_preprocessing(d: Dict[str, Any], where: str) -> Dict[str, Any]:
@@ -301,6 +301,137 @@ class ModelMetadata:
 
 
 @dataclasses.dataclass(frozen=True)
+class ParityResult:
+    """One parity check: an artifact on one backend, in the precision it really computed in, with its measures
+    (logits_max_abs, mask_agreement, mask_iou, cable_iou, cable_iou_drop, preprocess_max_abs, ...)."""
+
+    passed: bool
+    backend: str = "onnxruntime"
+    inference_precision: str = ""
+    measures: Dict[str, float] = dataclasses.field(default_factory=dict)
+    extra: Dict[str, Any] = dataclasses.field(default_factory=dict)
+
+    @classmethod
+    def from_dict(cls, d: Any, where: str) -> "ParityResult":
+        d = _mapping(d, where)
+        passed = _get(d, "passed", where)
+        if not isinstance(passed, bool):
+            raise _fail(where, "passed", "true or false", passed)
+        known = {"passed", "backend", "inference_precision"}
+        measures = {k: float(v) for k, v in d.items() if k not in known and isinstance(v, (int, float))
+                    and not isinstance(v, bool)}
+        return cls(passed=passed, backend=_str(d, "backend", where, "onnxruntime"),
+                   inference_precision=_str(d, "inference_precision", where, ""), measures=measures,
+                   extra={k: v for k, v in d.items() if k not in known and k not in measures})
+
+    def to_dict(self) -> Dict[str, Any]:
+        out: Dict[str, Any] = {"passed": self.passed, "backend": self.backend}
+        if self.inference_precision:
+            out["inference_precision"] = self.inference_precision
+        out.update(self.measures)
+        out.update(self.extra)
+        return out
+
+
+@dataclasses.dataclass(frozen=True)
+class BackendParity:
+    """An artifact's checks on one more backend (OpenVINO: one per inference precision it can compute in)."""
+
+    passed: bool
+    results: Tuple[ParityResult, ...] = ()
+
+    @classmethod
+    def from_dict(cls, d: Any, where: str) -> "BackendParity":
+        d = _mapping(d, where)
+        passed = _get(d, "passed", where)
+        rows = _get(d, "results", where, [])
+        if not isinstance(passed, bool) or not isinstance(rows, list):
+            raise _fail(where, "passed/results", "a verdict and a list of results", d)
+        return cls(passed, tuple(ParityResult.from_dict(r, f"{where}.results[{i}]") for i, r in enumerate(rows)))
+
+    def to_dict(self) -> Dict[str, Any]:
+        return {"passed": self.passed, "results": [r.to_dict() for r in self.results]}
+
+
+@dataclasses.dataclass(frozen=True)
+class ArtifactParity:
+    """What an artifact's manifest entry records of its parity: the reference backend's check (its fields at the
+    top level of the entry's ``parity``) and each other backend's checks (``parity.backends`` on disk)."""
+
+    result: Optional[ParityResult] = None  # None: not checked
+    other_backends: Dict[str, BackendParity] = dataclasses.field(default_factory=dict)
+
+    @classmethod
+    def from_dict(cls, d: Any, where: str) -> "ArtifactParity":
+        d = dict(_mapping(d, where))
+        others = d.pop("backends", {})
+        if not isinstance(others, dict):
+            raise _fail(where, "backends", "an object of backend name -> checks", others)
+        return cls(result=ParityResult.from_dict(d, where) if d else None,
+                   other_backends={k: BackendParity.from_dict(v, f"{where}.backends.{k}") for k, v in others.items()})
+
+    def to_dict(self) -> Dict[str, Any]:
+        out = self.result.to_dict() if self.result is not None else {}
+        if self.other_backends:
+            out["backends"] = {k: v.to_dict() for k, v in self.other_backends.items()}
+        return out
+
+    def __bool__(self) -> bool:
+        return self.result is not None or bool(self.other_backends)
+
+    @property
+    def passed(self) -> bool:
+        return self.result is not None and self.result.passed
+
+    def failed_inference_precisions(self, backend: str) -> FrozenSet[str]:
+        """The precisions ``backend`` computed this artifact in and failed parity with (never to be used)."""
+        record = self.other_backends.get(backend)
+        return frozenset(r.inference_precision for r in (record.results if record else ()) if not r.passed)
+
+
+@dataclasses.dataclass(frozen=True)
+class BundleParity:
+    """The bundle's parity verdict: frames, their source, the tolerances applied, failures, the report, and the
+    backends checked (``backends`` on disk: names, where an artifact's ``backends`` holds checks)."""
+
+    passed: bool = False
+    frames: int = 0
+    source: str = ""
+    tolerances: Dict[str, Dict[str, float]] = dataclasses.field(default_factory=dict)
+    failures: Tuple[str, ...] = ()
+    report: str = ""
+    backends_checked: Tuple[str, ...] = ()
+    extra: Dict[str, Any] = dataclasses.field(default_factory=dict)
+
+    @classmethod
+    def from_dict(cls, d: Any, where: str) -> "BundleParity":
+        d = _mapping(d, where)
+        if not d:
+            return cls()
+        tol = _dict(d, "tolerances", where, {})
+        if not all(isinstance(v, dict) and all(isinstance(x, (int, float)) and not isinstance(x, bool)
+                                               for x in v.values()) for v in tol.values()):
+            raise _fail(where, "tolerances", "precision -> {measure: number}", tol)
+        failures, backends = _get(d, "failures", where, []), _get(d, "backends", where, [])
+        if not isinstance(failures, list) or not isinstance(backends, list):
+            raise _fail(where, "failures/backends", "lists", d)
+        passed = _get(d, "passed", where, False)
+        if not isinstance(passed, bool):
+            raise _fail(where, "passed", "true or false", passed)
+        known = {"passed", "frames", "source", "tolerances", "failures", "report", "backends"}
+        return cls(passed=passed, frames=_int(d, "frames", where, 0, low=0), source=_str(d, "source", where, ""),
+                   tolerances={k: {m: float(x) for m, x in v.items()} for k, v in tol.items()},
+                   failures=tuple(str(f) for f in failures), report=_str(d, "report", where, ""),
+                   backends_checked=tuple(str(b) for b in backends),
+                   extra={k: v for k, v in d.items() if k not in known})
+
+    def to_dict(self) -> Dict[str, Any]:
+        return {"passed": self.passed, "frames": self.frames, "source": self.source, "tolerances": self.tolerances,
+                "failures": list(self.failures), "report": self.report, "backends": list(self.backends_checked),
+                **self.extra}
+
+
+@dataclasses.dataclass(frozen=True)
 class FileEntry:
     sha256: str
     size: int
@@ -319,7 +450,7 @@ class ArtifactEntry:
     file: str
     format: str
     precision: str
-    parity: Dict[str, Any] = dataclasses.field(default_factory=dict)  # per-backend verdicts and measures
+    parity: ArtifactParity = dataclasses.field(default_factory=ArtifactParity)
     external_data: Tuple[str, ...] = ()  # files the ONNX graph loads its weights from, each hash-checked
     details: Dict[str, Any] = dataclasses.field(default_factory=dict)  # opset, nodes, quantisation, ...
 
@@ -333,7 +464,7 @@ class ArtifactEntry:
         return cls(file=safe_name(_get(d, "file", where), f"{where}.file"),
                    format=_str(d, "format", where, choices=FORMATS),
                    precision=_str(d, "precision", where, choices=PRECISIONS),
-                   parity=_dict(d, "parity", where, {}),
+                   parity=ArtifactParity.from_dict(_dict(d, "parity", where, {}), f"{where}.parity"),
                    external_data=tuple(safe_name(n, f"{where}.external_data") for n in ext),
                    details={k: v for k, v in d.items() if k not in core})
 
@@ -342,7 +473,7 @@ class ArtifactEntry:
         if self.external_data:
             out["external_data"] = list(self.external_data)
         if self.parity:
-            out["parity"] = self.parity
+            out["parity"] = self.parity.to_dict()
         return out
 
     @property
@@ -382,7 +513,7 @@ class Manifest:
     files: Dict[str, FileEntry]
     reference: str
     profile: str
-    parity: Dict[str, Any] = dataclasses.field(default_factory=dict)  # passed, frames, source, tolerances, ...
+    parity: BundleParity = dataclasses.field(default_factory=BundleParity)
     source_checkpoint: Dict[str, Any] = dataclasses.field(default_factory=dict)
     graph_cost: Tuple[Dict[str, Any], ...] = ()  # per-node FLOPs and bytes of model.onnx (the estimator's input)
     complexity: Dict[str, Any] = dataclasses.field(default_factory=dict)
@@ -418,7 +549,8 @@ class Manifest:
         known = {f.name for f in dataclasses.fields(cls)} | {"format"}
         return cls(metadata=ModelMetadata.from_dict(_get(d, "metadata", where), f"{where}: metadata"),
                    artifacts=artifacts, files=files, reference=reference, profile=_str(d, "profile", where, ""),
-                   parity=_dict(d, "parity", where, {}), source_checkpoint=_dict(d, "source_checkpoint", where, {}),
+                   parity=BundleParity.from_dict(_dict(d, "parity", where, {}), f"{where}: parity"),
+                   source_checkpoint=_dict(d, "source_checkpoint", where, {}),
                    graph_cost=tuple(cost), complexity=_dict(d, "complexity", where, {}),
                    int8_activations=d.get("int8_activations"), format_version=version,
                    extra={k: v for k, v in d.items() if k not in known})
@@ -427,7 +559,7 @@ class Manifest:
         out = {"format": FORMAT, "format_version": version_text(self.format_version), "profile": self.profile,
                "int8_activations": self.int8_activations, "source_checkpoint": self.source_checkpoint,
                "metadata": self.metadata.to_dict(), "artifacts": [a.to_dict() for a in self.artifacts],
-               "parity": self.parity, "complexity": self.complexity, "reference": self.reference,
+               "parity": self.parity.to_dict(), "complexity": self.complexity, "reference": self.reference,
                "graph_cost": list(self.graph_cost)}
         out.update(self.extra)
         out["files"] = {k: {"sha256": v.sha256, "size": v.size} for k, v in self.files.items()}

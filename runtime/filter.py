@@ -29,7 +29,7 @@ import cv2
 import numpy as np
 
 from ascsw.errors import AscswError
-from ascsw.runtime.contract import MORPHS, SWSettings
+from ascsw.runtime.contract import MORPHS, PAPER_SW, SWSettings
 
 # Below this many (current x previous) pairs the full distance scan beats building a k-d tree.
 DENSE_PAIRS = 4096
@@ -40,7 +40,8 @@ _SLACK = 1e-9
 
 
 class SlidingWindowFilter:
-    def __init__(self, kernel: Tuple[int, int] = (1, 1), window: int = 55, tolerance: int = 10,
+    def __init__(self, kernel: Tuple[int, int] = PAPER_SW.kernel, window: int = PAPER_SW.window,
+                 tolerance: int = PAPER_SW.tolerance,
                  match_distance: Optional[float] = None, morph: str = "erode", connectivity: int = 8):
         kh, kw = (int(kernel[0]), int(kernel[1]))
         if kh < 1 or kw < 1:

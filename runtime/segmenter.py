@@ -255,8 +255,7 @@ class FramePath:
 def refuse_failed_precision(artifact, inference_precision: str) -> str:
     """An OpenVINO inference precision the bundle's parity shows failing is not used: 'auto' falls back to f32,
     an explicit request is refused."""
-    record = (artifact.parity.get("backends") or {}).get("openvino") or {}
-    failed = {r["inference_precision"] for r in record.get("results", []) if not r.get("passed")}
+    failed = artifact.parity.failed_inference_precisions("openvino")
     if inference_precision == "auto":
         from ascsw.runtime.sessions import openvino_default_precision
 

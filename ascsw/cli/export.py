@@ -107,12 +107,12 @@ def body(argv: Optional[List[str]]) -> int:
     manifest = build(opts)
     print(f"wrote {args.out} (profile {manifest.profile}, {manifest.extra['timings_s']['total']:.0f} s)")
     for a in manifest.artifacts:
-        p = a.parity
+        p = a.parity.result.measures if a.parity.result is not None else {}
         extra = f", cable IoU {p['cable_iou']:.3f} (drop {p['cable_iou_drop']:+.3f})" if "cable_iou" in p else ""
-        print(f"  {a.file:18s} {a.format:12s} {a.precision:5s} mask agreement {100 * p['mask_agreement']:.2f}%, "
-              f"mask IoU {p['mask_iou']:.4f}{extra}: {'pass' if p['passed'] else 'FAIL'}")
-    if not manifest.parity["passed"]:
-        for f in manifest.parity["failures"]:
+        print(f"  {a.file:18s} {a.format:12s} {a.precision:5s} mask agreement {100 * p.get('mask_agreement', 0):.2f}%, "
+              f"mask IoU {p.get('mask_iou', 0):.4f}{extra}: {'pass' if a.parity.passed else 'FAIL'}")
+    if not manifest.parity.passed:
+        for f in manifest.parity.failures:
             print(f"parity failure: {f}", file=sys.stderr)
         advice = manifest.extra.get("int8_keep_fp32_suggestion")
         if advice:

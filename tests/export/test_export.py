@@ -34,7 +34,7 @@ def test_bundle_is_complete_hashed_checked_and_loadable(tiny_bundle):
     assert not b.check_all()
     assert {a.file for a in b.artifacts} == {"model.onnx", "model.int8.onnx", "model.ts", "model.pt2"}
     for a in b.artifacts:
-        assert a.file in b.files and a.parity["passed"] and a.parity["backend"] in ("onnxruntime", "torch")
+        assert a.file in b.files and a.parity.passed and a.parity.result.backend in ("onnxruntime", "torch")
     for name in ("model.onnx", "model.int8.onnx"):
         onnx.checker.check_model(str(tiny_bundle / name), full_check=True)
         s = ort.InferenceSession(str(tiny_bundle / name), providers=["CPUExecutionProvider"])
@@ -45,7 +45,7 @@ def test_bundle_is_complete_hashed_checked_and_loadable(tiny_bundle):
     fp32 = b.artifact("onnx", "fp32").details
     assert fp32["opset"] == 18 and fp32["inputs"][0]["shape"] == [1, 3, 224, 224]
     assert "BatchNormalization" not in fp32["nodes"]["ops"]
-    assert b.manifest.extra["command"] == "pytest fixture" and b.manifest.parity["passed"]
+    assert b.manifest.extra["command"] == "pytest fixture" and b.manifest.parity.passed
     assert b.manifest.format_version == (2, 0) and b.manifest.metadata.format_version == (2, 0)
     assert len(b.manifest.graph_cost) == len(onnx.load(
         str(tiny_bundle / "model.onnx")).graph.node)

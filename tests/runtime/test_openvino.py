@@ -75,7 +75,7 @@ def test_export_and_verify_record_openvino_parity(tiny_bundle, capsys):
 
     for a in Bundle(tiny_bundle).artifacts:
         if a.format == "onnx":
-            rows = a.parity["backends"]["openvino"]["results"]
+            rows = [r.to_dict() for r in a.parity.other_backends["openvino"].results]
             assert rows and all(r["backend"] == "openvino" for r in rows)
             assert rows[0]["inference_precision"] in (("int8",) if a.precision == "int8" else ("f32", "bf16"))
     assert export_cli.main(["--verify", str(tiny_bundle)]) == 0
