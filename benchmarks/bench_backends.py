@@ -16,8 +16,8 @@ import numpy as np
 
 from ascsw.bench.device import host_info
 from ascsw.bench.measure import measure_pipelines, synthetic_frames
-from ascsw.runtime.agreement import iou
 from ascsw.runtime import DepthProjector, Pipeline
+from ascsw.runtime.agreement import iou
 
 OUT = Path(__file__).resolve().parent / "results"
 CONFIGS = [("onnxruntime", "fp32", "auto"), ("onnxruntime", "int8", "auto"), ("openvino", "fp32", "f32"),

@@ -17,9 +17,9 @@ from benchmarks.common import machine, save, stats
 
 def main():
     from ascsw.data.oblique import render_sequence
-    from ascsw.runtime.agreement import iou
     from ascsw.export.parity import DEFAULT_TOLERANCES
     from ascsw.runtime import Segmenter
+    from ascsw.runtime.agreement import iou
     from ascsw.runtime.preprocess import cable_score, mask_from_score
 
     bundle = sys.argv[1]

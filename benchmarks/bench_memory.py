@@ -4,7 +4,6 @@ Run: python -m benchmarks.bench_memory [BUNDLE] [FRAMES]; writes benchmarks/resu
 """
 import sys
 
-
 from ascsw.data.oblique import render_sequence
 from ascsw.runtime import DepthProjector, Pipeline, SlidingWindowFilter
 from ascsw.runtime.segmenter import Segmenter

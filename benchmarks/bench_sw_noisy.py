@@ -110,10 +110,10 @@ def plot(payload, path):
 
 
 def main():
+    import argparse
+
     from ascsw.runtime import filter as sw
     from ascsw.runtime.contract import PAPER_SW
-
-    import argparse
 
     ap = argparse.ArgumentParser()
     ap.add_argument("bundle", nargs="?", default=None)

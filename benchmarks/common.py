@@ -11,9 +11,9 @@ RESULTS = Path(__file__).resolve().parent / "results"
 
 
 def machine():
-    from ascsw.bench.device import host_info
-
     import onnxruntime
+
+    from ascsw.bench.device import host_info
 
     info = host_info()
     info.update(onnxruntime=onnxruntime.__version__, numpy=np.__version__, date=datetime.date.today().isoformat(),

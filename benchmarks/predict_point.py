@@ -23,9 +23,9 @@ import sys
 from pathlib import Path
 
 from ascsw.bench import estimate
-from ascsw.runtime.sizes import parse_hw
 from ascsw.errors import AscswError
 from ascsw.profiles import load_profile, value
+from ascsw.runtime.sizes import parse_hw
 
 
 def graph_of_onnx(path: Path):

@@ -22,8 +22,15 @@ import numpy as np
 from ascsw.errors import AscswError
 from ascsw.export.options import ExportOptions, resolve
 from ascsw.runtime.bundle import MANIFEST
-from ascsw.runtime.contract import (ArtifactEntry, ArtifactParity, BundleParity, FileEntry, Manifest, ModelMetadata,
-                                    version_text)
+from ascsw.runtime.contract import (
+    ArtifactEntry,
+    ArtifactParity,
+    BundleParity,
+    FileEntry,
+    Manifest,
+    ModelMetadata,
+    version_text,
+)
 
 ARTIFACT_FILES = {
     ("onnx", "fp32"): "model.onnx", ("onnx", "fp16"): "model.fp16.onnx", ("onnx", "int8"): "model.int8.onnx",

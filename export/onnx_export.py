@@ -21,10 +21,10 @@ INPUT_NAME, OUTPUT_NAME = "input", "logits"
 
 def export_onnx(model, input_size, opset: int, exporter: str, dynamic_batch: bool = False):
     """Export ``model`` (already BN-folded, eval) to an onnx.ModelProto."""
+    import logging
+
     import onnx
     import torch
-
-    import logging
 
     logging.getLogger("torch.onnx").setLevel(logging.ERROR)  # e.g. "torchvision is not installed" notices
     x = torch.zeros(1, 3, *input_size)

@@ -6,6 +6,7 @@ from typing import List, Optional, Tuple
 
 from ascsw.errors import AscswError
 from ascsw.runtime.contract import ENCODER_STRIDE, FORMATS, PRECISIONS, RESIZE_POLICIES
+
 CALIB_METHODS = ("minmax", "entropy", "percentile")
 MIN_DYNAMO_OPSET = 18  # torch's new exporter starts here; below it the TorchScript-based exporter is used
 MIN_OPSET = 11

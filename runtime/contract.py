@@ -37,6 +37,10 @@ READABLE_MAJORS = (1, 2)
 
 FORMATS = ("onnx", "torchscript", "torch_export")
 PRECISIONS = ("fp32", "fp16", "int8")
+BACKENDS = ("onnxruntime", "openvino")  # the engines a bundle runs on (ascsw.runtime.engines)
+AUTO = "auto"  # where a precision or backend is asked for: let the runtime choose (ascsw.runtime.segmenter, engines)
+PRECISION_CHOICES = (AUTO,) + PRECISIONS
+BACKEND_CHOICES = (AUTO,) + BACKENDS
 COLOUR_ORDERS = ("rgb", "bgr")
 RESIZE_POLICIES = ("stretch", "letterbox")
 OUTPUTS = ("logits",)
@@ -506,6 +510,14 @@ def check_one_file_one_artifact(artifacts: Sequence[ArtifactEntry], where: str) 
                                     "artifact; re-export the bundle")
 
 
+def _check_same(where: str, name: str, in_manifest: Any, in_metadata: Any) -> None:
+    """The manifest and the model metadata both record the profile and the source checkpoint (the metadata
+    travels into the model file's own metadata): two records of one fact must agree, or the bundle was edited."""
+    if in_manifest and in_metadata and in_manifest != in_metadata:
+        raise BundleFormatError(f"{where}: {name} is {in_manifest!r} in the manifest but {in_metadata!r} in its "
+                                "metadata; re-export the bundle")
+
+
 @dataclasses.dataclass(frozen=True)
 class Manifest:
     metadata: ModelMetadata
@@ -547,10 +559,13 @@ class Manifest:
                                                  finite(c.get("bytes")) for c in cost):
             raise _fail(where, "graph_cost", "a list of nodes with numeric flops and bytes", str(cost)[:60])
         known = {f.name for f in dataclasses.fields(cls)} | {"format"}
-        return cls(metadata=ModelMetadata.from_dict(_get(d, "metadata", where), f"{where}: metadata"),
-                   artifacts=artifacts, files=files, reference=reference, profile=_str(d, "profile", where, ""),
+        metadata = ModelMetadata.from_dict(_get(d, "metadata", where), f"{where}: metadata")
+        profile, source = _str(d, "profile", where, ""), _dict(d, "source_checkpoint", where, {})
+        _check_same(where, "profile", profile, metadata.profile)
+        _check_same(where, "source_checkpoint.sha256", source.get("sha256"), metadata.source_checkpoint.get("sha256"))
+        return cls(metadata=metadata, artifacts=artifacts, files=files, reference=reference, profile=profile,
                    parity=BundleParity.from_dict(_dict(d, "parity", where, {}), f"{where}: parity"),
-                   source_checkpoint=_dict(d, "source_checkpoint", where, {}),
+                   source_checkpoint=source,
                    graph_cost=tuple(cost), complexity=_dict(d, "complexity", where, {}),
                    int8_activations=d.get("int8_activations"), format_version=version,
                    extra={k: v for k, v in d.items() if k not in known})

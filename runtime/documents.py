@@ -26,8 +26,13 @@ if sys.version_info >= (3, 11):
 else:  # pragma: no cover - Python 3.8-3.10 on the robot
     import tomli as tomllib
 
-from ascsw.runtime.limits import (MAX_DOCUMENT_DEPTH, MAX_JSON_BYTES, MAX_MANIFEST_BYTES, MAX_METADATA_BYTES,
-                                  MAX_TOML_BYTES)
+from ascsw.runtime.limits import (
+    MAX_DOCUMENT_DEPTH,
+    MAX_JSON_BYTES,
+    MAX_MANIFEST_BYTES,
+    MAX_METADATA_BYTES,
+    MAX_TOML_BYTES,
+)
 
 MAX_DEPTH = MAX_DOCUMENT_DEPTH
 __all__ = ["MAX_DEPTH", "MAX_JSON_BYTES", "MAX_MANIFEST_BYTES", "MAX_METADATA_BYTES", "MAX_TOML_BYTES",

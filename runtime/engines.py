@@ -13,8 +13,8 @@ from typing import Any, Dict, List, Optional, Sequence, Tuple
 import numpy as np
 
 from ascsw.errors import AscswError
+from ascsw.runtime.contract import BACKEND_CHOICES
 
-BACKENDS = ("auto", "onnxruntime", "openvino")
 OPENVINO_PRECISIONS = ("auto", "f32", "bf16")
 GPU_PROVIDERS = ("TensorrtExecutionProvider", "CUDAExecutionProvider")
 
@@ -22,8 +22,8 @@ GPU_PROVIDERS = ("TensorrtExecutionProvider", "CUDAExecutionProvider")
 def choose_backend(backend: str, providers: Optional[Sequence[str]], available: Sequence[str]) -> str:
     from ascsw.runtime.sessions import openvino_available
 
-    if backend not in BACKENDS:
-        raise AscswError(f"backend {backend!r} is not one of {', '.join(BACKENDS)}")
+    if backend not in BACKEND_CHOICES:
+        raise AscswError(f"backend {backend!r} is not one of {', '.join(BACKEND_CHOICES)}")
     if backend != "auto":
         return backend
     if providers or any(p in available for p in GPU_PROVIDERS):

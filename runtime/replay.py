@@ -19,10 +19,10 @@ from typing import Any, Dict, List, Optional
 
 import cv2
 
-from ascsw.runtime.stats import summarize_ms
 from ascsw.errors import AscswError
 from ascsw.runtime.io.images import write_png
 from ascsw.runtime.io.ros_messages import overlay
+from ascsw.runtime.stats import summarize_ms
 
 MAX_LISTED = 20  # failures named in the summary; all are counted
 

@@ -17,11 +17,10 @@ import numpy as np
 
 from ascsw.errors import AscswError
 from ascsw.runtime.bundle import Bundle
-from ascsw.runtime.contract import PRECISIONS, ModelMetadata
+from ascsw.runtime.contract import PRECISION_CHOICES, ModelMetadata
 from ascsw.runtime.preprocess import Preprocessor, cable_score, mask_from_logits, score_threshold
 
 PROVIDER_ORDER = ("TensorrtExecutionProvider", "CUDAExecutionProvider", "CPUExecutionProvider")
-PRECISION_CHOICES = ("auto",) + PRECISIONS
 
 
 def read_onnx_metadata(model: bytes, name: str = "the ONNX model", precision: Optional[str] = None) -> ModelMetadata:

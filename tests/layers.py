@@ -34,9 +34,9 @@ TORCH_SIDE = ("torch", "torchvision", "onnx", "onnxscript", "onnxslim", "safeten
 # what runs on the robot (Python 3.8, no extras): module prefixes
 ROBOT_SIDE = ("ascsw.runtime", "ascsw.profiles", "ascsw.errors", "ascsw.fsutil", "ascsw.progress", "ascsw.data",
               "ascsw.bench", "ascsw.corpus", "ascsw.evaluation", "ascsw.bundles", "ascsw.cli._common",
-              "ascsw.cli._corpus", "ascsw.cli.bench", "ascsw.cli.run", "ascsw.cli.eval", "ascsw.cli.export",
+              "ascsw.cli._options", "ascsw.cli._corpus", "ascsw.cli.bench", "ascsw.cli.run", "ascsw.cli.eval", "ascsw.cli.export",
               "ascsw.cli.info", "ascsw.cli.node", "ascsw.export.verify", "ascsw.export.parity", "ascsw.export.runners")
-ROBOT_SIDE_EXACT = ("ascsw",)  # ascsw/__init__.py itself
+ROBOT_SIDE_EXACT = ("ascsw", "ascsw.cli")  # ascsw/__init__.py and ascsw/cli/__init__.py themselves
 
 
 def modules() -> Iterator[Tuple[str, Path]]:

@@ -5,10 +5,10 @@ import pytest
 
 from ascsw import evaluation as ev
 from ascsw.cli import eval as eval_cli
-from ascsw.evaluation import report as eval_report
-from ascsw.evaluation import sw_sweep as _sweep_module
 from ascsw.data.io import write_oblique
 from ascsw.errors import AscswError
+from ascsw.evaluation import report as eval_report
+from ascsw.evaluation import sw_sweep as _sweep_module
 
 
 def test_counts_match_a_direct_computation():
@@ -139,7 +139,7 @@ def test_labelled_bag_scores_like_the_same_frames_as_a_folder(tiny_bundle, tmp_p
         assert eval_cli.main(["--bundle", str(tiny_bundle), "--data", str(data), "--format", "json", "-q", *extra]) == 0
         return {r["sw"]: r for r in json.loads(capsys.readouterr().out)["rows"]}
 
-    from_folder, from_bag = rows(folder), rows(bag, "--mask-topic", "/labels/cable")
+    from_folder, from_bag = rows(folder), rows(bag, "--label-topic", "/labels/cable")
     for sw in (False, True):
         assert from_bag[sw]["frames"] == 6
         for key in ("cable_iou", "miou", "mean_frame_cable_iou"):
@@ -147,12 +147,12 @@ def test_labelled_bag_scores_like_the_same_frames_as_a_folder(tiny_bundle, tmp_p
 
     sparse = tmp_path / "sparse_bag"
     write_realsense_bag(sparse, frames, k, ros=2, mask_topic="/labels/cable", skip_mask=[1, 4])
-    assert all(r["frames"] == 4 for r in rows(sparse, "--mask-topic", "/labels/cable").values())
+    assert all(r["frames"] == 4 for r in rows(sparse, "--label-topic", "/labels/cable").values())
 
     assert eval_cli.main(["--bundle", str(tiny_bundle), "--data", str(bag), "-q"]) == 1
     err = capsys.readouterr().err
-    assert "--mask-topic" in err and "/labels/cable" in err and "Traceback" not in err
-    assert eval_cli.main(["--bundle", str(tiny_bundle), "--data", str(bag), "-q", "--mask-topic", "/nope"]) == 1
+    assert "--label-topic" in err and "/labels/cable" in err and "Traceback" not in err
+    assert eval_cli.main(["--bundle", str(tiny_bundle), "--data", str(bag), "-q", "--label-topic", "/nope"]) == 1
     assert "/nope is not in the bag" in capsys.readouterr().err
 
 

@@ -10,9 +10,9 @@ import resource
 import time
 from typing import Any, Dict, List, Sequence, Tuple
 
-from ascsw.runtime.stats import summarize_ms
 from ascsw.runtime import DepthProjector, Pipeline
 from ascsw.runtime.pipeline import STAGES
+from ascsw.runtime.stats import summarize_ms
 
 
 def synthetic_frames(count: int, width: int, height: int, seed: int = 99):

@@ -4,13 +4,14 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import Any, Dict, Optional
+from typing import Any, Dict, Union
 
 from ascsw.cli._common import EXIT_PARTIAL
 
 
-def corpus_main(kind: str, args, sw: Optional[Dict[str, Any]]) -> int:
-    """``kind`` "eval" or "run"; ``sw`` the SlidingWindowFilter options (None: the bundle's recommended setting)."""
+def corpus_main(kind: str, args, sw: Union[Dict[str, Any], bool, None]) -> int:
+    """``kind`` "eval" or "run"; ``sw`` the SlidingWindowFilter options (None: the bundle's recommended setting;
+    False: replayed without the filter)."""
     from ascsw.corpus.jobs import markdown, run_corpus
     from ascsw.corpus.units import Job
     from ascsw.errors import AscswError
@@ -26,7 +27,7 @@ def corpus_main(kind: str, args, sw: Optional[Dict[str, Any]]) -> int:
     parallel = args.workers > 1 or bool(args.ray)
     job = Job(kind=kind, manifest_sha256=bundle.manifest_sha256, bundle_path=str(Path(bundles[0]).resolve()),
               precision=args.precision, backend=args.backend, threads=1 if parallel else getattr(args, "threads", None),
-              sw=sw, mask_topic=getattr(args, "mask_topic", None), colour_topic=getattr(args, "colour_topic", None),
+              sw=sw, mask_topic=getattr(args, "label_topic", None), colour_topic=getattr(args, "colour_topic", None),
               out_dir=str(Path(args.out).resolve()) if kind == "run" else None)
     report = run_corpus(args.corpus, job, args.out, workers=max(1, args.workers), ray_address=args.ray,
                         quiet=args.quiet, timeout_s=getattr(args, "recording_timeout", None))

@@ -10,6 +10,7 @@ import json
 from pathlib import Path
 from typing import List, Optional
 
+from ascsw.cli import _options as opt
 from ascsw.cli._common import check_bounds, report_stem, run_cli, seconds_bound, threads_bound
 from ascsw.runtime.sizes import parse_hw
 
@@ -22,22 +23,22 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--profile", default="host", help="device profile name or .toml file")
     p.add_argument("--list-profiles", action="store_true")
     p.add_argument("--bundle", help="bundle folder (default: the default export, made on first use)")
-    p.add_argument("--precision", nargs="+", help="fp32, int8, fp16 (default: what the bundle and device support)")
-    p.add_argument("--sw", default="both", choices=("on", "off", "both"))
-    p.add_argument("--backend", nargs="+", choices=("onnxruntime", "openvino"),
-                   help="measured backends (default: every one installed here, interleaved)")
-    p.add_argument("--resolution", default="480x640", help="camera frame HEIGHTxWIDTH (network input is the bundle's)")
-    p.add_argument("--threads", type=int, help="inference threads (default: the profile's)")
+    opt.add_precision(p, several=True, default_help="what the bundle and device support")
+    p.add_argument("--sw", default="both", choices=("on", "off", "both"),
+                   help="measure with the Sliding Window filter, without it, or both (default)")
+    opt.add_backend(p, several=True, default_help="every one installed here, interleaved")
+    opt.add_frame_size(p, "480x640", "camera frame HEIGHTxWIDTH (default 480x640; the network input is the bundle's)")
+    opt.add_threads(p, "the profile's")
     p.add_argument("--duration", type=float, help="seconds of measurement per configuration (default: the profile's)")
     p.add_argument("--eval-json", help="ascsw-eval JSON whose mIoU fills Table I's Mean IoU column")
-    p.add_argument("--format", default="md", choices=("md", "csv", "json"), help="what to print")
+    opt.add_format(p, ("md", "csv", "json"))
     p.add_argument("-o", "--out", help="report file (.md/.csv/.json); JSON and SVG plot are written beside it")
     p.add_argument("--force", action="store_true", help="replace existing report files")
     p.add_argument("-q", "--quiet", action="store_true")
     return p
 
 
-def body(argv: Optional[List[str]]) -> int:
+def benchmark_command(argv: Optional[List[str]]) -> int:
     from ascsw.bench import report as rep
     from ascsw.bench.run import run_bench
     from ascsw.errors import AscswError
@@ -54,8 +55,8 @@ def body(argv: Optional[List[str]]) -> int:
                   f"ONNX opset <= {p['software']['max_onnx_opset']}")
         return 0
     load_profile(args.profile)  # a mistyped profile fails before any work
-    hw = parse_hw(args.resolution, "--resolution")
-    sw_modes = {"on": [True], "off": [False], "both": [True, False]}[args.sw]
+    hw = parse_hw(args.frame_size, "--frame-size")
+    sw_modes = sorted(opt.sw_modes(args), reverse=True)  # with SW first, as the paper's table
     stem = report_stem(args.out, "bench-results", args.profile, (".md", ".json", ".csv"))
     outputs = {"md": stem.with_suffix(".md"), "json": stem.with_suffix(".json"), "csv": stem.with_suffix(".csv"),
                "svg": Path(f"{stem}_stages.svg")}
@@ -89,7 +90,7 @@ def body(argv: Optional[List[str]]) -> int:
 
 
 def main(argv: Optional[List[str]] = None) -> int:
-    return run_cli("ascsw-bench", body, argv)
+    return run_cli("ascsw-bench", benchmark_command, argv)
 
 
 if __name__ == "__main__":

@@ -2,17 +2,18 @@
 from __future__ import annotations
 
 import argparse
-import os
 from pathlib import Path
 from typing import List, Optional
 
+from ascsw.cli import _options as opt
 from ascsw.cli._common import Bound, check_bounds, run_cli, workers_bound
 from ascsw.runtime.sizes import parse_hw
 
-DATA_BOUNDS = {"count": Bound(1, 10 ** 6), "size": Bound(32, 4096, why="pixels"), "sequences": Bound(1, 10 ** 4),
+DATA_BOUNDS = {"count": Bound(1, 10 ** 6), "sequences": Bound(1, 10 ** 4),
                "frames": Bound(1, 10 ** 5), "workers": workers_bound(), "seed": Bound(0, 2 ** 32 - 1),
                "hard_negatives": Bound(0.0, 1.0, integer=False, unit="(a probability)")}
 RENDER_MAX_SIDE = 8192
+TOPDOWN_MAX_SIDE = 4096
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -21,16 +22,16 @@ def build_parser() -> argparse.ArgumentParser:
     td = sub.add_parser("topdown", help="manipulator-view training images with masks")
     td.add_argument("-o", "--out", required=True, type=Path)
     td.add_argument("-n", "--count", type=int, default=2000)
-    td.add_argument("--size", type=int, default=256, help="square image side in pixels")
+    opt.add_frame_size(td, "256x256", "image HEIGHTxWIDTH (default 256x256)")
+    opt.deprecated(td, "--size", "frame_size", "--frame-size HxW")
     td.add_argument("--hard-negatives", type=float, default=0.0, metavar="P",
                     help="probability of adding non-cable line structures (bands, straight shadows, edges)")
     ob = sub.add_parser("oblique", help="mobile-robot test sequences with masks, depth, intrinsics, poses")
     ob.add_argument("-o", "--out", required=True, type=Path)
     ob.add_argument("--sequences", type=int, default=4)
     ob.add_argument("--frames", type=int, default=150)
-    ob.add_argument("--resolution", default="480x640", help="HEIGHTxWIDTH (default 480x640, the D455's)")
-    ob.add_argument("--workers", type=int, default=os.cpu_count() or 1,
-                    help="sequences rendered in parallel processes (default: one per CPU core)")
+    opt.add_frame_size(ob, "480x640", "frame HEIGHTxWIDTH (default 480x640, the D455's)")
+    opt.add_workers(ob, "rendering sequences in parallel")
     for s in (td, ob):
         s.add_argument("--seed", type=int, default=2026)
         s.add_argument("--force", action="store_true", help="replace an existing output folder")
@@ -38,7 +39,7 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def body(argv: Optional[List[str]]) -> int:
+def generate_command(argv: Optional[List[str]]) -> int:
     from ascsw.data.io import write_oblique, write_topdown
     from ascsw.fsutil import atomic_dir
     from ascsw.progress import progress_bar
@@ -46,10 +47,11 @@ def body(argv: Optional[List[str]]) -> int:
     args = build_parser().parse_args(argv)
     check_bounds(args, DATA_BOUNDS)
     if args.kind == "topdown":
+        side = _square_side(args.frame_size)
         with atomic_dir(args.out, args.force) as tmp, progress_bar(args.count, "top-down images", args.quiet) as bar:
-            write_topdown(tmp, args.count, args.seed, args.size, args.hard_negatives, progress=bar.update)
+            write_topdown(tmp, args.count, args.seed, side, args.hard_negatives, progress=bar.update)
     else:
-        h, w = parse_hw(args.resolution, "--resolution", RENDER_MAX_SIDE)
+        h, w = parse_hw(args.frame_size, "--frame-size", RENDER_MAX_SIDE)
         total = args.sequences * args.frames
         with atomic_dir(args.out, args.force) as tmp, progress_bar(total, "oblique frames", args.quiet) as bar:
             write_oblique(tmp, args.sequences, args.frames, args.seed, width=w, height=h, progress=bar.update,
@@ -58,8 +60,19 @@ def body(argv: Optional[List[str]]) -> int:
     return 0
 
 
+def _square_side(text: str) -> int:
+    """The top-down generator draws square images: one side, 32 to TOPDOWN_MAX_SIDE pixels."""
+    from ascsw.errors import AscswError
+
+    h, w = parse_hw(text, "--frame-size", TOPDOWN_MAX_SIDE)
+    if h != w or h < 32:
+        raise AscswError(f"--frame-size {text}: top-down images are square, 32 to {TOPDOWN_MAX_SIDE} pixels a side; "
+                         "write e.g. 256x256")
+    return h
+
+
 def main(argv: Optional[List[str]] = None) -> int:
-    return run_cli("ascsw-data", body, argv)
+    return run_cli("ascsw-data", generate_command, argv)
 
 
 if __name__ == "__main__":

@@ -12,7 +12,9 @@ import shlex
 import sys
 from typing import List, Optional
 
+from ascsw.cli import _options as opt
 from ascsw.cli._common import Bound, check_bounds, require_export_extra, run_cli
+from ascsw.runtime.contract import FORMATS, RESIZE_POLICIES
 from ascsw.runtime.sizes import parse_hw
 
 EXPORT_BOUNDS = {"calib_frames": Bound(1, 1024, why="each frame is held in memory"),
@@ -29,12 +31,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--expect-sha256", metavar="SHA256", help="with --verify: the manifest.json sha256 the bundle must "
                    "have (what your robot's config pins); anything else fails")
     p.add_argument("--profile", default="host", help="device profile (host, orin-nano, orin-nano-4gb, tx1) or .toml")
-    p.add_argument("--formats", nargs="+", help="onnx, torchscript, torch_export (default: the profile's)")
-    p.add_argument("--precision", nargs="+", help="fp32, fp16, int8 (comma or space separated; default: the profile's)")
+    p.add_argument("--formats", nargs="+", action=opt.Several, allowed=FORMATS, metavar="FORMAT",
+                   help=f"{', '.join(FORMATS)}, space or comma separated (default: the profile's)")
+    opt.add_precision(p, several=True, default_help="the profile's")
     p.add_argument("--opset", type=int, help="ONNX opset (default: the profile's highest, 18 with the new exporter)")
-    p.add_argument("--input-size", help="HEIGHTxWIDTH network input (default: the operating point ascsw-frontier chose "
-                   "for the profile, else the checkpoint's)")
-    p.add_argument("--resize", choices=("stretch", "letterbox"), help="how frames are fitted to the input "
+    opt.add_input_size(p, "the operating point ascsw-frontier chose for the profile, else the checkpoint's")
+    p.add_argument("--resize", choices=RESIZE_POLICIES, help="how frames are fitted to the input "
                    "(default: the checkpoint's, stretch)")
     p.add_argument("--dynamic-batch", action="store_true", help="export a dynamic batch dimension")
     p.add_argument("--calib", help="calibration frames: image folder, ROS bag, or 'synthetic' (default)")
@@ -77,7 +79,7 @@ def _overrides(items: List[str]) -> dict:
     return out
 
 
-def body(argv: Optional[List[str]]) -> int:
+def export_command(argv: Optional[List[str]]) -> int:
     from ascsw.errors import AscswError
 
     args = build_parser().parse_args(argv)
@@ -143,7 +145,7 @@ def verify_main(path: str, overrides: dict, expect_sha256: Optional[str]) -> int
 
 
 def main(argv: Optional[List[str]] = None) -> int:
-    return run_cli("ascsw-export", body, argv)
+    return run_cli("ascsw-export", export_command, argv)
 
 
 if __name__ == "__main__":

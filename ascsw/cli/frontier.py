@@ -15,8 +15,9 @@ import sys
 from pathlib import Path
 from typing import List, Optional
 
-from ascsw.cli._common import (Bound, check_bounds, report_stem, run_cli, seconds_bound, threads_bound,
-                               workers_bound)
+from ascsw.cli import _options as opt
+from ascsw.cli._common import Bound, check_bounds, report_stem, run_cli, seconds_bound, threads_bound, workers_bound
+from ascsw.runtime.contract import RESIZE_POLICIES
 
 DEFAULT_FRAMES = 75
 
@@ -28,18 +29,17 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--profile", default="host", help="device profile (name, alias like orin, or .toml)")
     p.add_argument("--data", help="labelled test sequences (rgb/ + mask/ per sequence; default: the synthetic test set)")
     p.add_argument("--val-data", help="labelled validation sequences SW is tuned on (default: synthetic, seed 2025)")
-    p.add_argument("--sizes", nargs="+", help="network input sizes HxW, multiples of 16 (default: 224x224 240x320 "
-                   "288x384 352x480 480x640)")
-    p.add_argument("--precision", nargs="+", help="default: what the profile runs (fp16 rather than fp32 on GPUs, int8)")
-    p.add_argument("--backend", nargs="+", choices=("onnxruntime", "openvino"),
-                   help="host profile: the CPU backends to compare (default: every one installed)")
-    p.add_argument("--resize", nargs="+", default=["stretch", "letterbox"],
+    opt.add_input_size(p, "224x224 240x320 288x384 352x480 480x640", several=True)
+    opt.deprecated(p, "--sizes", "input_size", "--input-size HxW ...", nargs="+")
+    opt.add_precision(p, several=True, default_help="what the profile runs: fp16 rather than fp32 on GPUs, int8")
+    opt.add_backend(p, several=True, default_help="host profile: every CPU backend installed, compared")
+    p.add_argument("--resize", nargs="+", default=list(RESIZE_POLICIES), choices=RESIZE_POLICIES,
                    help="resize policies (letterbox only where it differs from stretch)")
     p.add_argument("--budget-ms", type=float, help="device pipeline budget (default: the profile's, 30 FPS with a margin)")
     p.add_argument("--frames", type=int, default=DEFAULT_FRAMES, help="first N frames of each sequence (0: all)")
     p.add_argument("--duration", type=float, help="seconds of latency measurement per pipeline (default 2)")
-    p.add_argument("--threads", type=int, help="inference threads (default: the profile's)")
-    p.add_argument("--workers", type=int, default=os.cpu_count() or 1, help="processes for the SW sweeps")
+    opt.add_threads(p, "the profile's")
+    opt.add_workers(p, "the SW sweeps")
     p.add_argument("--record", action="store_true", help="record the recommendation beside the checkpoint for "
                    "`ascsw-export --profile P`")
     p.add_argument("-o", "--out", help="report stem (default frontier-results/PROFILE-DATE)")
@@ -48,11 +48,12 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def body(argv: Optional[List[str]]) -> int:
+def frontier_command(argv: Optional[List[str]]) -> int:
     from ascsw.cli._common import require_export_extra
     from ascsw.errors import AscswError
+    from ascsw.frontier import grid
+    from ascsw.frontier import report as rep
     from ascsw.fsutil import atomic_file, check_writable
-    from ascsw.frontier import grid, report as rep
     from ascsw.profiles import load_profile
 
     args = build_parser().parse_args(argv)
@@ -60,12 +61,12 @@ def body(argv: Optional[List[str]]) -> int:
                         "frames": Bound(0, 10 ** 6, why="0: all"),
                         "budget_ms": Bound(0.0, 1e5, integer=False, low_open=True, unit="milliseconds")})
     profile = load_profile(args.profile)  # every option is checked before any work
-    sizes = [grid.parse_size(s) for s in args.sizes] if args.sizes else list(grid.DEFAULT_SIZES)
+    sizes = [grid.parse_size(s, "--input-size") for s in args.input_size] if args.input_size else list(grid.DEFAULT_SIZES)
     if args.precision:
         grid.check_precisions(args.precision, profile)
-    for path, opt in ((args.data, "--data"), (args.val_data, "--val-data")):
+    for path, option in ((args.data, "--data"), (args.val_data, "--val-data")):
         if path is not None and not Path(path).exists():
-            raise AscswError(f"{opt} {path} does not exist")
+            raise AscswError(f"{option} {path} does not exist")
     stem = report_stem(args.out, "frontier-results", profile["name"], (".md", ".json", ".csv", ".png"))
     outputs = {k: Path(f"{stem}.{k}") for k in ("md", "json", "csv", "png")}
     for path in outputs.values():
@@ -105,7 +106,7 @@ def body(argv: Optional[List[str]]) -> int:
 
 
 def main(argv: Optional[List[str]] = None) -> int:
-    return run_cli("ascsw-frontier", body, argv)
+    return run_cli("ascsw-frontier", frontier_command, argv)
 
 
 if __name__ == "__main__":

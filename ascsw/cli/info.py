@@ -6,6 +6,7 @@ import json
 from pathlib import Path
 from typing import List, Optional
 
+from ascsw.cli import _options as opt
 from ascsw.cli._common import run_cli
 from ascsw.runtime.sizes import parse_hw
 
@@ -13,9 +14,11 @@ from ascsw.runtime.sizes import parse_hw
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="ascsw-info", description=__doc__)
     p.add_argument("model", nargs="?", help="registered model name, bundled checkpoint name, or checkpoint file")
-    p.add_argument("--resolution", default=None, help="HEIGHTxWIDTH (default: the model's input size, 224x224)")
+    opt.add_input_size(p, "the model's, 224x224")
+    opt.deprecated(p, "--resolution", "input_size", "--input-size HxW")
     p.add_argument("--arch", help="architecture of a bare state_dict file")
-    p.add_argument("--json", action="store_true", help="print JSON instead of a table")
+    opt.add_format(p)
+    opt.deprecated(p, "--json", "format", "--format json", const="json")
     p.add_argument("--list", action="store_true", help="list the registered models and bundled checkpoints")
     return p
 
@@ -33,7 +36,7 @@ def load_any(spec: str, arch: Optional[str] = None):
     return checkpoint.load(spec, architecture=arch), "checkpoint"
 
 
-def body(argv: Optional[List[str]]) -> int:
+def describe_command(argv: Optional[List[str]]) -> int:
     from ascsw.cli._common import require_export_extra
 
     args = build_parser().parse_args(argv)
@@ -52,13 +55,13 @@ def body(argv: Optional[List[str]]) -> int:
     model, kind = load_any(args.model, args.arch)
     from ascsw.runtime.limits import MAX_NETWORK_SIDE
 
-    size = parse_hw(args.resolution, "--resolution", MAX_NETWORK_SIDE) if args.resolution else \
+    size = parse_hw(args.input_size, "--input-size", MAX_NETWORK_SIDE) if args.input_size else \
         tuple(model.config.input_size)
     stride = model.backbone.output_stride
     if size[0] < stride or size[1] < stride:
-        raise AscswError(f"--resolution {size[0]}x{size[1]} is smaller than the output stride {stride}")
+        raise AscswError(f"--input-size {size[0]}x{size[1]} is smaller than the output stride {stride}")
     s = summarize(model, size)
-    if args.json:
+    if args.format == "json":
         print(json.dumps({"model": model.config.architecture, "source": kind, **s}, indent=2))
         return 0
     print(f"{model.config.architecture} ({kind}) at {size[0]}x{size[1]}")
@@ -75,7 +78,7 @@ def body(argv: Optional[List[str]]) -> int:
 
 
 def main(argv: Optional[List[str]] = None) -> int:
-    return run_cli("ascsw-info", body, argv)
+    return run_cli("ascsw-info", describe_command, argv)
 
 
 if __name__ == "__main__":

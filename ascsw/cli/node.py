@@ -58,7 +58,7 @@ def ros_generation(asked: Optional[int]) -> int:
                      "first, or choose with --ros 1|2")
 
 
-def body(argv: Optional[List[str]]) -> int:
+def node_command(argv: Optional[List[str]]) -> int:
     import sys
 
     ours, ros_args = split_ros_args(list(sys.argv[1:] if argv is None else argv))
@@ -74,7 +74,7 @@ def body(argv: Optional[List[str]]) -> int:
 
 def main(argv: Optional[List[str]] = None) -> int:
     # the adapters install the node's own SIGINT/SIGTERM handlers (a summary line, then a clean stop)
-    return run_cli("ascsw-node", body, argv)
+    return run_cli("ascsw-node", node_command, argv)
 
 
 if __name__ == "__main__":

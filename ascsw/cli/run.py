@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 from typing import List, Optional
 
+from ascsw.cli import _options as opt
 from ascsw.cli._common import Bound, check_bounds, run_cli, seconds_bound, threads_bound, workers_bound
 
 RUN_BOUNDS = {"threads": threads_bound(), "workers": workers_bound(), "recording_timeout": seconds_bound(),
@@ -25,7 +26,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("input", nargs="?", help="ROS 1 .bag, ROS 2 bag (folder, .mcap or .db3), image folder, or video file")
     p.add_argument("--corpus", nargs="+", metavar="SPEC", help="replay a corpus (folders, globs or list files of "
                    "recordings) into -o OUTDIR/bags/NAME, resumable")
-    p.add_argument("--workers", type=int, default=1, help="with --corpus: local processes")
+    opt.add_workers(p, "--corpus")
     p.add_argument("--recording-timeout", type=float, metavar="SECONDS",
                    help="with --corpus: a recording taking longer is stopped and reported failed (default: none)")
     p.add_argument("--ray", metavar="ADDRESS", help="with --corpus: Ray tasks on the cluster at HOST:PORT or 'auto'")
@@ -34,22 +35,21 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--colour-topic", "--color-topic", dest="colour_topic")
     p.add_argument("--depth-topic")
     p.add_argument("--info-topic")
-    p.add_argument("--pair-tolerance", type=float, default=0.02, help="max colour/depth stamp difference (s)")
+    p.add_argument("--pair-tolerance", type=float, default=0.02,
+                   help="largest colour/depth stamp difference that pairs (s; default 0.02)")
     p.add_argument("--require-depth", action="store_true", help="fail when the input has no depth")
     p.add_argument("--intrinsics", nargs=4, type=float, metavar=("FX", "FY", "CX", "CY"))
-    p.add_argument("--precision", default="auto", help="auto, fp32, fp16 or int8")
-    p.add_argument("--backend", default="auto", help="auto, onnxruntime or openvino")
+    opt.add_precision(p, several=False, default_help="the bundle's best for this machine")
+    opt.add_backend(p, several=False, default_help="OpenVINO on a CPU when installed, else onnxruntime")
     p.add_argument("--expect-sha256", metavar="SHA256", help="the bundle's manifest.json sha256; anything else is refused")
-    p.add_argument("--threads", type=int)
-    p.add_argument("--no-sw", action="store_true", help="skip the Sliding Window filter")
-    p.add_argument("--sw-window", type=int, help="default: the bundle's recommended value, else the paper's 55")
-    p.add_argument("--sw-tolerance", type=int, help="default: the bundle's recommended value, else the paper's 10")
-    p.add_argument("--sw-kernel", type=int, nargs=2, metavar=("ROWS", "COLS"), help="default: recommended, else 1 1")
+    opt.add_threads(p, "the backend's")
+    opt.add_sw(p, both=False)
     p.add_argument("--voxel", type=float, default=0.02, help="voxel leaf in metres (0: off)")
     p.add_argument("--height", type=float, help="camera height above the floor (m): points in the base frame")
     p.add_argument("--pitch", type=float, default=0.0, help="camera pitch down (degrees), with --height")
     p.add_argument("--constant-z", type=float, help="set every point's z (base frame), e.g. 0.05 for nav2")
-    p.add_argument("--base-frame", default="base_link")
+    p.add_argument("--output-frame", default="base_link", help="frame_id of the points with --height (default base_link)")
+    opt.deprecated(p, "--base-frame", "output_frame", "--output-frame FRAME")
     p.add_argument("--save-masks", action="store_true")
     p.add_argument("--save-overlays", action="store_true")
     p.add_argument("--force", action="store_true", help="replace an existing output")
@@ -57,7 +57,7 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def body(argv: Optional[List[str]]) -> int:
+def replay_command(argv: Optional[List[str]]) -> int:
     from ascsw.cli._common import EXIT_PARTIAL
     from ascsw.errors import AscswError
     from ascsw.fsutil import check_writable
@@ -70,14 +70,7 @@ def body(argv: Optional[List[str]]) -> int:
     if args.corpus or args.ray:
         from ascsw.cli._corpus import corpus_main
 
-        overrides = {k: v for k, v in (("window", args.sw_window), ("tolerance", args.sw_tolerance),
-                                       ("kernel", tuple(args.sw_kernel) if args.sw_kernel else None)) if v is not None}
-        sw = None
-        if overrides:
-            from ascsw.runtime.bundle import Bundle
-
-            sw = Bundle(args.bundle).manifest.metadata.sw_settings.replace(**overrides).filter_options()
-        return corpus_main("run", args, sw)
+        return corpus_main("run", args, opt.corpus_sw(args.bundle, args) if args.sw == "on" else False)
     if not args.input:
         raise AscswError("give an INPUT recording, or --corpus SPEC ...")
     if args.constant_z is not None and args.height is None:
@@ -97,15 +90,13 @@ def body(argv: Optional[List[str]]) -> int:
             camera_info = {"k": [k[0], 0, k[2], 0, k[1], k[3], 0, 0, 1]} if k else source.camera_info()
             if camera_info is None:
                 raise AscswError(f"{args.input}: depth but no camera_info; give --intrinsics FX FY CX CY")
-        overrides = {"window": args.sw_window, "tolerance": args.sw_tolerance,
-                     "kernel": tuple(args.sw_kernel) if args.sw_kernel else None}
         pipe = Pipeline.from_bundle(
             args.bundle, precision=args.precision, backend=args.backend, threads=args.threads,
-            expect_sha256=args.expect_sha256, sw=False if args.no_sw else {k: v for k, v in overrides.items() if v is not None},
+            expect_sha256=args.expect_sha256, sw=args.sw == "on" and opt.sw_overrides(args),
             camera_info=camera_info, voxel_size=args.voxel, height=args.height, pitch_deg=args.pitch,
             constant_z=args.constant_z)
         s = replay(source, pipe, args.out, force=args.force, save_masks=args.save_masks,
-                   save_overlays=args.save_overlays, base_frame=args.base_frame, progress=not args.quiet, notes=notes,
+                   save_overlays=args.save_overlays, base_frame=args.output_frame, progress=not args.quiet, notes=notes,
                    inputs=[args.bundle])
     print(f"wrote {args.out}: {s['frames']} frames, {s['processed']} processed, {s['failed']} failed, "
           f"{s['unpaired']} without paired depth, {s['depth_failed']} with undecodable depth, "
@@ -124,7 +115,7 @@ def body(argv: Optional[List[str]]) -> int:
 
 
 def main(argv: Optional[List[str]] = None) -> int:
-    return run_cli("ascsw-run", body, argv)
+    return run_cli("ascsw-run", replay_command, argv)
 
 
 if __name__ == "__main__":

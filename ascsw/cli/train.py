@@ -36,10 +36,9 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def body(argv: Optional[List[str]]) -> int:
+def train_command(argv: Optional[List[str]]) -> int:
     from ascsw.cli._common import require_export_extra
     from ascsw.fsutil import check_writable
-
     from ascsw.runtime.limits import MAX_NETWORK_SIDE
 
     args = build_parser().parse_args(argv)
@@ -62,7 +61,7 @@ def body(argv: Optional[List[str]]) -> int:
 
 
 def main(argv: Optional[List[str]] = None) -> int:
-    return run_cli("ascsw-train", body, argv)
+    return run_cli("ascsw-train", train_command, argv)
 
 
 if __name__ == "__main__":

@@ -12,7 +12,7 @@ import os
 import tempfile
 import time
 from pathlib import Path
-from typing import Any, Dict, Optional
+from typing import Any, Dict, Optional, Union
 
 from ascsw.errors import AscswError
 
@@ -29,7 +29,8 @@ class Job:
     precision: str = "auto"
     backend: str = "auto"
     threads: Optional[int] = 1
-    sw: Optional[Dict[str, Any]] = None  # SlidingWindowFilter options; None: the bundle's recommended setting
+    # SlidingWindowFilter options; None: the bundle's recommended setting; False (replays only): without the filter
+    sw: Union[Dict[str, Any], bool, None] = None
     mask_topic: Optional[str] = None
     colour_topic: Optional[str] = None
     out_dir: Optional[str] = None  # replay: where each recording's bag goes

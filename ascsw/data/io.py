@@ -16,7 +16,6 @@ import cv2
 import numpy as np
 
 from ascsw.errors import AscswError
-
 from ascsw.runtime.io.frames import LabelledFrame
 from ascsw.runtime.io.images import read_image_file
 from ascsw.runtime.io.sources import IMAGE_EXTS, read_sequence_json
@@ -155,7 +154,7 @@ def load_sequences(data: Path | str, mask_topic: Optional[str] = None, colour_to
 
     path = Path(data)
     if not path.exists():
-        raise AscswError(f"data {path} does not exist; give labelled sequence folders or a bag with --mask-topic")
+        raise AscswError(f"data {path} does not exist; give labelled sequence folders or a bag with --label-topic")
     if input_kind(path) == "bag":
         from ascsw.data.labelled_bag import LabelledBag
 

@@ -23,7 +23,7 @@ class LabelledBag:
         if not mask_topic:
             with BagSource(self.root, colour_topic=colour_topic, find_depth=False) as probe:
                 listing = ", ".join(f"{t} ({m})" for t, m in sorted(probe.topics.items()))
-            raise AscswError(f"{self.root} is a bag: name its label topic with --mask-topic. Topics: {listing}")
+            raise AscswError(f"{self.root} is a bag: name its label topic with --label-topic. Topics: {listing}")
         self.source = BagSource(self.root, colour_topic=colour_topic, label_topic=mask_topic,
                                 label_tolerance=pair_tolerance, find_depth=False)
         self.mask_topic = mask_topic

@@ -6,8 +6,18 @@
 - job and report: the evaluation job ascsw-eval runs, and its markdown report.
 """
 from ascsw.evaluation.predictors import BundlePredictor, CheckpointPredictor, raw_masks
-from ascsw.evaluation.scoring import (Counts, count, iou, most_consistent, score, scores_of, sw_effect,
-                                      sw_effect_with_morphology, unpack, votes)
+from ascsw.evaluation.scoring import (
+    Counts,
+    count,
+    iou,
+    most_consistent,
+    score,
+    scores_of,
+    sw_effect,
+    sw_effect_with_morphology,
+    unpack,
+    votes,
+)
 from ascsw.evaluation.sw_sweep import SWEEP_KERNELS, SWEEP_TOLERANCES, SWEEP_WINDOWS, plot_sweep, sweep
 
 __all__ = ["BundlePredictor", "CheckpointPredictor", "Counts", "SWEEP_KERNELS", "SWEEP_TOLERANCES", "SWEEP_WINDOWS",

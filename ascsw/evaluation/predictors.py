@@ -36,7 +36,6 @@ class CheckpointPredictor:
 
     def __init__(self, path: str):
         from ascsw import checkpoint
-
         from ascsw.runtime.contract import SWSettings
 
         self.model = checkpoint.load(path)

@@ -7,8 +7,7 @@ from typing import Any, Dict, List, Optional, Sequence
 import numpy as np
 
 from ascsw.errors import AscswError
-from ascsw.evaluation.scoring import score
-from ascsw.evaluation.scoring import unpack
+from ascsw.evaluation.scoring import score, unpack
 
 SWEEP_KERNELS = ((1, 1), (1, 2), (2, 1), (2, 2))
 SWEEP_WINDOWS = (5, 15, 25, 35, 45, 55, 65)
@@ -50,7 +49,6 @@ def sweep(masks, kernels: Sequence[tuple] = SWEEP_KERNELS, windows: Sequence[int
               for d in match_distances for k in kernels for w in windows for t in tolerances]
     if workers > 1 and len(points) > 1:
         from concurrent.futures import ProcessPoolExecutor
-
         from concurrent.futures.process import BrokenProcessPool
 
         with ProcessPoolExecutor(workers, initializer=_sweep_worker, initargs=(masks,)) as pool:

@@ -40,8 +40,8 @@ class Variant:
 
 
 def parse_size(text: str, option: str = "--sizes") -> Tuple[int, int]:
-    from ascsw.runtime.sizes import parse_hw
     from ascsw.runtime.limits import MAX_NETWORK_SIDE
+    from ascsw.runtime.sizes import parse_hw
 
     h, w = parse_hw(text, option, MAX_NETWORK_SIDE)
     if h % ENCODER_STRIDE or w % ENCODER_STRIDE:

@@ -146,7 +146,7 @@ class BagSource(Source):
             self.depth_topic = self._pick(depth_topic, DEPTH_TOPICS if find_depth else (), "depth", "--depth-topic",
                                           required=False)
             self.info_topic = self._pick(info_topic, INFO_TOPICS, "camera_info", "--info-topic", required=False)
-            self.label_topic = self._pick(label_topic, (), "label", "--mask-topic", required=False)
+            self.label_topic = self._pick(label_topic, (), "label", "--label-topic", required=False)
         except AscswError:
             self.reader.close()
             raise

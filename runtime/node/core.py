@@ -9,7 +9,7 @@ what the node does is here, and tested without ROS:
   refused with a warning and the node waits for a valid one) and is rebuilt, with SW reset, when the intrinsics
   or the resolution change. The bundle is read once: changing its files afterwards changes nothing.
 - **Pairing.** Colour and depth pair by stamp with the replay's rule (ascsw.runtime.io.pairing): the nearest
-  depth within ``slop``; a colour frame waits for its depth at most ``max_wait``. When no depth has arrived for
+  depth within ``pair_tolerance``; a colour frame waits for its depth at most ``max_wait``. When no depth has arrived for
   ``depth_timeout`` the node stops waiting and publishes masks only (said once); when it returns, pairing resumes.
 - **Latest frame.** One worker thread processes frames; at most one frame waits for it. A frame that arrives
   while another waits replaces it, and the replaced one is counted as dropped: under load the node drops,
@@ -73,7 +73,7 @@ class NodeCore:
         self.stats = NodeStats(clock=clock)
         self._lock = threading.Lock()
         self._wake = threading.Condition(self._lock)
-        self._pairer = StampPairer(settings.slop, max_wait=max_wait, max_waiting=8, max_buffered=16)
+        self._pairer = StampPairer(settings.pair_tolerance, max_wait=max_wait, max_waiting=8, max_buffered=16)
         self._slot: Optional[_Frame] = None  # the one frame waiting for the worker
         self._busy = False
         self._stopping = False

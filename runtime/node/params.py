@@ -1,10 +1,10 @@
 """The node's parameters: one table for both ROS generations, given as flags or as ROS parameters.
 
-Every parameter is a flag of ``ascsw-node`` (``--slop 0.02``) and a ROS parameter in each generation's own
-syntax (ROS 1: ``_slop:=0.02`` or ``<param name="slop" .../>`` in a launch file, read as the private ``~slop``;
-ROS 2: ``--ros-args -p slop:=0.02`` or a parameters YAML). A flag wins over a ROS parameter, which wins over
-the table's default. Topic defaults follow realsense2_camera's naming in each generation. ROS parameters have
-no "unset", so 0, "" and false mean "not given" where the help says so.
+Every parameter is a flag of ``ascsw-node`` (``--pair-tolerance 0.02``) and a ROS parameter in each generation's
+own syntax (ROS 1: ``_pair_tolerance:=0.02`` or ``<param name="pair_tolerance" .../>`` in a launch file, read as
+the private ``~pair_tolerance``; ROS 2: ``--ros-args -p pair_tolerance:=0.02`` or a parameters YAML). A flag wins
+over a ROS parameter, which wins over the table's default. Topic defaults follow realsense2_camera's naming in
+each generation. ROS parameters have no "unset", so 0, "" and false mean "not given" where the help says so.
 
 Values are validated once, here, before the node loads anything, with one message naming the parameter in
 both spellings (``--voxel`` / ``voxel``).
@@ -18,6 +18,7 @@ import re
 from typing import Any, Callable, Dict, List, Optional, Tuple
 
 from ascsw.errors import AscswError
+from ascsw.runtime.contract import AUTO, BACKEND_CHOICES, PRECISION_CHOICES
 
 # the bound on every number that creates resources (threads)
 MAX_THREADS = 256
@@ -50,8 +51,8 @@ def _realsense(ros1: str, ros2: str) -> Dict[str, str]:
 PARAMS: Tuple[Param, ...] = (
     Param("bundle", str, "", "bundle folder from ascsw-export (required)"),
     Param("expect_sha256", str, "", "the bundle's manifest.json sha256; any other bundle is refused ('': not pinned)"),
-    Param("precision", str, "auto", "auto, fp32, fp16 or int8"),
-    Param("backend", str, "auto", "auto, onnxruntime or openvino"),
+    Param("precision", str, AUTO, f"artifact precision: {', '.join(PRECISION_CHOICES)}"),
+    Param("backend", str, AUTO, f"inference backend: {', '.join(BACKEND_CHOICES)}"),
     Param("threads", int, 0, f"inference threads (0: the backend's default; at most {MAX_THREADS})"),
     Param("sw", bool, True, "run the Sliding Window filter with the bundle's recommended setting"),
     Param("colour_topic", str, "", "colour Image topic",
@@ -65,7 +66,7 @@ PARAMS: Tuple[Param, ...] = (
     Param("points_topic", str, "/ascsw/cable_points", "PointCloud2 of float32 x, y, z obstacle points"),
     Param("overlay_topic", str, "/ascsw/overlay", "rgb8 overlay of the mask on the colour frame (with overlay)"),
     Param("overlay", bool, False, "also publish the overlay"),
-    Param("slop", float, 0.02, "largest colour/depth stamp difference that pairs (s)"),
+    Param("pair_tolerance", float, 0.02, "largest colour/depth stamp difference that pairs (s)"),
     Param("voxel", float, 0.02, "voxel leaf of the obstacle points in metres (0: every pixel)"),
     Param("height", float, 0.0, "camera height above the floor in metres: points in output_frame (0: optical frame)"),
     Param("pitch", float, 0.0, "camera pitch down in degrees, with height"),
@@ -93,7 +94,7 @@ class NodeSettings:
     points_topic: str
     overlay_topic: str
     overlay: bool
-    slop: float
+    pair_tolerance: float
     voxel: float
     height: Optional[float]
     pitch: float
@@ -119,11 +120,9 @@ class NodeSettings:
 def add_flags(parser: argparse.ArgumentParser) -> None:
     """Every parameter as a flag (default None: "not given", so a ROS parameter can fill it)."""
     for p in PARAMS:
-        if p.kind is bool:  # --x / --no-x (argparse.BooleanOptionalAction needs Python 3.9)
-            parser.add_argument(p.flag, dest=p.name, default=None, action="store_const", const=True,
-                                help=f"{p.help} (default: {'on' if p.default else 'off'}; --no-{p.flag[2:]}: off)")
-            parser.add_argument("--no-" + p.flag[2:], dest=p.name, action="store_const", const=False,
-                                help=argparse.SUPPRESS)
+        if p.kind is bool:  # the CLI dialect's on|off (ascsw.cli._options); a bare flag means on
+            parser.add_argument(p.flag, dest=p.name, default=None, nargs="?", const="on", choices=("on", "off"),
+                                help=f"{p.help} (default: {'on' if p.default else 'off'})")
         else:
             shown = p.default if p.ros1 is _MISSING else f"ROS 1 {p.ros1}, ROS 2 {p.ros2}"
             parser.add_argument(p.flag, dest=p.name, type=p.kind, default=None,
@@ -150,9 +149,9 @@ def _typed(name: str, value: Any) -> Any:
     if kind is bool:
         if isinstance(value, bool):
             return value
-        if isinstance(value, str) and value.lower() in ("true", "false", "1", "0"):
-            return value.lower() in ("true", "1")
-        raise _bad(name, f"must be true or false, got {value!r}")
+        if isinstance(value, str) and value.lower() in ("true", "false", "1", "0", "on", "off"):
+            return value.lower() in ("true", "1", "on")
+        raise _bad(name, f"must be true or false (on or off), got {value!r}")
     if kind is int:
         if isinstance(value, bool) or not isinstance(value, (int, float, str)):
             raise _bad(name, f"must be an integer, got {value!r}")
@@ -175,8 +174,6 @@ def _typed(name: str, value: Any) -> Any:
 
 def validate(raw: Dict[str, Any], ros: int = 1) -> NodeSettings:
     """Typed and checked settings; a parameter missing from ``raw`` takes its default in ROS generation ``ros``."""
-    from ascsw.runtime.engines import BACKENDS
-    from ascsw.runtime.segmenter import PRECISION_CHOICES
 
     v = {name: _typed(name, raw.get(name, p.default_for(ros))) for name, p in BY_NAME.items()}
     if not v["bundle"]:
@@ -184,7 +181,7 @@ def validate(raw: Dict[str, Any], ros: int = 1) -> NodeSettings:
     sha = v["expect_sha256"].strip().lower()
     if sha and not re.fullmatch(r"[0-9a-f]{64}", sha):
         raise _bad("expect_sha256", f"{v['expect_sha256']!r} is not a sha256 (64 hex digits)")
-    for name, choices in (("precision", PRECISION_CHOICES), ("backend", BACKENDS)):
+    for name, choices in (("precision", PRECISION_CHOICES), ("backend", BACKEND_CHOICES)):
         if v[name] not in choices:
             raise _bad(name, f"{v[name]!r} is not one of {', '.join(choices)}")
     if not 0 <= v["threads"] <= MAX_THREADS:
@@ -196,8 +193,8 @@ def validate(raw: Dict[str, Any], ros: int = 1) -> NodeSettings:
     if len(set(outputs)) != len(outputs) or set(outputs) & {v["colour_topic"], v["depth_topic"], v["info_topic"]}:
         raise AscswError("the output topics (mask_topic, points_topic, overlay_topic) must differ from each other "
                          "and from the input topics")
-    if not (math.isfinite(v["slop"]) and 0 < v["slop"] < 10):
-        raise _bad("slop", f"{v['slop']} must be a positive number of seconds below 10")
+    if not (math.isfinite(v["pair_tolerance"]) and 0 < v["pair_tolerance"] < 10):
+        raise _bad("pair_tolerance", f"{v['pair_tolerance']} must be a positive number of seconds below 10")
     if not (math.isfinite(v["voxel"]) and 0 <= v["voxel"] <= 10):
         raise _bad("voxel", f"{v['voxel']} must be between 0 (off) and 10 metres")
     if not (math.isfinite(v["height"]) and 0 <= v["height"] <= 100):
@@ -223,6 +220,7 @@ def validate(raw: Dict[str, Any], ros: int = 1) -> NodeSettings:
         bundle=v["bundle"], expect_sha256=sha or None, precision=v["precision"], backend=v["backend"],
         threads=v["threads"] or None, sw=v["sw"], colour_topic=v["colour_topic"], depth_topic=v["depth_topic"] or None,
         info_topic=v["info_topic"], mask_topic=v["mask_topic"], points_topic=v["points_topic"],
-        overlay_topic=v["overlay_topic"], overlay=v["overlay"], slop=v["slop"], voxel=v["voxel"],
+        overlay_topic=v["overlay_topic"], overlay=v["overlay"], pair_tolerance=v["pair_tolerance"],
+        voxel=v["voxel"],
         height=v["height"] or None, pitch=v["pitch"], extrinsic=extrinsic, constant_z=constant_z,
         output_frame=v["output_frame"])

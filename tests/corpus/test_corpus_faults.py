@@ -87,9 +87,8 @@ def test_fifo_recordings_are_refused_not_waited_on(corpus, tiny_bundle, tmp_path
     """A named pipe called .mcap used to hang the whole corpus (open() waits for a writer forever)."""
     fifo = tmp_path / "stream.mcap"
     os.mkfifo(fifo)
-    from ascsw.runtime.io.sources import input_kind
-
     from ascsw.errors import AscswError
+    from ascsw.runtime.io.sources import input_kind
 
     with pytest.raises(AscswError, match="not a regular file"):
         input_kind(fifo)

@@ -2,10 +2,10 @@ import json
 
 import numpy as np
 
+from ascsw.cli import data as data_cli
 from ascsw.data.io import find_pairs, find_sequences, read_mask
 from ascsw.data.oblique import render_sequence
 from ascsw.data.topdown import topdown_sample
-from ascsw.cli import data as data_cli
 
 
 def test_topdown_is_deterministic_and_masks_are_binary():
@@ -75,7 +75,7 @@ def test_cables_persist_and_some_distractors_flicker():
 def test_cli_writes_plain_files_and_refuses_to_overwrite(tmp_path, capsys):
     out = tmp_path / "ob"
     assert data_cli.main(["oblique", "-o", str(out), "--sequences", "1", "--frames", "3",
-                          "--resolution", "120x160", "-q"]) == 0
+                          "--frame-size", "120x160", "-q"]) == 0
     seq = find_sequences(out)[0]
     assert len(seq) == 3 and seq.info["intrinsics"]["width"] == 160
     meta = json.loads((out / "seq_000" / "sequence.json").read_text())
@@ -83,7 +83,7 @@ def test_cli_writes_plain_files_and_refuses_to_overwrite(tmp_path, capsys):
     assert data_cli.main(["oblique", "-o", str(out), "--sequences", "1", "--frames", "1", "-q"]) == 1
     assert "--force" in capsys.readouterr().err
     td = tmp_path / "td"
-    assert data_cli.main(["topdown", "-o", str(td), "-n", "4", "--size", "64", "-q"]) == 0
+    assert data_cli.main(["topdown", "-o", str(td), "-n", "4", "--frame-size", "64x64", "-q"]) == 0
     pairs = find_pairs(td)
     assert len(pairs) == 4 and read_mask(pairs[0][1]).shape == (64, 64)
 

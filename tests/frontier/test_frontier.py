@@ -126,7 +126,7 @@ def test_bad_input_fails_before_work_and_writes_nothing(tmp_path, small_data, se
     unlabelled = tmp_path / "frames"
     unlabelled.mkdir()
     for argv, words in (
-            (["--sizes", "100x100"], "multiples of 16"),
+            (["--input-size", "100x100"], "multiples of 16"),
             (["--profile", "tx1", "--precision", "int8"], "cannot run it"),
             (["--budget-ms", "-3"], "--budget-ms -3.0 is out of range"),
             (["--data", str(tmp_path / "nope")], "does not exist"),
@@ -152,7 +152,7 @@ def test_a_small_frontier_end_to_end(tmp_path, small_data, session_checkpoint, m
     ck = tmp_path / "mine.safetensors"
     shutil.copy(session_checkpoint, ck)
     common = [str(ck), "--data", str(small_data / "test"), "--val-data", str(small_data / "val"),
-              "--sizes", "48x64", "64x64", "--duration", "0.05", "--workers", "1", "-q", "--frames", "0"]
+              "--input-size", "48x64", "64x64", "--duration", "0.05", "--workers", "1", "-q", "--frames", "0"]
     assert cli.main(common + ["--profile", "orin", "-o", str(tmp_path / "orin")]) == 0
     r = json.loads((tmp_path / "orin.json").read_text())
     assert {p.suffix for p in tmp_path.glob("orin.*")} == {".md", ".json", ".csv", ".png"}

@@ -7,8 +7,15 @@ import pytest
 
 from ascsw.errors import AscswError
 from ascsw.runtime.bundle import Bundle
-from ascsw.runtime.contract import (FORMAT_VERSION, BundleFormatError, Manifest, ModelMetadata, SWSettings,
-                                    parse_version, safe_name)
+from ascsw.runtime.contract import (
+    FORMAT_VERSION,
+    BundleFormatError,
+    Manifest,
+    ModelMetadata,
+    SWSettings,
+    parse_version,
+    safe_name,
+)
 
 
 @pytest.fixture
@@ -60,6 +67,8 @@ def test_the_written_manifest_round_trips(manifest):
     (lambda m: m.update(artifacts={"a": 1}), "`artifacts` must be a list"),
     (lambda m: m["artifacts"][0].update(external_data=["weights.bin"]), "uses weights.bin, which is not listed"),
     (lambda m: m.update(graph_cost=[{"flops": "many"}]), "`graph_cost` must be a list of nodes"),
+    (lambda m: m.update(profile="tx1"), "profile is 'tx1' in the manifest but 'host' in its metadata"),
+    (lambda m: m["source_checkpoint"].update(sha256="0" * 64), "source_checkpoint.sha256 is '000"),
 ])
 def test_malformed_manifests_get_one_message_naming_the_field(tiny_bundle, tmp_path, change, words):
     b = rewritten(tiny_bundle, tmp_path, change)

@@ -131,8 +131,8 @@ def test_compressed_colour_and_image_folder_inputs(tmp_path, tiny_bundle, frames
 
 
 def test_unknown_encoding_frames_are_counted_not_dropped(tmp_path, tiny_bundle, frames, capsys):
-    from ascsw.runtime.io.images import decode_image
     from ascsw.errors import AscswError
+    from ascsw.runtime.io.images import decode_image
 
     class Msg:
         encoding, height, width, step, data, is_bigendian = "yuv422", 2, 2, 4, np.zeros(8, np.uint8), 0

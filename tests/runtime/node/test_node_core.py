@@ -10,7 +10,6 @@ from ascsw.runtime.node.core import OK, WARN, NodeCore
 from ascsw.runtime.node.params import validate
 from ascsw.runtime.node.run import build_pipeline
 from ascsw.runtime.pipeline import Pipeline
-
 from tests.runtime.node.fakes import Recorder, camera_info, image, wait_for
 
 T0 = float(int(time.time()))  # stamps on the clock the latency is measured against

@@ -22,9 +22,9 @@ def test_defaults_follow_each_generations_realsense_topics():
 
 
 def test_a_flag_wins_over_a_ros_parameter_which_wins_over_the_default():
-    ros = {"bundle": "from-ros", "slop": 0.05, "overlay": True, "threads": 3}
-    s = resolve(1, {"bundle": "from-flag", "slop": None}, lambda name, default: ros.get(name, default))
-    assert s.bundle == "from-flag" and s.slop == 0.05 and s.overlay is True and s.threads == 3
+    ros = {"bundle": "from-ros", "pair_tolerance": 0.05, "overlay": True, "threads": 3}
+    s = resolve(1, {"bundle": "from-flag", "pair_tolerance": None}, lambda name, default: ros.get(name, default))
+    assert s.bundle == "from-flag" and s.pair_tolerance == 0.05 and s.overlay is True and s.threads == 3
 
 
 def test_ros_parameters_given_as_strings_are_typed():
@@ -39,8 +39,8 @@ def test_ros_parameters_given_as_strings_are_typed():
     ({"threads": 100000}, f"--threads / threads: 100000 must be between 0 (the backend's default) and {MAX_THREADS}"),
     ({"threads": -1}, "must be between 0"),
     ({"threads": 1.5}, "--threads / threads: must be an integer"),
-    ({"slop": -1}, "--slop / slop: -1.0 must be a positive number of seconds"),
-    ({"slop": float("nan")}, "--slop / slop: nan"),
+    ({"pair_tolerance": -1}, "--pair-tolerance / pair_tolerance: -1.0 must be a positive number of seconds"),
+    ({"pair_tolerance": float("nan")}, "--pair-tolerance / pair_tolerance: nan"),
     ({"voxel": float("inf")}, "--voxel / voxel: inf must be between 0"),
     ({"pitch": 200}, "--pitch / pitch: 200.0 must be between -90 and 90"),
     ({"height": -0.3}, "--height / height"),
@@ -77,8 +77,8 @@ def test_every_parameter_is_a_flag_of_ascsw_node():
 def test_ros_arguments_are_passed_through():
     from ascsw.cli.node import split_ros_args
 
-    assert split_ros_args(["--bundle", "b", "_slop:=0.05", "__name:=cam"]) == (["--bundle", "b"], ["_slop:=0.05", "__name:=cam"])
-    assert split_ros_args(["--bundle", "b", "--ros-args", "-p", "slop:=0.05"]) == (["--bundle", "b"], ["-p", "slop:=0.05"])
+    assert split_ros_args(["--bundle", "b", "_pair_tolerance:=0.05", "__name:=cam"]) == (["--bundle", "b"], ["_pair_tolerance:=0.05", "__name:=cam"])
+    assert split_ros_args(["--bundle", "b", "--ros-args", "-p", "pair_tolerance:=0.05"]) == (["--bundle", "b"], ["-p", "pair_tolerance:=0.05"])
 
 
 def test_without_a_ros_client_library_the_node_says_so(monkeypatch, capsys):

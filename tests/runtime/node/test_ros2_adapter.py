@@ -128,10 +128,10 @@ def test_the_adapter_wires_the_core_to_ros2(fake_rclpy, tiny_bundle, tmp_path):
     stop = threading.Event()
     threading.Thread(target=stop_when_published, daemon=True).start()
     summary = tmp_path / "summary.json"
-    assert ros2.run({"slop": 0.01}, ["-p", "x:=1"], summary_json=str(summary), stop=stop) == 0
+    assert ros2.run({"pair_tolerance": 0.01}, ["-p", "x:=1"], summary_json=str(summary), stop=stop) == 0
     node = fake_rclpy.node
     assert fake_rclpy.init_args == (["ascsw-node", "--ros-args", "-p", "x:=1"], "no")
-    assert set(node.declared) >= {"bundle", "colour_topic", "slop", "voxel", "extrinsic"}
+    assert set(node.declared) >= {"bundle", "colour_topic", "pair_tolerance", "voxel", "extrinsic"}
     assert node.declared["colour_topic"] == "/camera/camera/color/image_raw"  # the ROS 2 default was offered
     assert {t: q for t, (_, _, q) in node.subs.items()} == {
         "/camera/camera/color/image_raw": "sensor-data", "/camera/camera/aligned_depth_to_color/image_raw": "sensor-data",
@@ -147,7 +147,7 @@ def test_the_adapter_wires_the_core_to_ros2(fake_rclpy, tiny_bundle, tmp_path):
     assert diag and diag[-1].status[0].level in (b"\x00", b"\x01") and diag[-1].status[0].name == "ascsw_node: cable detector"
     assert {kv.key for kv in diag[-1].status[0].values} >= {"received", "processed", "dropped", "failed"}
     report = json.loads(summary.read_text())
-    assert report["received"] == report["processed"] == 3 and report["settings"]["slop"] == "0.01"  # the flag won
+    assert report["received"] == report["processed"] == 3 and report["settings"]["pair_tolerance"] == "0.01"  # the flag won
     assert any("stopped: received 3 colour frames" in line for line in node.logs) and node.destroyed
 
 
