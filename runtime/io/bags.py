@@ -237,9 +237,7 @@ class BagSource(Source):
         except Exception as exc:
             return CameraFrame(index, 0.0, (0, 0), log_time, "", None, error=f"malformed header: {exc}")
         try:
-            rgb, error = decode_image(msg, self.colour_topic), None
-            if rgb.ndim != 3:
-                rgb, error = None, f"{self.colour_topic} holds {getattr(msg, 'encoding', '?')}, not colour"
+            rgb, error = decode_image(msg, self.colour_topic, expect="colour"), None
         except AscswError as exc:
             rgb, error = None, str(exc)
         return CameraFrame(index, stamp, stamp_ns, log_time, frame_id, rgb, error=error)
@@ -249,7 +247,9 @@ class BagSource(Source):
             if frame.error is not None or pairing.secondary is None:
                 continue
             try:
-                value, error = decode_image(pairing.secondary, getattr(self, f"{name}_topic")), None
+                value = decode_image(pairing.secondary, getattr(self, f"{name}_topic"),
+                                     expect="depth" if name == "depth" else None)
+                error = None
             except AscswError as exc:
                 value, error = None, str(exc)
             if name == "depth":

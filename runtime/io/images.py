@@ -143,8 +143,26 @@ def _geometry(msg: Any, topic: str, bytes_per_pixel: int):
     return h, w, step
 
 
-def decode_image(msg: Any, topic: str = "") -> np.ndarray:
-    """RGB uint8 (H, W, 3) for colour encodings; uint16 or float32 (H, W) for depth encodings."""
+def decode_image(msg: Any, topic: str = "", expect: Optional[str] = None) -> np.ndarray:
+    """RGB uint8 (H, W, 3) for colour encodings; uint16 or float32 (H, W) for depth encodings. ``expect``
+    "colour" or "depth": what the topic must carry; a depth topic holding a colour image (or the reverse) is
+    refused here, naming the topic, rather than failing later as a shape error in the projector."""
+    img = _decode(msg, topic)
+    if expect == "depth" and (img.ndim != 2 or img.dtype == np.uint8):
+        raise AscswError(f"{topic}: holds {_what(msg)}, not depth; an aligned depth topic carries "
+                         f"{', '.join(DEPTH_ENCODINGS)} or compressedDepth")
+    if expect == "colour" and img.ndim != 3:
+        raise AscswError(f"{topic}: holds {_what(msg)}, not colour; a colour topic carries "
+                         f"{', '.join(COLOUR_ENCODINGS)} or a compressed colour image")
+    return img
+
+
+def _what(msg: Any) -> str:
+    enc = getattr(msg, "encoding", None)
+    return f"{enc} images" if enc is not None else f"CompressedImage ({getattr(msg, 'format', '?')})"
+
+
+def _decode(msg: Any, topic: str) -> np.ndarray:
     if hasattr(msg, "format") and not hasattr(msg, "encoding"):
         return decode_compressed(msg, topic)
     enc = str(getattr(msg, "encoding", ""))

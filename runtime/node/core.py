@@ -252,9 +252,7 @@ class NodeCore:
     def _process(self, frame: _Frame) -> None:
         s = self.settings
         try:
-            rgb = decode_image(frame.colour, s.colour_topic)
-            if rgb.ndim != 3:
-                raise AscswError(f"{s.colour_topic} holds {getattr(frame.colour, 'encoding', '?')}, not colour")
+            rgb = decode_image(frame.colour, s.colour_topic, expect="colour")
         except AscswError as exc:
             self.stats.fail("colour undecodable", str(exc))
             return
@@ -291,9 +289,7 @@ class NodeCore:
     def _usable_depth(self, msg: Any, colour_hw) -> Optional[np.ndarray]:
         s = self.settings
         try:
-            depth = decode_image(msg, s.depth_topic)
-            if depth.ndim != 2:
-                raise AscswError(f"{s.depth_topic} holds {getattr(msg, 'encoding', '?')}, not depth")
+            depth = decode_image(msg, s.depth_topic, expect="depth")
         except AscswError as exc:
             self.stats.depth_fail("undecodable", str(exc))
             return None

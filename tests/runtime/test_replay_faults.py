@@ -14,7 +14,7 @@ from ascsw.cli import run as run_cli  # noqa: E402
 from ascsw.data.oblique import render_sequence  # noqa: E402
 from ascsw.data.rosbag import write_realsense_bag  # noqa: E402
 
-N = 8
+N = 10
 
 
 @pytest.fixture(scope="module")
@@ -30,8 +30,11 @@ def summary_of(out):
 def test_malformed_messages_are_counted_and_the_good_frames_replayed(tmp_path, tiny_bundle, frames, capsys):
     fs, k = frames
     bag = tmp_path / "bad_bag"
-    bad_colour = {1: {"height": 0}, 2: {"step": 0}, 3: {"step": 10}, 4: {"data": np.zeros(10, np.uint8)}, 5: {"encoding": "yuv422"}}
-    write_realsense_bag(bag, fs, k, ros=2, colour_fields=bad_colour, depth_fields={6: {"step": 0}, 7: {"encoding": "8UC1"}})
+    bad_colour = {1: {"height": 0}, 2: {"step": 0}, 3: {"step": 10}, 4: {"data": np.zeros(10, np.uint8)},
+                  5: {"encoding": "yuv422"}, 9: {"encoding": "16UC1", "step": 320}}
+    # frame 8's depth arrives as a colour image: its depth is lost, its mask kept (not a shape error downstream)
+    write_realsense_bag(bag, fs, k, ros=2, colour_fields=bad_colour,
+                        depth_fields={6: {"step": 0}, 7: {"encoding": "8UC1"}, 8: {"encoding": "mono8", "step": 160}})
     out = tmp_path / "out"
     rc = run_cli.main([str(bag), "--bundle", str(tiny_bundle), "-o", str(out), "-q"])
     text = capsys.readouterr()
@@ -42,10 +45,11 @@ def test_malformed_messages_are_counted_and_the_good_frames_replayed(tmp_path, t
     assert {f["index"] for f in s["failures"]} == set(bad_colour)
     reasons = " ".join(f["error"] for f in s["failures"])
     assert "must be positive" in reasons and "shorter than a row" in reasons and "yuv422" in reasons
-    assert "holds 10 bytes" in reasons
-    assert s["depth_failed"] == 2 and {f["index"] for f in s["depth_failures"]} == {6, 7}
-    assert s["frames_with_points"] == 1  # frame 0 only: 6 and 7 lost their depth, the rest their colour
-    assert "2 with undecodable depth" in text.out
+    assert "holds 10 bytes" in reasons and "holds 16UC1 images, not colour" in reasons
+    assert s["depth_failed"] == 3 and {f["index"] for f in s["depth_failures"]} == {6, 7, 8}
+    assert "holds mono8 images, not depth" in " ".join(f["error"] for f in s["depth_failures"])
+    assert s["frames_with_points"] == 1  # frame 0 only: 6, 7 and 8 lost their depth, the rest their colour
+    assert "3 with undecodable depth" in text.out
 
 
 def test_video_whose_container_promises_more_frames_than_it_decodes(tmp_path, tiny_bundle, capsys):
