@@ -24,7 +24,7 @@ from pathlib import Path
 
 from ascsw.bench import estimate
 from ascsw.errors import AscswError
-from ascsw.profiles import load_profile, value
+from ascsw.profiles import load_profile
 from ascsw.runtime.sizes import parse_hw
 
 
@@ -66,11 +66,11 @@ def device_of(args, profile):
         raise AscswError(f"--device {args.device}: one of {', '.join(sorted(devices))}")
     dev = devices[args.device]
     if args.device == "orin-nano-8gb":
-        modes = profile["hardware"].get("power_modes", {})
+        modes = profile.hardware.power_modes
         if args.power_mode not in modes:
-            raise AscswError(f"--power-mode {args.power_mode}: profile {profile['name']} has {', '.join(modes)}")
+            raise AscswError(f"--power-mode {args.power_mode}: profile {profile.name} has {', '.join(modes)}")
         clock = float(modes[args.power_mode]["gpu_clock_mhz"])
-        bandwidth = float(value(profile["hardware"]["memory_bandwidth_gbs"]))
+        bandwidth = profile.hardware.figure("memory_bandwidth_gbs")
     else:
         clock, bandwidth = float(dev["max_gpu_clock_mhz"]), float(dev["memory_bandwidth_gbs"])
     return args.gpu_clock_mhz or clock, args.bandwidth_gbs or bandwidth, dev.get("sm_count")
@@ -106,7 +106,7 @@ def main(argv=None) -> int:
         predicted = est.predict_at(nodes, args.precision, clock, bandwidth, io_bytes, host=args.timed == "host",
                                    sms=sms)
         if predicted is None:
-            raise AscswError(f"the estimator has no TensorRT fit for {args.precision} on {profile['name']}")
+            raise AscswError(f"the estimator has no TensorRT fit for {args.precision} on {profile.name}")
     except AscswError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 1

@@ -41,7 +41,7 @@ def reestimate(report: dict, bundle: Bundle) -> dict:
         e = estimate.device_pipeline(est, nodes, runtime, r["precision"], base["stages_ms"], r["sw"],
                                      estimate.io_bytes_of(meta.input_size, len(meta.classes)))
         if e is None:
-            raise AscswError(f"the estimator no longer estimates {runtime} {r['precision']} on {profile['name']}")
+            raise AscswError(f"the estimator no longer estimates {runtime} {r['precision']} on {profile.name}")
         r["latency_ms"] = {"median": e["total_ms"], **{q: e["total_ms"] * f for q, f in spread.items()}}
         r["fps"] = fps(r["latency_ms"])
         r["inference_ms"] = {"median": e["inference_ms"]}

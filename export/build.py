@@ -21,6 +21,7 @@ import numpy as np
 
 from ascsw.errors import AscswError
 from ascsw.export.options import ExportOptions, resolve
+from ascsw.profiles.profile import Profile
 from ascsw.runtime.bundle import MANIFEST
 from ascsw.runtime.contract import (
     ArtifactEntry,
@@ -73,7 +74,7 @@ class ExportPlan:
     """Everything the stages need, checked: options, profile, model, metadata, frames."""
 
     opts: ExportOptions
-    profile: Dict[str, Any]
+    profile: Profile
     model: Any
     source: Dict[str, Any]
     metadata: ModelMetadata
@@ -127,14 +128,14 @@ def plan_export(opts: ExportOptions) -> ExportPlan:
     elif point is not None:
         config.input_size, config.resize, sw = tuple(point["input_size"]), point["resize"], point["sw"]
         say(f"input size {config.input_size[0]}x{config.input_size[1]} ({config.resize}), SW {sw}: the operating "
-            f"point chosen for profile {profile['name']} by `{point['provenance'].get('command', 'ascsw-frontier')}`")
+            f"point chosen for profile {profile.name} by `{point['provenance'].get('command', 'ascsw-frontier')}`")
     if opts.resize:
         config.resize = opts.resize
     metadata = ModelMetadata.from_dict({
         **reference.config_metadata(config), "sw": sw, "format_version": version_text(), "architecture": config.architecture, "options": config.options,
         "input_name": "input", "output_name": "logits", "layout": "NCHW",
         "source_checkpoint": {"name": source["name"], "sha256": source["sha256"]},
-        "toolchain": versions(), "profile": profile["name"],
+        "toolchain": versions(), "profile": profile.name,
         "operating_point": point["provenance"] if point is not None else None,
     }, f"checkpoint {source['path']}")
     config.input_size, config.sw = metadata.input_size, None if metadata.sw is None else metadata.sw.to_dict()
@@ -152,12 +153,12 @@ def plan_export(opts: ExportOptions) -> ExportPlan:
                       say=say)
 
 
-def operating_point_for(source: Dict[str, Any], profile: Dict[str, Any]) -> Optional[Dict[str, Any]]:
+def operating_point_for(source: Dict[str, Any], profile: Profile) -> Optional[Dict[str, Any]]:
     """The input size, resize policy and SW that ascsw-frontier chose (and recorded) for this checkpoint on this
     profile, if any; ``--input-size`` overrides it."""
     from ascsw.checkpoint import operating_points
 
-    return operating_points(source["path"]).get(profile["name"])
+    return operating_points(source["path"]).get(profile.name)
 
 
 def fold(plan: ExportPlan):
@@ -394,7 +395,7 @@ def write_manifest(plan: ExportPlan, tmp: Path, made: List[Made], results, advic
     plan.timings["total"] = time.perf_counter() - plan.started
     manifest = Manifest(
         metadata=plan.metadata, artifacts=tuple(artifacts), files=files, reference=REFERENCE_FILE,
-        profile=plan.profile["name"], source_checkpoint=plan.source, graph_cost=tuple(cost),
+        profile=plan.profile.name, source_checkpoint=plan.source, graph_cost=tuple(cost),
         complexity=plan.complexity,
         int8_activations=plan.opts.int8_activations if "int8" in plan.opts.precisions else None,
         parity=BundleParity(passed=all(r["passed"] for r in results) and other_ok, frames=len(plan.parity_frames.rgb),
@@ -454,11 +455,11 @@ def suggest_keep_fp32(fp32_path: Path, count: int = 3) -> List[str]:
     return convs[-count:]
 
 
-def robot_readme(profile: Dict[str, Any], artifacts: List[ArtifactEntry], meta: ModelMetadata) -> str:
+def robot_readme(profile: Profile, artifacts: List[ArtifactEntry], meta: ModelMetadata) -> str:
     rows = "\n".join(f"- `{a.file}`: {a.format} {a.precision}" for a in artifacts)
     resize = "resized (bilinear, whole frame)" if meta.resize == "stretch" else \
         "letterboxed (aspect kept, bilinear, padded with the mean colour)"
-    return f"""# ascsw bundle ({meta.architecture}, profile {profile['name']})
+    return f"""# ascsw bundle ({meta.architecture}, profile {profile.name})
 
 {rows}
 

@@ -5,6 +5,7 @@ import dataclasses
 from typing import List, Optional, Tuple
 
 from ascsw.errors import AscswError
+from ascsw.profiles.profile import Profile
 from ascsw.runtime.contract import ENCODER_STRIDE, FORMATS, PRECISIONS, RESIZE_POLICIES
 
 CALIB_METHODS = ("minmax", "entropy", "percentile")
@@ -51,39 +52,38 @@ def _split(values: Optional[List[str]]) -> Optional[List[str]]:
     return out
 
 
-def resolve(opts: ExportOptions, profile: dict) -> ExportOptions:
+def resolve(opts: ExportOptions, profile: Profile) -> ExportOptions:
     """Fill defaults from the profile and refuse impossible combinations, naming the valid choices."""
-    sw = profile["software"]
-    name = profile["name"]
-    formats = _split(opts.formats) or list(sw["formats"])
+    sw = profile.software
+    name = profile.name
+    formats = _split(opts.formats) or list(sw.formats)
     bad = [f for f in formats if f not in FORMATS]
     if bad:
         raise AscswError(f"--formats {','.join(bad)} is not a format; valid: {', '.join(FORMATS)}")
-    not_here = [f for f in formats if f not in sw["formats"]]
+    not_here = [f for f in formats if f not in sw.formats]
     if not_here:
-        raise AscswError(f"--formats {','.join(not_here)}: profile {name} takes {', '.join(sw['formats'])}")
-    precisions = _split(opts.precisions) or list(sw["precisions"])
+        raise AscswError(f"--formats {','.join(not_here)}: profile {name} takes {', '.join(sw.formats)}")
+    precisions = _split(opts.precisions) or list(sw.precisions)
     bad = [p for p in precisions if p not in PRECISIONS]
     if bad:
         raise AscswError(f"--precision {','.join(bad)} is not a precision; valid: {', '.join(PRECISIONS)}")
-    refused = sw.get("refused_precisions", {})
     for p in precisions:
-        if p not in sw["precisions"]:
-            reason = refused.get(p, f"profile {name} supports {', '.join(sw['precisions'])}")
+        if p not in sw.precisions:
+            reason = sw.refused_precisions.get(p, f"profile {name} supports {', '.join(sw.precisions)}")
             raise AscswError(f"--precision {p} is refused for profile {name}: {reason}")
     if "fp32" not in precisions:
         precisions.insert(0, "fp32")  # the fp32 graph is the base every other precision is made from
-    max_opset = int(sw["max_onnx_opset"])
+    max_opset = sw.max_onnx_opset
     if opts.opset is None:
-        opset = max_opset if sw["onnx_exporter"] == "torchscript" else min(max_opset, MIN_DYNAMO_OPSET)
+        opset = max_opset if sw.onnx_exporter == "torchscript" else min(max_opset, MIN_DYNAMO_OPSET)
     else:
         opset = int(opts.opset)
         if opset > max_opset:
             raise AscswError(f"--opset {opset} is above what profile {name} can parse (TensorRT "
-                             f"{sw.get('tensorrt', '?')}: opset <= {max_opset}); use --opset {max_opset} or lower")
+                             f"{sw.extra.get('tensorrt', '?')}: opset <= {max_opset}); use --opset {max_opset} or lower")
         if opset < MIN_OPSET:
             raise AscswError(f"--opset {opset} is too old; use {MIN_OPSET}..{max_opset}")
-    opts.exporter = "dynamo" if opset >= MIN_DYNAMO_OPSET and sw["onnx_exporter"] == "dynamo" else "torchscript"
+    opts.exporter = "dynamo" if opset >= MIN_DYNAMO_OPSET and sw.onnx_exporter == "dynamo" else "torchscript"
     if opts.calib_method not in CALIB_METHODS:
         raise AscswError(f"--calib-method {opts.calib_method} is not one of {', '.join(CALIB_METHODS)}")
     if opts.calib_frames < 1:
@@ -98,5 +98,5 @@ def resolve(opts: ExportOptions, profile: dict) -> ExportOptions:
     if "onnx" not in formats and len(precisions) > 1:
         raise AscswError("fp16 and int8 artifacts are ONNX graphs: add onnx to --formats")
     opts.formats, opts.precisions, opts.opset = formats, precisions, opset
-    opts.int8_activations = sw["int8_activations"]
+    opts.int8_activations = sw.int8_activations
     return opts

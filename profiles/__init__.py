@@ -13,6 +13,7 @@ from pathlib import Path
 from typing import Any, Dict, List
 
 from ascsw.errors import AscswError
+from ascsw.profiles.profile import Profile, figure
 from ascsw.runtime.contract import FORMATS, PRECISIONS
 
 PROFILE_DIR = Path(__file__).resolve().parent
@@ -42,11 +43,6 @@ def _fail(path: Path, message: str) -> None:
 
 def _number(v: Any) -> bool:
     return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
-
-
-def value(entry: Any) -> Any:
-    """A hardware figure's number, whether written plain or as {value, status, source}."""
-    return entry.get("value") if isinstance(entry, dict) else entry
 
 
 def validate(data: Dict[str, Any], path: Path) -> Dict[str, Any]:
@@ -89,7 +85,7 @@ def validate(data: Dict[str, Any], path: Path) -> Dict[str, Any]:
             _fail(path, f"hardware.{key} needs status = one of {', '.join(STATUSES)}")
     for key in NONNEGATIVE_HARDWARE + POSITIVE_HARDWARE:
         if key in hw:
-            v = value(hw[key])
+            v = figure(hw[key])
             if not _number(v) or v < 0 or (key in POSITIVE_HARDWARE and v <= 0):
                 _fail(path, f"hardware.{key} must be a finite number {'> 0' if key in POSITIVE_HARDWARE else '>= 0'}, "
                             f"got {v!r}")
@@ -159,13 +155,11 @@ def aliases_of(name: str) -> List[str]:
     return list(_read(PROFILE_DIR / f"{name}.toml").get("aliases", []) or [])
 
 
-def load_profile(name_or_path: str) -> Dict[str, Any]:
-    """A shipped profile by name, alias or prefix, or a TOML file of the same schema."""
+def load_profile(name_or_path: str) -> Profile:
+    """A shipped profile by name, alias or prefix, or a TOML file of the same schema; checked, then typed."""
     path = Path(name_or_path)
     if not path.suffix == ".toml":
         path = PROFILE_DIR / f"{resolve_name(name_or_path)}.toml"
     elif not path.is_file():
         raise AscswError(f"profile file {path} does not exist")
-    data = validate(_read(path), path)
-    data["path"] = str(path)
-    return data
+    return Profile.from_dict(validate(_read(path), path), str(path))

@@ -222,7 +222,7 @@ def test_profile_toml(tmp_path):
         path.write_text("\n".join(lines))
         ok, profile = tally(load_profile, str(path))
         if ok:  # an accepted profile has what every consumer reads
-            assert profile["name"] and profile["schema"] == 1
+            assert profile.name and profile.raw["schema"] == 1 and profile.software.formats is not None
     assert tally.saw_both()
     path.write_text("schema = 1\nname = [unclosed")
     with pytest.raises(AscswError, match="not valid TOML"):

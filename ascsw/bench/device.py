@@ -8,6 +8,8 @@ import subprocess
 from pathlib import Path
 from typing import Any, Dict, Optional
 
+from ascsw.profiles.profile import Profile
+
 
 def _read(path: str) -> str:
     try:
@@ -61,7 +63,7 @@ def jetson_state() -> Dict[str, Any]:
     return state
 
 
-def matches(profile: Dict[str, Any], state: Dict[str, Any]) -> bool:
+def matches(profile: Profile, state: Dict[str, Any]) -> bool:
     """Is this the device the profile names? Its `detect` strings are matched against the device-tree model."""
     model = state.get("model", "")
-    return bool(model) and any(k in model for k in profile.get("detect", []))
+    return bool(model) and any(k in model for k in profile.detect)

@@ -34,7 +34,7 @@ from typing import Any, Dict, Iterable, List, Optional, Sequence, Tuple
 
 import numpy as np
 
-from ascsw.profiles import value
+from ascsw.profiles.profile import Profile
 
 # the PyTorch eager roofline's efficiencies (the paper's runtime; TensorRT's depthwise efficiency is fitted)
 KIND_EFFICIENCY = {"Conv": 1.0, "DepthwiseConv": 0.15}
@@ -83,29 +83,27 @@ def published_points() -> List[Dict[str, Any]]:
     return published()["points"]
 
 
-def peak_flops(profile: Dict[str, Any], precision: str) -> float:
-    hw = profile["hardware"]
+def peak_flops(profile: Profile, precision: str) -> float:
     key = {"fp32": "peak_fp32_tflops", "fp16": "peak_fp16_tflops", "int8": "peak_int8_tops"}[precision]
-    v = value(hw.get(key)) or 0.0
-    return float(v) * 1e12
+    return (profile.hardware.figure(key) or 0.0) * 1e12
 
 
-def cuda_core_peak(profile: Dict[str, Any], precision: str) -> float:
+def cuda_core_peak(profile: Profile, precision: str) -> float:
     """Depthwise convolutions run on the CUDA cores, not the tensor cores: fp32's peak for fp32, fp16's otherwise
     (TensorRT has no depthwise kernel faster in int8 than its fp16 one on Ampere's CUDA cores)."""
     return peak_flops(profile, "fp32" if precision == "fp32" else "fp16")
 
 
-def max_gpu_clock(profile: Dict[str, Any]) -> float:
-    modes = profile["hardware"].get("power_modes", {}) or {}
+def max_gpu_clock(profile: Profile) -> float:
+    modes = profile.hardware.power_modes
     clocks = [float(m["gpu_clock_mhz"]) for m in modes.values() if isinstance(m, dict) and "gpu_clock_mhz" in m]
     return max(clocks) if clocks else 0.0
 
 
-def sm_count(profile: Dict[str, Any]) -> float:
+def sm_count(profile: Profile) -> float:
     """Ampere's SMs hold 128 CUDA cores each."""
-    cores = value(profile["hardware"].get("cuda_cores"))
-    return float(cores) / 128 if cores else 0.0
+    cores = profile.hardware.figure("cuda_cores")
+    return cores / 128 if cores else 0.0
 
 
 def roofline_ms(nodes: Sequence[Dict[str, Any]], peak: float, bandwidth_gbs: float, precision: str,
@@ -299,7 +297,7 @@ def point_device(point: Dict[str, Any], devices: Dict[str, Any]) -> Dict[str, An
     return devices.get(point.get("device", "orin-nano-8gb"), {})
 
 
-def terms_at(nodes: Sequence[Dict[str, Any]], profile: Dict[str, Any], precision: str, gpu_clock_mhz: float,
+def terms_at(nodes: Sequence[Dict[str, Any]], profile: Profile, precision: str, gpu_clock_mhz: float,
              bandwidth_gbs: float, io_bytes: float = 0.0, host: bool = False,
              sms: Optional[float] = None) -> TensorRTTerms:
     """A graph's TensorRT terms at a stated GPU clock, memory bandwidth and SM count (a power mode of the profile's
@@ -312,7 +310,7 @@ def terms_at(nodes: Sequence[Dict[str, Any]], profile: Dict[str, Any], precision
                          depthwise_peak=cuda_core_peak(profile, precision) * ratio * width)
 
 
-def point_terms(point: Dict[str, Any], graphs: Dict[str, Any], profile: Dict[str, Any],
+def point_terms(point: Dict[str, Any], graphs: Dict[str, Any], profile: Profile,
                 devices: Optional[Dict[str, Any]] = None) -> TensorRTTerms:
     g = graphs[point["model"]]
     dev = point_device(point, devices if devices is not None else published().get("devices", {}))
@@ -324,7 +322,7 @@ class Calibration:
     """Every published point's terms, family and source, and the fits on subsets of them (the full fit, and the
     leave-one-out fits by point, source or family)."""
 
-    def __init__(self, profile: Dict[str, Any], points: Optional[List[Dict[str, Any]]] = None,
+    def __init__(self, profile: Profile, points: Optional[List[Dict[str, Any]]] = None,
                  graphs: Optional[Dict[str, Any]] = None):
         data = published()
         self.graphs = graphs or reference_graphs()
@@ -375,18 +373,18 @@ class Calibration:
         return rows
 
 
-def cache_key(profile: Dict[str, Any]) -> str:
+def cache_key(profile: Profile) -> str:
     """What the fit depends on: the points, the graphs, this model's code and the profile's hardware."""
     import hashlib
 
     h = hashlib.sha256()
     for path in (PUBLISHED_POINTS, REFERENCE_GRAPHS, Path(__file__)):
         h.update(path.read_bytes())
-    h.update(json.dumps(profile.get("hardware", {}), sort_keys=True, default=str).encode())
+    h.update(json.dumps(dict(profile.hardware.table), sort_keys=True, default=str).encode())
     return h.hexdigest()
 
 
-def calibration_record(profile: Dict[str, Any]) -> Dict[str, Any]:
+def calibration_record(profile: Profile) -> Dict[str, Any]:
     """The full fit and every point held out by point, computed now."""
     cal = Calibration(profile)
     return {"key": cache_key(profile), "fit": {p: list(v) for p, v in cal.fit(range(len(cal.points))).items()},
@@ -394,26 +392,26 @@ def calibration_record(profile: Dict[str, Any]) -> Dict[str, Any]:
             "held_out": cal.held_out("point")}
 
 
-def cached_calibration(profile: Dict[str, Any]) -> Optional[Dict[str, Any]]:
+def cached_calibration(profile: Profile) -> Optional[Dict[str, Any]]:
     """The shipped record for this profile when its inputs are the current ones, else None."""
     try:
-        record = json.loads(FIT_CACHE.read_text()).get(profile["name"])
+        record = json.loads(FIT_CACHE.read_text()).get(profile.name)
     except (OSError, ValueError):
         return None
     return record if record and record.get("key") == cache_key(profile) else None
 
 
-def write_calibration_cache(profiles: Sequence[Dict[str, Any]]) -> Path:
+def write_calibration_cache(profiles: Sequence[Profile]) -> Path:
     """Recompute and store the records of ``profiles`` (those with published points of their own)."""
     from ascsw.fsutil import atomic_file
 
-    records = {p["name"]: calibration_record(p) for p in profiles if p.get("tensorrt_points")}
+    records = {p.name: calibration_record(p) for p in profiles if p.tensorrt_points}
     with atomic_file(FIT_CACHE, force=True) as tmp:
         Path(tmp).write_text(json.dumps(records, indent=1))
     return FIT_CACHE
 
 
-def leave_one_out(profile: Dict[str, Any], points: Optional[List[Dict[str, Any]]] = None,
+def leave_one_out(profile: Profile, points: Optional[List[Dict[str, Any]]] = None,
                   by: str = "point") -> List[Dict[str, Any]]:
     """Each published point predicted from fits without it (or without its source or family)."""
     return Calibration(profile, points).held_out(by)
@@ -443,9 +441,9 @@ def error_band(rows: List[Dict[str, Any]], precision: str, fam: Optional[str] = 
 class Estimator:
     """Calibrated per (device, runtime, precision)."""
 
-    def __init__(self, profile: Dict[str, Any]):
+    def __init__(self, profile: Profile):
         self.profile = profile
-        self.bandwidth = float(value(profile["hardware"].get("memory_bandwidth_gbs")) or 0.0)
+        self.bandwidth = profile.hardware.figure("memory_bandwidth_gbs") or 0.0
         self.calibration: List[Dict[str, Any]] = []
         self.held_out: List[Dict[str, Any]] = []
         self.scales: Dict[str, float] = {}  # PyTorch: compute scale
@@ -457,9 +455,9 @@ class Estimator:
     def usable(self) -> bool:
         return self.bandwidth > 0 and peak_flops(self.profile, "fp32") > 0
 
-    def calibrate(self, reference_profile: Optional[Dict[str, Any]] = None) -> None:
+    def calibrate(self, reference_profile: Optional[Profile] = None) -> None:
         """Fit on the profile's own points; without any, borrow another profile's fitted parameters."""
-        refs = self.profile.get("reference", [])
+        refs = self.profile.reference
         graphs = reference_graphs()
         paper = [r for r in refs if r["model"] in graphs and r["precision"] == "fp32" and
                  str(r.get("runtime", "")).startswith("PyTorch")]
@@ -477,7 +475,7 @@ class Estimator:
                                       "published_ms": r["latency_ms"], "predicted_ms": pred,
                                       "error_pct": 100 * (pred - r["latency_ms"]) / r["latency_ms"],
                                       "source": r["source"]})
-        if self.profile.get("tensorrt_points"):
+        if self.profile.tensorrt_points:
             record = cached_calibration(self.profile)
             origin = "estimator_fit.json (inputs unchanged)"
             if record is None:
@@ -497,9 +495,9 @@ class Estimator:
             donor.calibrate()
             self.tensorrt = dict(donor.tensorrt)
             self.bands = dict(donor.bands)
-            self.transferred_from = reference_profile["name"]
+            self.transferred_from = reference_profile.name
             for key, (s, e, m, overhead) in donor.tensorrt.items():
-                self.calibration.append({"key": f"tensorrt/{key}", "transferred_from": reference_profile["name"],
+                self.calibration.append({"key": f"tensorrt/{key}", "transferred_from": reference_profile.name,
                                          "compute_scale": s, "depthwise_efficiency": e, "memory_efficiency": m,
                                          "per_kernel_ms": overhead, "status": "unconfirmed"})
 
@@ -584,15 +582,15 @@ def describe_band(band: Dict[str, Any]) -> str:
 DONOR = {"tx1": "orin-nano", "orin-nano-4gb": "orin-nano"}  # where a profile has no TensorRT points of its own
 
 
-def calibrated(profile: Dict[str, Any]) -> Estimator:
+def calibrated(profile: Profile) -> Estimator:
     """The profile's estimator, fitted (or given its donor's fit), or one message when it cannot estimate."""
     from ascsw.errors import AscswError
     from ascsw.profiles import load_profile
 
     est = Estimator(profile)
     if not est.usable():
-        raise AscswError(f"profile {profile['name']} lacks peak and bandwidth figures to estimate from")
-    donor = DONOR.get(profile["name"])
+        raise AscswError(f"profile {profile.name} lacks peak and bandwidth figures to estimate from")
+    donor = DONOR.get(profile.name)
     est.calibrate(load_profile(donor) if donor else None)
     return est
 
@@ -614,8 +612,8 @@ def device_pipeline(est: Estimator, nodes, runtime: str, precision: str, host_st
     inference = est.predict(nodes, runtime, precision, io_bytes)
     if inference is None:
         return None
-    entry = est.profile["hardware"].get("cpu_slowdown_vs_host")
-    slow = float(value(entry) or 1.0)
+    entry = est.profile.hardware.entry("cpu_slowdown_vs_host")
+    slow = est.profile.hardware.figure("cpu_slowdown_vs_host") or 1.0
     stages = {s: (host_stages_ms[s]["median"] * slow if (sw or s != "sw") else 0.0) for s in CPU_STAGES}
     status = entry.get("status", "") if isinstance(entry, dict) else ""
     return {"inference_ms": inference, "stages_ms": {"inference": inference, **stages},

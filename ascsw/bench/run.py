@@ -35,17 +35,17 @@ def run_bench(profile_name: str, bundle_dir: Optional[str], precisions: Optional
     model = bundle.manifest.metadata.architecture
     have = bundle.precisions("onnx")
     state = device.jetson_state()
-    on_target = profile["name"] != "host" and device.matches(profile, state)
+    on_target = not profile.is_host and device.matches(profile, state)
     run_profile = profile if on_target else host_profile
-    wanted = list(precisions) if precisions else [p for p in have if p in run_profile["software"]["precisions"]]
+    wanted = list(precisions) if precisions else [p for p in have if p in run_profile.software.precisions]
     missing = [p for p in wanted if p not in have]
     if missing:
         raise AscswError(f"--precision {','.join(missing)}: {bundle_path} has ONNX artifacts in {', '.join(have)}")
-    protocol = dict(run_profile["protocol"])
+    protocol = run_profile.protocol.to_dict()
     if duration_s is not None:
         protocol["duration_s"] = duration_s
-    threads = threads or int(run_profile["execution"].get("intra_op_threads") or os.cpu_count() or 1)
-    providers = run_profile["execution"]["providers"] if on_target else ["CPUExecutionProvider"]
+    threads = threads or run_profile.execution.intra_op_threads or os.cpu_count() or 1
+    providers = list(run_profile.execution.providers) if on_target else ["CPUExecutionProvider"]
     if backends is None:  # every backend this machine has, so the report shows how they compare here
         from ascsw.runtime.sessions import openvino_available
 
@@ -55,12 +55,12 @@ def run_bench(profile_name: str, bundle_dir: Optional[str], precisions: Optional
                                power=on_target)
     after = device.jetson_state() if on_target else state
     host = device.host_info()
-    device_name = (state.get("model") or profile["description"]) if on_target else f"host: {host['cpu']}"
+    device_name = (state.get("model") or profile.description) if on_target else f"host: {host['cpu']}"
     res = "x".join(str(v) for v in bundle.manifest.metadata.input_size)
     warnings: List[str] = []
     if on_target and not state.get("clocks_pinned"):
         warnings.append("clocks are not pinned: run `sudo nvpmodel -m <id> && sudo jetson_clocks` first "
-                        f"({profile['protocol'].get('pin_clocks', '')})")
+                        f"({profile.protocol.pin_clocks or ''})")
     if on_target and (after.get("clocks") != state.get("clocks") or after.get("nvpmodel") != state.get("nvpmodel")
                       or any(m["power"].get("clocks_changed") for m in measured)):
         warnings.append("the clocks or the power mode changed during the measurement (thermal throttling, or "
@@ -77,12 +77,12 @@ def run_bench(profile_name: str, bundle_dir: Optional[str], precisions: Optional
                          power_mode=state.get("nvpmodel") if on_target else None, power=m["power"],
                          clocks_pinned=state.get("clocks_pinned") if on_target else None))
     est_info: Dict[str, Any] = {}
-    if profile["name"] != "host" and not on_target:
+    if not profile.is_host and not on_target:
         est = estimate.calibrated(profile)
         nodes = list(bundle.manifest.graph_cost) or estimate.reference_graphs()[model]["nodes"]
         base = next((m for m in measured if m["sw"]), measured[0])
         spread = {q: base["stages_ms"]["total"][q] / base["stages_ms"]["total"]["median"] for q in ("mean", "p90", "p95", "p99")}
-        for runtime, label, precs in (("tensorrt", "TensorRT (estimated)", profile["software"]["precisions"]),
+        for runtime, label, precs in (("tensorrt", "TensorRT (estimated)", profile.software.precisions),
                                       ("pytorch", "PyTorch eager (estimated)", ["fp32"])):
             for p in precs:
                 for sw in sw_modes:
@@ -92,7 +92,7 @@ def run_bench(profile_name: str, bundle_dir: Optional[str], precisions: Optional
                     if e is None:
                         continue
                     lat = {"median": e["total_ms"], **{q: e["total_ms"] * f for q, f in spread.items()}}
-                    rows.append(_row(model, sw, res, p, label, profile.get("device_name", profile["name"]), "estimated", lat,
+                    rows.append(_row(model, sw, res, p, label, profile.device_name, "estimated", lat,
                                      inference_ms={"median": e["inference_ms"]},
                                      stages_ms={s: {"median": v} for s, v in e["stages_ms"].items()},
                                      error_band=e["error_band"],
@@ -101,11 +101,11 @@ def run_bench(profile_name: str, bundle_dir: Optional[str], precisions: Optional
                     "transferred_from": est.transferred_from,
                     "kind_efficiency": estimate.KIND_EFFICIENCY, "other_efficiency": estimate.OTHER_EFFICIENCY,
                     "memory_efficiency": estimate.MEMORY_EFFICIENCY}
-    for r in profile.get("reference", []):
+    for r in profile.reference:
         if r["model"] in ("ascnet", "deeplabv3plus_mobilenetv2"):
             lat = {"median": r["latency_ms"], "mean": r["latency_ms"], "p90": None, "p95": None, "p99": None}
             rows.append(_row(r["model"], bool(r.get("sw")), r["resolution"], r["precision"], r["runtime"],
-                             profile.get("device_name", profile["name"]), "paper", lat, citation=r["source"]))
+                             profile.device_name, "paper", lat, citation=r["source"]))
     # Table I's "Mean IoU" is most likely the mean per-frame cable IoU (see ascsw.evaluation), so that is what
     # our rows carry there; the 2-class mIoU stays in the evaluation file
     mean_iou = {}
@@ -121,7 +121,7 @@ def run_bench(profile_name: str, bundle_dir: Optional[str], precisions: Optional
                              "make one with ascsw-eval --format json -o FILE") from None
     onnx_entry = bundle.files.get("model.onnx")
     return {
-        "profile": profile["name"], "on_target": on_target, "frame_resolution": f"{frame_hw[0]}x{frame_hw[1]}",
+        "profile": profile.name, "on_target": on_target, "frame_resolution": f"{frame_hw[0]}x{frame_hw[1]}",
         "network_input": res,
         "rows": rows, "warnings": warnings, "estimator": est_info,
         "complexity": bundle.manifest.complexity, "mean_iou": mean_iou,

@@ -50,9 +50,9 @@ def benchmark_command(argv: Optional[List[str]]) -> int:
     if args.list_profiles:
         for name in list_profiles():
             p = load_profile(name)
-            label = name + (f" ({', '.join(p['aliases'])})" if p.get("aliases") else "")
-            print(f"{label:22s} {p['description']}; precisions {', '.join(p['software']['precisions'])}; "
-                  f"ONNX opset <= {p['software']['max_onnx_opset']}")
+            label = name + (f" ({', '.join(p.aliases)})" if p.aliases else "")
+            print(f"{label:22s} {p.description}; precisions {', '.join(p.software.precisions)}; "
+                  f"ONNX opset <= {p.software.max_onnx_opset}")
         return 0
     load_profile(args.profile)  # a mistyped profile fails before any work
     hw = parse_hw(args.frame_size, "--frame-size")

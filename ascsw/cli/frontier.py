@@ -67,7 +67,7 @@ def frontier_command(argv: Optional[List[str]]) -> int:
     for path, option in ((args.data, "--data"), (args.val_data, "--val-data")):
         if path is not None and not Path(path).exists():
             raise AscswError(f"{option} {path} does not exist")
-    stem = report_stem(args.out, "frontier-results", profile["name"], (".md", ".json", ".csv", ".png"))
+    stem = report_stem(args.out, "frontier-results", profile.name, (".md", ".json", ".csv", ".png"))
     outputs = {k: Path(f"{stem}.{k}") for k in ("md", "json", "csv", "png")}
     for path in outputs.values():
         check_writable(path, args.force)

@@ -10,6 +10,7 @@ import dataclasses
 from typing import List, Sequence, Tuple
 
 from ascsw.errors import AscswError
+from ascsw.profiles.profile import Profile
 from ascsw.runtime.contract import ENCODER_STRIDE, PRECISIONS, RESIZE_POLICIES
 
 DEFAULT_SIZES = ((224, 224), (240, 320), (288, 384), (352, 480), (480, 640))
@@ -70,20 +71,20 @@ def variants(sizes: Sequence[Tuple[int, int]], resizes: Sequence[str], camera_hw
     return out
 
 
-def check_precisions(precisions: Sequence[str], profile: dict) -> List[str]:
+def check_precisions(precisions: Sequence[str], profile: Profile) -> List[str]:
     """The precisions to score, each one the profile can run and estimate."""
     from ascsw.bench.estimate import peak_flops
 
     bad = [p for p in precisions if p not in PRECISIONS]
     if bad:
         raise AscswError(f"--precision {', '.join(bad)} is not a precision; valid: {', '.join(PRECISIONS)}")
-    sw = profile["software"]
+    sw = profile.software
     for p in precisions:
-        if p not in sw["precisions"]:
-            reason = sw.get("refused_precisions", {}).get(p, f"it runs {', '.join(sw['precisions'])}")
-            raise AscswError(f"--precision {p}: profile {profile['name']} cannot run it ({reason})")
-        if profile["name"] != "host" and peak_flops(profile, p) <= 0:
-            raise AscswError(f"--precision {p}: profile {profile['name']} has no peak figure for {p}, so its latency "
+        if p not in sw.precisions:
+            reason = sw.refused_precisions.get(p, f"it runs {', '.join(sw.precisions)}")
+            raise AscswError(f"--precision {p}: profile {profile.name} cannot run it ({reason})")
+        if not profile.is_host and peak_flops(profile, p) <= 0:
+            raise AscswError(f"--precision {p}: profile {profile.name} has no peak figure for {p}, so its latency "
                              "cannot be estimated; give the profile a peak or leave the precision out")
     return list(precisions)
 

@@ -11,6 +11,7 @@ from typing import Any, Dict, List, Optional, Sequence
 from ascsw.errors import AscswError
 from ascsw.frontier import grid, score
 from ascsw.frontier.recommend import recommend  # noqa: F401  (the rule lives there; re-exported)
+from ascsw.profiles.profile import Profile
 
 
 def pareto_flags(rows: List[Dict[str, Any]], accuracy: str) -> List[bool]:
@@ -51,11 +52,11 @@ def run_frontier(profile_name: str, checkpoint: Optional[str], data: Optional[st
 
     profile = load_profile(profile_name)
     host_profile = load_profile("host")
-    runs = profile["software"]["precisions"]
+    runs = profile.software.precisions
     # by default what the target would run: fp16 rather than fp32 where it has fp16 (GPUs), and int8
     precisions = grid.check_precisions(list(precisions or [p for p in runs if not (p == "fp32" and "fp16" in runs)]),
                                        profile)
-    budget = float(budget_ms if budget_ms is not None else profile.get("deployment", {}).get("budget_ms", 30.0))
+    budget = float(budget_ms if budget_ms is not None else profile.deployment.budget_ms)
     if not budget > 0:
         raise AscswError(f"--budget-ms {budget_ms} must be a positive number of milliseconds")
     model, source = load_source(checkpoint)
@@ -69,13 +70,13 @@ def run_frontier(profile_name: str, checkpoint: Optional[str], data: Optional[st
     camera_hw = next(iter(test[0].frames())).rgb.shape[:2]
     variants = grid.variants(sizes, resizes, camera_hw)
     state = device.jetson_state()
-    on_target = profile["name"] != "host" and device.matches(profile, state)
+    on_target = not profile.is_host and device.matches(profile, state)
     run_profile = profile if on_target else host_profile
-    threads = threads or int(run_profile["execution"].get("intra_op_threads") or os.cpu_count() or 1)
+    threads = threads or run_profile.execution.intra_op_threads or os.cpu_count() or 1
     say = (lambda m: None) if quiet else (lambda m: print(m, flush=True))
 
     # the host profile compares the CPU backends installed here; a device profile's backend is the device's
-    if profile["name"] != "host":
+    if not profile.is_host:
         backends = ["onnxruntime"]
     elif not backends:
         from ascsw.runtime.sessions import openvino_available
@@ -88,14 +89,14 @@ def run_frontier(profile_name: str, checkpoint: Optional[str], data: Optional[st
     stats, protocol = measure_points(points, camera_hw, run_profile, on_target, threads, duration_s, quiet)
 
     est = None
-    if profile["name"] != "host" and not on_target:
+    if not profile.is_host and not on_target:
         est = estimate.calibrated(profile)
 
     rows: List[Dict[str, Any]] = []
     for p in points:
         v, acc = p["variant"], p["acc"]
         host_backend = {"onnxruntime": "onnxruntime CPU", "openvino": "OpenVINO CPU"}[p["backend"]]
-        device_backend = "TensorRT" if profile["name"] != "host" else host_backend
+        device_backend = "TensorRT" if not profile.is_host else host_backend
         nodes = list(Bundle(p["bundle"]).manifest.graph_cost)
         for precision in [q for q in precisions if score.host_precision(q) == p["host_precision"]]:
             for sw_on in (False, True):
@@ -107,7 +108,7 @@ def run_frontier(profile_name: str, checkpoint: Optional[str], data: Optional[st
                     e = estimate.device_pipeline(est, nodes, "tensorrt", precision, host, sw_on,
                                                  estimate.io_bytes_of(v.input_size))
                     if e is None:
-                        raise AscswError(f"profile {profile['name']} has no TensorRT {precision} estimate; leave "
+                        raise AscswError(f"profile {profile.name} has no TensorRT {precision} estimate; leave "
                                          f"{precision} out of --precision")
                     device_lat = {"median": e["total_ms"], "inference": e["inference_ms"], "source": "estimated",
                                   "backend": device_backend, "note": e["note"], "error_band": e["error_band"]}
@@ -120,7 +121,7 @@ def run_frontier(profile_name: str, checkpoint: Optional[str], data: Optional[st
                     "accuracy_from": f"{host_backend}, {p['host_precision']} artifact" + (
                         " (fp16 runs on the GPU; scored with the fp32 graph)" if precision == "fp16" else "") + (
                         " (host uint8 activations stand for the device's symmetric int8)"
-                        if precision == "int8" and profile["software"]["int8_activations"] == "int8_symmetric" else ""),
+                        if precision == "int8" and profile.software.int8_activations == "int8_symmetric" else ""),
                     "sw": acc["sw"] if sw_on else None, "cable_iou": t["cable_iou"], "miou": t["miou"],
                     "mean_frame_cable_iou": t["mean_frame_cable_iou"],
                     "validation": {"cable_iou": va["cable_iou"], "miou": va["miou"],
@@ -139,8 +140,8 @@ def run_frontier(profile_name: str, checkpoint: Optional[str], data: Optional[st
         r["pareto_validation"] = f
     rec = recommend(rows, budget)
     return {
-        "profile": profile["name"], "device": profile.get("device_name", profile["name"]), "on_target": on_target,
-        "budget_ms": budget, "budget_source": "--budget-ms" if budget_ms is not None else f"profile {profile['name']} "
+        "profile": profile.name, "device": profile.device_name, "on_target": on_target,
+        "budget_ms": budget, "budget_source": "--budget-ms" if budget_ms is not None else f"profile {profile.name} "
                                                                                           "deployment.budget_ms",
         "checkpoint": {k: source[k] for k in ("name", "sha256", "path")}, "rows": rows, "recommended": rec,
         "data": {"test": score.describe_data(test_path, test, frames), "validation": score.describe_data(val_path, val, frames),
@@ -184,7 +185,7 @@ def score_points(source: Dict[str, Any], variants, precisions: Sequence[str], ba
     return points
 
 
-def measure_points(points: List[Dict[str, Any]], camera_hw, run_profile: Dict[str, Any], on_target: bool,
+def measure_points(points: List[Dict[str, Any]], camera_hw, run_profile: Profile, on_target: bool,
                    threads: int, duration_s: Optional[float], quiet: bool):
     """Every point's pipelines (SW off and on) interleaved in one measurement, so that the points' latencies are
     compared under the same machine load. Returns {(id(point), sw_on): stats} and the protocol used."""
@@ -199,10 +200,10 @@ def measure_points(points: List[Dict[str, Any]], camera_hw, run_profile: Dict[st
             proj = DepthProjector(k["fx"], k["fy"], k["cx"], k["cy"], voxel_size=0.02)
             pipes.append(Pipeline.from_bundle(p["bundle"], precision=p["host_precision"], threads=threads,
                                               backend=p["backend"],
-                                              providers=run_profile["execution"]["providers"] if on_target else None,
+                                              providers=list(run_profile.execution.providers) if on_target else None,
                                               sw=p["acc"]["sw"] if sw_on else False, projector=proj))
             owners.append((id(p), sw_on))
-    protocol = dict(run_profile["protocol"])
+    protocol = run_profile.protocol.to_dict()
     protocol["duration_s"] = duration_s if duration_s is not None else min(float(protocol.get("duration_s", 3.0)), 2.0)
     protocol["min_iterations"] = min(int(protocol.get("min_iterations", 10)), 20)
     with progress_bar(0, "frontier: latency (rounds)", disable=quiet) as bar:

@@ -14,12 +14,13 @@ def test_every_shipped_profile_passes_the_schema():
     assert {"tx1", "orin-nano", "orin-nano-4gb", "host"} <= set(list_profiles())
     for name in list_profiles():
         p = load_profile(name)
-        for key in ("hardware", "software", "execution", "protocol"):
-            assert key in p
+        assert p.name == name and p.software.precisions and p.protocol.duration_s > 0 and p.deployment.budget_ms > 0
     orin = load_profile("orin-nano")
-    assert set(orin["hardware"]["power_modes"]) == {"7W", "15W", "25W", "MAXN_SUPER"}
-    assert orin["hardware"]["peak_fp32_tflops"]["status"] == "derived"
-    assert all(r["status"] in ("measured", "derived", "unconfirmed") for r in orin["reference"])
+    assert set(orin.hardware.power_modes) == {"7W", "15W", "25W", "MAXN_SUPER"}
+    assert orin.hardware.entry("peak_fp32_tflops")["status"] == "derived"
+    assert orin.hardware.figure("peak_fp32_tflops") == 2.09 and orin.execution.intra_op_threads == 6
+    assert all(r["status"] in ("measured", "derived", "unconfirmed") for r in orin.reference)
+    assert load_profile("orin").name == "orin-nano" and "orin" in orin.aliases
 
 
 def test_a_broken_profile_names_the_file_and_key(tmp_path):
@@ -54,7 +55,11 @@ def test_the_shipped_fit_is_the_one_its_inputs_give():
     est = Estimator(orin)
     est.calibrate()
     assert all(c["fit"].startswith("estimator_fit.json") for c in est.calibration if c["key"].startswith("tensorrt"))
-    changed = {**orin, "hardware": {**orin["hardware"], "memory_bandwidth_gbs": 1.0}}
+    import dataclasses
+
+    from ascsw.profiles.profile import Hardware
+
+    changed = dataclasses.replace(orin, hardware=Hardware({**orin.hardware.table, "memory_bandwidth_gbs": 1.0}))
     assert estimate.cached_calibration(changed) is None
 
 
@@ -237,7 +242,7 @@ def test_bench_rejects_a_mistyped_profile_and_takes_short_names(capsys):
 
     assert bench_cli.main(["--profile", "orin-nan0"]) == 1
     assert "available: host, orin-nano (orin)" in capsys.readouterr().err
-    assert resolve_name("orin") == "orin-nano" and load_profile("orin")["name"] == "orin-nano"
+    assert resolve_name("orin") == "orin-nano" and load_profile("orin").name == "orin-nano"
     assert resolve_name("tx") == "tx1"
     assert bench_cli.main(["--profile", "orin-n"]) == 1
     assert "ambiguous: it could be orin-nano, orin-nano-4gb" in capsys.readouterr().err
@@ -258,6 +263,7 @@ def test_cached_default_export_is_stale_once_the_bundled_checkpoint_changes(tiny
     def cached_from(name, sha, point=chosen):
         m = json.loads((tiny_bundle / "manifest.json").read_text())
         m["source_checkpoint"].update(name=name, sha256=sha)
+        m["metadata"]["source_checkpoint"].update(name=name, sha256=sha)  # an export records it in both
         m["metadata"]["operating_point"] = point
         (b / "manifest.json").write_text(json.dumps(m))
         return _current(b)
