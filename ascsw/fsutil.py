@@ -168,12 +168,14 @@ def _inside(a: Path, b: Path) -> bool:
 
 
 def check_not_input(dest: Path, inputs: Iterable[Optional[PathLike]], option: str = "-o") -> None:
-    """Refuse an output that is, contains or lies inside an input: with --force it would delete that input."""
-    d = Path(os.path.abspath(dest))
+    """Refuse an output that is, contains or lies inside an input: with --force it would delete that input.
+    Paths are compared with their symlinks resolved (an output under a linked parent folder is where the link
+    points); the output's own last component is kept as given, since replacing a link replaces the link."""
+    d = Path(os.path.realpath(Path(dest).parent)) / Path(dest).name
     for src in inputs:
         if src is None:
             continue
-        s = Path(os.path.abspath(src))
+        s = Path(os.path.realpath(src))
         if _inside(d, s) or _inside(s, d) or (d.exists() and s.exists() and d.resolve() == s.resolve()):
             raise AscswError(f"{option} {dest} is, holds or lies inside the input {src}; writing there would "
                              "destroy it, even with --force: choose another output path")

@@ -65,7 +65,9 @@ class Bundle:
                                  "files itself (copy the bundle with its files, not links)")
         if not probe.exists():
             raise AscswError(f"{self.path}: incomplete bundle, {name} is missing; copy the whole bundle again")
-        flags = os.O_RDONLY | getattr(os, "O_NOFOLLOW", 0) | getattr(os, "O_BINARY", 0)
+        # O_NONBLOCK: opening a FIFO planted under a listed name must not wait for a writer (it is refused
+        # below as not a regular file); for regular files the flag changes nothing
+        flags = os.O_RDONLY | getattr(os, "O_NOFOLLOW", 0) | getattr(os, "O_BINARY", 0) | getattr(os, "O_NONBLOCK", 0)
         try:
             fd = os.open(str(probe), flags)
         except OSError as exc:

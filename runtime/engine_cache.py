@@ -103,9 +103,11 @@ class EngineCache:
             return {}
         if not stat.S_ISREG(st.st_mode) or not _owned(st) or _loose(st) or st.st_size > 1 << 20:
             return {}
-        try:
-            data = json.loads(path.read_text())
-        except (ValueError, OSError, UnicodeDecodeError):
+        from ascsw.runtime.documents import load_json
+
+        try:  # the project's limited parser: a deeply nested record is refused like any damaged one
+            data = load_json(path.read_bytes(), str(path), 1 << 20)
+        except (AscswError, OSError):
             return {}
         ok = isinstance(data, dict) and data.get("format") == RECORD_FORMAT and isinstance(data.get("files"), dict)
         return data["files"] if ok else {}

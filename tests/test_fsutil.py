@@ -196,3 +196,36 @@ def test_checkpoints_and_training_state_on_a_full_disk_are_oserrors(full_disk):
         save_state(full_disk / "state.pt", {"w": torch.zeros(100_000)})
     assert err.value.errno == errno.ENOSPC
     assert list(full_disk.iterdir()) == []  # nothing half-written left
+
+
+def test_an_output_under_a_linked_folder_is_checked_where_the_link_points(tmp_path):
+    data = tmp_path / "data"
+    (data / "rgb").mkdir(parents=True)
+    os.symlink(data, tmp_path / "link")
+    with pytest.raises(AscswError, match="lies inside the input"):
+        fsutil.check_writable(tmp_path / "link" / "rgb", force=True, inputs=[data])
+    with pytest.raises(AscswError, match="lies inside the input"):  # and an input given through a link
+        fsutil.check_writable(data / "out", force=True, inputs=[tmp_path / "link"])
+    os.symlink(data / "rgb", tmp_path / "out_link")  # replacing a link replaces the link, not what it points to
+    fsutil.check_writable(tmp_path / "out_link", force=True, inputs=[data])
+
+
+@pytest.mark.parametrize("command, argv", [
+    ("eval", ["--bundle", "{bundle}", "--data", "{data}", "-o", "{data}", "--force", "-q"]),
+    ("eval", ["--bundle", "{bundle}", "--data", "{data}", "-o", "{bundle}/manifest.json", "--force", "-q"]),
+    ("bench", ["--bundle", "{bundle}", "-o", "{bundle}/manifest", "--force", "-q"]),
+    ("train", ["{data}", "-o", "{data}", "--force", "--steps", "1"]),
+])
+def test_no_command_writes_its_report_over_its_inputs(tmp_path, tiny_bundle, command, argv, capsys):
+    import importlib
+
+    bundle = tmp_path / "b"
+    shutil.copytree(tiny_bundle, bundle)
+    data = tmp_path / "d"
+    (data / "images").mkdir(parents=True)
+    before = (bundle / "manifest.json").read_bytes()
+    args = [a.format(bundle=bundle, data=data) for a in argv]
+    assert importlib.import_module(f"ascsw.cli.{command}").main(args) == 1
+    err = capsys.readouterr().err
+    assert "would destroy it" in err and "Traceback" not in err
+    assert (bundle / "manifest.json").read_bytes() == before and (data / "images").is_dir()

@@ -61,7 +61,7 @@ def benchmark_command(argv: Optional[List[str]]) -> int:
     outputs = {"md": stem.with_suffix(".md"), "json": stem.with_suffix(".json"), "csv": stem.with_suffix(".csv"),
                "svg": Path(f"{stem}_stages.svg")}
     for path in outputs.values():
-        check_writable(path, args.force)
+        check_writable(path, args.force, inputs=[args.bundle, args.eval_json])
     if args.eval_json and not Path(args.eval_json).is_file():
         raise AscswError(f"--eval-json {args.eval_json} does not exist")
     if args.eval_json:  # a malformed (or hostile: 100,000 levels deep) file fails here, before the measurement

@@ -61,7 +61,7 @@ def evaluate_command(argv: Optional[List[str]]) -> int:
         one_bundle = args.bundle[0] if len(args.bundle) == 1 else None
         return corpus_main("eval", args, opt.corpus_sw(one_bundle, args, paper=args.paper_sw))
     if args.out:
-        check_writable(args.out, args.force)
+        check_writable(args.out, args.force, inputs=[args.data, *args.bundle, *args.checkpoint])
     opts = EvalOptions(data=args.data, bundles=args.bundle, checkpoints=args.checkpoint, precision=args.precision,
                        backend=args.backend, mask_topic=args.label_topic, colour_topic=args.colour_topic,
                        sw_modes=opt.sw_modes(args), sw_overrides=opt.sw_overrides(args), paper_sw=args.paper_sw,

@@ -70,7 +70,7 @@ def frontier_command(argv: Optional[List[str]]) -> int:
     stem = report_stem(args.out, "frontier-results", profile.name, (".md", ".json", ".csv", ".png"))
     outputs = {k: Path(f"{stem}.{k}") for k in ("md", "json", "csv", "png")}
     for path in outputs.values():
-        check_writable(path, args.force)
+        check_writable(path, args.force, inputs=[args.checkpoint, args.data, args.val_data])
     require_export_extra("ascsw-frontier (it exports each operating point)")
     from ascsw.frontier.run import run_frontier
 

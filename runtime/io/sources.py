@@ -22,6 +22,8 @@ IMAGE_EXTS = (".png", ".jpg", ".jpeg", ".bmp")
 VIDEO_EXTS = (".mp4", ".avi", ".mkv", ".mov", ".webm")
 BAG_EXTS = (".bag", ".mcap", ".db3")
 ACCEPTED = "a ROS 1 .bag, a ROS 2 bag (folder, .mcap or .db3), an image folder or a video file"
+# a sequence.json's frame rate, where it stamps frames that carry no stamps: camera rates, with room both ways
+MIN_FPS, MAX_FPS = 0.01, 10000.0
 
 
 def input_kind(path: Union[Path, str]) -> str:
@@ -59,8 +61,9 @@ def read_sequence_json(path: Path) -> Dict[str, Any]:
     info = read_json(path)
     if not isinstance(info, dict):
         raise AscswError(f"{path}: must be a JSON object")
-    if "fps" in info and not _positive(info["fps"]):
-        raise AscswError(f"{path}: `fps` must be a positive number, got {info['fps']!r}")
+    if "fps" in info and not (_positive(info["fps"]) and MIN_FPS <= info["fps"] <= MAX_FPS):
+        raise AscswError(f"{path}: `fps` must be a number from {MIN_FPS:g} to {MAX_FPS:g} (frames per second), "
+                         f"got {info['fps']!r}")
     k = info.get("intrinsics")
     if k is not None:
         if not isinstance(k, dict) or not all(_positive(k.get(n)) for n in ("fx", "fy")) or not all(

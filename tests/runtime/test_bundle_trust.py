@@ -320,3 +320,20 @@ def test_a_parity_reference_claiming_huge_arrays_is_refused_before_numpy_allocat
     assert export_cli.main(["--verify", str(b)]) == 1
     err = capsys.readouterr().err
     assert "its arrays claim" in err and "Traceback" not in err
+
+
+@pytest.mark.parametrize("name", ["manifest.json", "model.int8.onnx"])
+def test_a_fifo_under_a_listed_name_is_refused_at_once(tiny_bundle, tmp_path, name):
+    """Opening a FIFO for reading waits for a writer: a planted one must not hang the robot's start."""
+    import subprocess
+    import sys
+
+    b = tmp_path / "b"
+    shutil.copytree(tiny_bundle, b)
+    (b / name).unlink()
+    os.mkfifo(b / name)
+    code = ("from ascsw.runtime.bundle import Bundle\n"
+            "b = Bundle(%r)\n"
+            "[b.read_artifact(a) for a in b.artifacts]\n") % str(b)
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert proc.returncode != 0 and "not a regular file" in proc.stderr, proc.stderr[-500:]
