@@ -84,3 +84,15 @@ def test_profile_numbers_that_create_resources_are_bounded_above(tmp_path, chang
     path.write_text(change(text))
     with pytest.raises(AscswError, match=words):
         load_profile(str(path))
+
+
+@pytest.mark.parametrize("fps", [1e-300, 1e-9, 1e9, float("nan")])
+def test_a_sequence_json_frame_rate_outside_camera_rates_is_one_message(tmp_path, fps):
+    import json
+
+    from ascsw.runtime.io.sources import read_sequence_json
+
+    path = tmp_path / "sequence.json"
+    path.write_text(json.dumps({"fps": fps}))
+    with pytest.raises(AscswError, match="`fps` must be a number from 0.01 to 10000"):
+        read_sequence_json(path)
