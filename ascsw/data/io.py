@@ -1,10 +1,14 @@
 """Plain-file layouts (PNG + JSON sidecars) that a user's own data can mimic.
 
 Top-down set:  DIR/images/NNNNNN.png (RGB), DIR/masks/NNNNNN.png (0/255), DIR/dataset.json
-Oblique set:   DIR/seq_NNN/{rgb,mask,depth}/NNNNNN.png, DIR/seq_NNN/sequence.json (intrinsics, depth scale,
-               fps, per-frame stamp and pose); depth is uint16 millimetres, 0 = invalid.
-A user's labelled sequence needs only rgb/ and mask/ (or images/ and masks/); depth/ and sequence.json
-are optional.
+Oblique set:   DIR/seq_NNN/{rgb,mask,depth,instance,distractor}/NNNNNN.png, DIR/seq_NNN/sequence.json
+               (intrinsics, depth scale, fps, per-frame stamp and pose); depth is uint16 millimetres, 0 = invalid;
+               instance/ holds each cable pixel's instance id (uint8, 0 = no cable, the same id for a cable in
+               every frame), distractor/ the distractor pixels visible in the frame (uint8 ids; the legend is
+               in sequence.json, scene.distractors).
+A user's labelled sequence needs only rgb/ and mask/ (or images/ and masks/); depth/, instance/ and
+sequence.json are optional (obstacle-level evaluation needs depth/ and the intrinsics; without instance/ it
+takes each frame's connected components of the mask as the cables).
 """
 from __future__ import annotations
 
@@ -22,6 +26,7 @@ from ascsw.runtime.io.images import read_image_file
 from ascsw.runtime.io.sources import IMAGE_EXTS, read_sequence_json
 
 IMAGE_DIRS, MASK_DIRS = ("images", "rgb"), ("masks", "mask")
+INSTANCE_DIR, DISTRACTOR_DIR = "instance", "distractor"
 
 
 def write_png(path: Path, array: np.ndarray, rgb: bool = False) -> None:
@@ -83,7 +88,7 @@ def _write_sequence(out: Path, seed: int, index: int, frames: int, width: int, h
     from ascsw.data.oblique import render_sequence
 
     seq = out / f"seq_{index:03d}"
-    for sub in ("rgb", "mask", "depth"):
+    for sub in ("rgb", "mask", "depth", INSTANCE_DIR, DISTRACTOR_DIR):
         (seq / sub).mkdir(parents=True)
     records = []
     rendered = render_sequence(seed, index, frames=frames, width=width, height=height)
@@ -92,6 +97,8 @@ def _write_sequence(out: Path, seed: int, index: int, frames: int, width: int, h
         write_png(seq / "rgb" / name, f.rgb, rgb=True)
         write_png(seq / "mask" / name, f.mask)
         write_png(seq / "depth" / name, f.depth)
+        write_png(seq / INSTANCE_DIR / name, f.instances)
+        write_png(seq / DISTRACTOR_DIR / name, f.distractors)
         records.append({"file": name, "stamp": f.stamp, "pose": f.pose})
         if progress:
             progress(1)
@@ -147,6 +154,30 @@ class Sequence:
             depth_path = self.root / "depth" / img.name
             depth = read_image_file(depth_path, cv2.IMREAD_UNCHANGED) if depth_path.is_file() else None
             yield LabelledFrame(read_rgb(img), read_mask(mask), depth)
+
+    @property
+    def has_instances(self) -> bool:
+        return (self.root / INSTANCE_DIR).is_dir()
+
+    def instances(self, index: int) -> Optional[np.ndarray]:
+        """Frame ``index``'s cable instance ids (uint8, 0 = none), or None when the sequence has no instance/
+        or this frame has no instance image."""
+        return self._ids(INSTANCE_DIR, index)
+
+    def distractors(self, index: int) -> Optional[np.ndarray]:
+        """Frame ``index``'s distractor ids (synthetic sequences), or None."""
+        return self._ids(DISTRACTOR_DIR, index)
+
+    def _ids(self, folder: str, index: int) -> Optional[np.ndarray]:
+        path = self.root / folder / self.pairs[index][1].name
+        if not path.is_file():
+            path = path.with_name(self.pairs[index][0].name)
+            if not path.is_file():
+                return None
+        ids = read_image_file(path, cv2.IMREAD_UNCHANGED)
+        if ids is None or ids.ndim != 2:
+            raise AscswError(f"{path}: an instance or distractor image must be one channel of integer ids")
+        return ids
 
 
 def load_sequences(data: Path | str, mask_topic: Optional[str] = None, colour_topic: Optional[str] = None) -> list:

@@ -8,6 +8,11 @@ depth (uint16 mm, noise growing with Z^2 as DEVICES.md states, invalid pixels as
 Distractors come in two kinds, because SW is built for the difference: static ones (baseboard, threshold,
 seams) persist like cables; thin shadows (of chair legs under a flickering light, a passer-by) appear for a
 few frames at a time, the flicker that SW's persistence vote removes. Cables persist in every frame.
+
+Ground truth beyond the binary mask, for judging by what the robot needs (ascsw.evaluation.obstacles): each
+frame's cable instance ids (``instances``: 0 background, k = the k-th cable of ``info["scene"]["cables"]``, the
+same id in every frame; a pixel two cables cover takes the one covering most of it) and its distractor pixels
+(``distractors``: k = flickering shadow k while it is visible, DOOR_THRESHOLD_ID, BASEBOARD_ID).
 """
 from __future__ import annotations
 
@@ -24,6 +29,8 @@ from ascsw.data.textures import FLOORS, floor_texture, smooth_noise
 FLOOR_PX_PER_CM = 5.0  # floor texture resolution: 2 mm per texel
 WALL_PX_PER_CM = 2.0
 FLOOR_X, FLOOR_Y = (-0.5, 4.5), (-2.0, 2.0)  # metres covered by the floor texture
+DOOR_THRESHOLD_ID, BASEBOARD_ID = 255, 254  # in the distractor images; flickering shadows are 1, 2, ...
+SHADOW_CORE = 0.5  # a shadow's pixels: where it darkens the floor by at least half its peak
 
 
 @dataclasses.dataclass
@@ -34,6 +41,8 @@ class Frame:
     mask: np.ndarray  # HxW uint8 {0, 255}
     depth: np.ndarray  # HxW uint16 millimetres, 0 = invalid
     pose: Dict[str, object]  # camera position (m) and optical->world rotation
+    instances: Optional[np.ndarray] = None  # HxW uint8 cable instance ids, 0 where ``mask`` is 0
+    distractors: Optional[np.ndarray] = None  # HxW uint8 distractor ids visible in this frame, 0 elsewhere
 
 
 @dataclasses.dataclass
@@ -44,6 +53,9 @@ class Scene:
     wall_x: float
     shadows: List[Dict[str, object]]
     info: Dict[str, object]
+    cable_layers: List[np.ndarray] = dataclasses.field(default_factory=list)  # uint8 {0,255} per cable
+    static_distractors: Optional[np.ndarray] = None  # uint8 at floor resolution: the door threshold's id
+    baseboard_m: float = 0.0
 
 
 def _floor_px(x: np.ndarray, y: np.ndarray):
@@ -59,6 +71,7 @@ def build_scene(rng: np.random.Generator, start_x: float, end_x: float) -> Scene
     floor *= (1 + 0.12 * smooth_noise(rng, h, w, 150))[..., None]  # uneven lighting
     wall_x = end_x + rng.uniform(1.0, 1.6)
     info: Dict[str, object] = {"floor": kind, "wall_x": wall_x, "cables": [], "distractors": []}
+    static = np.zeros((h, w), np.uint8)
     # door threshold: a flat strip across the path (static, line-like, not a cable)
     if rng.random() < 0.7:
         tx = rng.uniform(start_x + 0.6, wall_x - 0.3)
@@ -68,17 +81,23 @@ def build_scene(rng: np.random.Generator, start_x: float, end_x: float) -> Scene
         x0 = int(u0[0])
         floor[:, x0:x0 + width_px] = colour * (1 + 0.05 * smooth_noise(rng, h, width_px, 10))[..., None]
         floor[:, x0:x0 + 1] *= 0.5
-        info["distractors"].append({"kind": "door_threshold", "x_m": float(tx), "width_cm": width_px / FLOOR_PX_PER_CM})
+        static[:, max(0, x0):x0 + width_px] = DOOR_THRESHOLD_ID
+        info["distractors"].append({"kind": "door_threshold", "x_m": float(tx), "width_cm": width_px / FLOOR_PX_PER_CM,
+                                    "distractor_id": DOOR_THRESHOLD_ID})
     mask = np.zeros((h, w), np.uint8)
+    layers = []
     for _ in range(int(rng.integers(2, 5))):
         name = list(CABLE_COLOURS)[int(rng.integers(len(CABLE_COLOURS)))]
         sx, sy = _floor_px(np.array([rng.uniform(start_x + 0.3, wall_x - 0.4)]), np.array([rng.uniform(-0.6, 0.6)]))
         width_mm = rng.uniform(8, 16)
         pts = random_curve(rng, (float(sx[0]), float(sy[0])), length=rng.uniform(0.8, 2.5) * 100 * FLOOR_PX_PER_CM,
                            step=4.0, curviness=rng.uniform(0.01, 0.05), loop_chance=0.15)
-        draw_cable(floor, mask, pts, width=width_mm / 10 * FLOOR_PX_PER_CM, colour=CABLE_COLOURS[name], rng=rng,
+        layer = np.zeros((h, w), np.uint8)  # this cable alone; drawing draws nothing from the mask it is given
+        draw_cable(floor, layer, pts, width=width_mm / 10 * FLOOR_PX_PER_CM, colour=CABLE_COLOURS[name], rng=rng,
                    shadow=(0.5, 0.8), shadow_strength=0.35)
-        info["cables"].append({"colour": name, "width_mm": round(float(width_mm), 1)})
+        mask |= layer
+        layers.append(layer * np.uint8(255))
+        info["cables"].append({"colour": name, "width_mm": round(float(width_mm), 1), "instance_id": len(layers)})
     # thin shadows that flicker: each visible in short bursts
     shadows = []
     for _ in range(int(rng.integers(3, 7))):
@@ -96,8 +115,9 @@ def build_scene(rng: np.random.Generator, start_x: float, end_x: float) -> Scene
         on, off = rng.integers(1, 7), rng.integers(4, 25)
         period = int(on + off)
         shadows.append({"box": (int(y0), int(x0)), "patch": patch * rng.uniform(0.5, 0.8),
-                        "on": int(on), "period": period, "phase": int(rng.integers(period))})
-        info["distractors"].append({"kind": "flickering_shadow", "frames_on": int(on), "period": period})
+                        "on": int(on), "period": period, "phase": int(rng.integers(period)), "id": len(shadows) + 1})
+        info["distractors"].append({"kind": "flickering_shadow", "frames_on": int(on), "period": period,
+                                    "phase": shadows[-1]["phase"], "distractor_id": len(shadows)})
     wall_h, wall_w = int(300 * WALL_PX_PER_CM), int(800 * WALL_PX_PER_CM)
     paint = np.array([(0.85, 0.84, 0.8), (0.7, 0.75, 0.8), (0.8, 0.78, 0.65)][int(rng.integers(3))], np.float32)
     wall = paint * (1 + 0.04 * smooth_noise(rng, wall_h, wall_w, 20))[..., None]
@@ -105,19 +125,21 @@ def build_scene(rng: np.random.Generator, start_x: float, end_x: float) -> Scene
     bb = np.array([(0.95, 0.95, 0.95), (0.2, 0.15, 0.1), (0.5, 0.35, 0.2)][int(rng.integers(3))], np.float32)
     wall[-bb_h:] = bb
     wall[-bb_h:-bb_h + 2] *= 0.6  # the baseboard's top edge: a long horizontal line
-    info["distractors"].append({"kind": "baseboard", "height_cm": bb_h / WALL_PX_PER_CM})
+    info["distractors"].append({"kind": "baseboard", "height_cm": bb_h / WALL_PX_PER_CM, "distractor_id": BASEBOARD_ID})
     info["distractors"].append({"kind": "seams_and_grout", "floor": kind})
     return Scene(floor=np.clip(floor, 0, 1), cable_mask=mask, wall=np.clip(wall, 0, 1), wall_x=wall_x,
-                 shadows=shadows, info=info)
+                 shadows=shadows, info=info, cable_layers=layers, static_distractors=static,
+                 baseboard_m=bb_h / WALL_PX_PER_CM / 100)
 
 
 class RenderedSequence:
     """One sequence: ``info`` (intrinsics, scene, camera height, pitch, speed, fps) known up front, and its
     frames rendered lazily when iterated (a pure function of the arguments)."""
 
-    def __init__(self, info: Dict[str, object], frames: Iterator[Frame]):
+    def __init__(self, info: Dict[str, object], frames: Iterator[Frame], scene: Optional[Scene] = None):
         self.info = info
         self._frames = frames
+        self.scene = scene  # what was drawn (floor maps of each cable and distractor), for checking ground truth
 
     def __iter__(self) -> Iterator[Frame]:
         return self._frames
@@ -143,7 +165,7 @@ def render_sequence(seed: int, index: int, frames: int = 150, width: int = 640, 
             "pitch_deg": float(np.rad2deg(pitch)), "speed_mps": speed, "fps": fps}
     return RenderedSequence(info, _frames(scene, rays_s, rays, exposure, frames, fps, speed, sway,
                                           sway_period, pitch, cam_h, depth_noise, np.random.default_rng([seed, index, 3]),
-                                          width, height))
+                                          width, height), scene)
 
 
 def _frames(scene: Scene, rays_s, rays, exposure, frames: int, fps: float, speed: float, sway: float,
@@ -156,17 +178,51 @@ def _frames(scene: Scene, rays_s, rays, exposure, frames: int, fps: float, speed
         bob = np.deg2rad(0.7) * np.sin(2 * np.pi * t * 1.3)
         r = rotation(yaw, pitch + bob)
         c = np.array([speed * t, y, cam_h])
-        img, cable = _render(scene, rays_s, r, c, i)
+        img, cable, hit = _render(scene, rays_s, r, c, i)
         img = cv2.resize(img, (width, height), interpolation=cv2.INTER_AREA) * exposure[i]
         cable = cv2.resize(cable, (width, height), interpolation=cv2.INTER_AREA)
         img += noise_rng.normal(0, 0.012, img.shape).astype(np.float32)
         depth_m = _hit_depth(rays, r, c, scene.wall_x)
         depth = _depth_to_mm(depth_m, noise_rng if depth_noise else None)
+        mask = cable >= 0.5
         yield Frame(index=i, stamp=round(t, 6), rgb=(np.clip(img, 0, 1) * 255 + 0.5).astype(np.uint8),
-                    mask=np.where(cable >= 0.5, 255, 0).astype(np.uint8), depth=depth,
+                    mask=np.where(mask, 255, 0).astype(np.uint8), depth=depth,
                     pose={"position": c.round(6).tolist(), "rotation": r.round(9).tolist(),
                           "height_m": float(cam_h), "pitch_deg": float(np.rad2deg(pitch + bob)),
-                          "yaw_deg": float(np.rad2deg(yaw))})
+                          "yaw_deg": float(np.rad2deg(yaw))},
+                    instances=_instances(scene, hit, mask), distractors=_distractors(scene, hit, i, (width, height)))
+
+
+def _instances(scene: Scene, hit, mask: np.ndarray) -> np.ndarray:
+    """Each mask pixel's cable: the one covering most of it, sampled exactly as the mask is (supersampled
+    linear coverage, area-averaged), so every mask pixel gets an id and no other pixel does."""
+    fx, fy, on_floor, _ = hit
+    out = np.zeros(mask.shape, np.uint8)
+    if not mask.any() or not scene.cable_layers:
+        return out
+    size = (mask.shape[1], mask.shape[0])
+    coverage = np.stack([cv2.resize(np.where(on_floor, cv2.remap(layer, fx, fy, cv2.INTER_LINEAR,
+                                                                 borderMode=cv2.BORDER_CONSTANT), 0).astype(np.uint8),
+                                    size, interpolation=cv2.INTER_AREA) for layer in scene.cable_layers])
+    out[mask] = (np.argmax(coverage[:, mask], axis=0) + 1).astype(np.uint8)
+    return out
+
+
+def _distractors(scene: Scene, hit, i: int, size) -> np.ndarray:
+    """The distractors visible in frame ``i``: flickering shadows (their dark core) while on, the door
+    threshold on the floor, the baseboard on the wall."""
+    fx, fy, on_floor, height = hit
+    ids = scene.static_distractors.copy() if scene.static_distractors is not None else \
+        np.zeros(scene.cable_mask.shape, np.uint8)
+    for s in scene.shadows:
+        if (i + s["phase"]) % s["period"] < s["on"]:
+            (y0, x0), patch = s["box"], s["patch"]
+            region = ids[y0:y0 + patch.shape[0], x0:x0 + patch.shape[1]]
+            core = patch[:region.shape[0], :region.shape[1]]
+            region[core >= SHADOW_CORE * core.max()] = s["id"]
+    sampled = cv2.remap(ids, fx, fy, cv2.INTER_NEAREST, borderMode=cv2.BORDER_CONSTANT)
+    sampled = np.where(on_floor, sampled, np.where(height < scene.baseboard_m, BASEBOARD_ID, 0)).astype(np.uint8)
+    return cv2.resize(sampled, size, interpolation=cv2.INTER_NEAREST)
 
 
 def sequence_info(seed: int, index: int, width: int = 640, height: int = 480) -> Dict[str, object]:
@@ -208,7 +264,7 @@ def _render(scene: Scene, rays: np.ndarray, r: np.ndarray, c: np.ndarray, i: int
     wall = cv2.remap(scene.wall, wy, wz, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT)
     img = np.where(on_floor[..., None], floor, wall)
     img *= np.clip(1.15 - 0.06 * t, 0.6, 1.1)[..., None].astype(np.float32)  # light falls off with distance
-    return img.astype(np.float32), np.where(on_floor, cable, 0).astype(np.float32)
+    return img.astype(np.float32), np.where(on_floor, cable, 0).astype(np.float32), (fx, fy, on_floor, p[..., 2])
 
 
 def _depth_to_mm(depth_m: np.ndarray, rng: Optional[np.random.Generator], min_m: float = 0.25,

@@ -106,6 +106,73 @@ def test_parallel_rendering_writes_the_same_files_as_serial(tmp_path):
     write_oblique(parallel, 2, 2, seed=5, width=80, height=60, progress=done.append, workers=2)
     assert sum(done) == 4
     files = sorted(p.relative_to(serial) for p in serial.rglob("*") if p.is_file())
-    assert len(files) == 2 * 3 * 2 + 2 + 1
+    assert len(files) == 2 * 5 * 2 + 2 + 1  # rgb, mask, depth, instance, distractor per frame
     for rel in files:
         assert (serial / rel).read_bytes() == (parallel / rel).read_bytes(), rel
+
+
+def _floor_px_of(frame, k, depth, ids):
+    """World floor points of the pixels where ``ids`` is nonzero, as floor-texture pixel coordinates."""
+    from ascsw.data.oblique import _floor_px
+
+    v, u = np.nonzero(ids & (depth > 0))
+    z = depth[v, u] / 1000.0
+    pts = np.stack([(u - k["cx"]) / k["fx"] * z, (v - k["cy"]) / k["fy"] * z, z], 1)
+    world = pts @ np.asarray(frame.pose["rotation"]).T + np.asarray(frame.pose["position"])
+    fx, fy = _floor_px(world[:, 0], world[:, 1])
+    return np.round(fy).astype(int), np.round(fx).astype(int)
+
+
+def test_instances_cover_the_mask_and_each_lies_on_its_own_cable():
+    import cv2
+
+    seq = render_sequence(2026, 5, frames=4, depth_noise=False)
+    frames, k, scene = list(seq), seq.info["intrinsics"], seq.scene
+    ids = [c["instance_id"] for c in seq.info["scene"]["cables"]]
+    assert ids == list(range(1, len(scene.cable_layers) + 1)) and len(ids) >= 2
+    union = np.zeros_like(scene.cable_mask)
+    for layer in scene.cable_layers:
+        union |= (layer > 0).astype(np.uint8)
+    assert np.array_equal(union, scene.cable_mask)  # the layers are the cables, all of them
+    seen = set()
+    for f in frames:
+        assert np.array_equal(f.instances > 0, f.mask > 0)
+        for cable in np.unique(f.instances[f.instances > 0]):
+            rows, cols = _floor_px_of(f, k, f.depth, f.instances == cable)
+            near = {c: cv2.dilate(layer, np.ones((7, 7), np.uint8))[rows, cols] > 0
+                    for c, layer in zip(ids, scene.cable_layers)}
+            # on its own cable; a pixel can be near another cable only where they cross
+            assert near[cable].mean() > 0.97, (f.index, cable, near[cable].mean())
+            others = [near[c].mean() for c in ids if c != cable]
+            assert not others or max(others) < 0.5
+            seen.add(int(cable))
+    assert len(seen) >= 2
+
+
+def test_distractor_pixels_follow_each_shadows_flicker():
+    seq = render_sequence(2026, 5, frames=40, width=320, height=240)
+    frames = list(seq)
+    shadows = {d["distractor_id"]: d for d in seq.info["scene"]["distractors"] if d["kind"] == "flickering_shadow"}
+    on_in = {s: [] for s in shadows}
+    for f in frames:
+        present = set(np.unique(f.distractors).tolist()) - {0}
+        for s, d in shadows.items():
+            lit = (f.index + d["phase"]) % d["period"] < d["frames_on"]
+            if s in present:
+                assert lit, (f.index, s)  # a shadow's pixels appear only while it is on
+            on_in[s].append(s in present)
+    flickering = [s for s, seen in on_in.items() if any(seen) and not all(seen)]
+    assert flickering, on_in  # some shadow is seen on and off
+    assert any(255 in np.unique(f.distractors) for f in frames)  # the door threshold, seen in this sequence
+    assert any(254 in np.unique(f.distractors) for f in frames)  # the baseboard
+
+
+def test_instance_and_distractor_images_are_written_and_read_back(tmp_path):
+    from ascsw.data.io import write_oblique
+
+    write_oblique(tmp_path / "ob", 1, 3, seed=2026, width=160, height=120)
+    seq = find_sequences(tmp_path / "ob")[0]
+    rendered = list(render_sequence(2026, 0, frames=3, width=160, height=120))
+    assert seq.has_instances
+    for i, f in enumerate(rendered):
+        assert np.array_equal(seq.instances(i), f.instances) and np.array_equal(seq.distractors(i), f.distractors)
