@@ -61,18 +61,23 @@ class CheckpointPredictor:
         return post.mask(cable_score(logits, cfg.cable_channel), rgb.shape[:2], score_threshold(cfg.threshold)) > 0
 
 
-def raw_masks(predictor, sequences, progress=None) -> List[List[Tuple[np.ndarray, np.ndarray, tuple]]]:
-    """Per sequence, per frame: (packed raw mask, packed ground truth or None when unlabelled, shape)."""
+def raw_masks(predictor, sequences, progress=None, observe=None) -> List[List[Tuple[np.ndarray, np.ndarray, tuple]]]:
+    """Per sequence, per frame: (packed raw mask, packed ground truth or None when unlabelled, shape).
+    ``observe(sequence index, sequence, frame index, frame, raw mask)`` sees every frame as it is read (the
+    obstacle ground truth is gathered so, without reading the frames twice)."""
     out = []
-    for seq in sequences:
+    for s, seq in enumerate(sequences):
         frames = []
-        for i, (rgb, gt, _) in enumerate(seq.frames()):
+        for i, frame in enumerate(seq.frames()):
+            rgb, gt = frame[0], frame[1]
             pred = predictor(rgb)
             if gt is not None and gt.shape != pred.shape:
                 # packed masks carry one shape: a label of another size would be scored against the wrong pixels
                 raise AscswError(f"{seq.root}: the label of frame {i} is {gt.shape[1]}x{gt.shape[0]}, its image "
                                  f"{pred.shape[1]}x{pred.shape[0]}; labels must match their images pixel for pixel")
             frames.append((np.packbits(pred), None if gt is None else np.packbits(gt), pred.shape))
+            if observe is not None:
+                observe(s, seq, i, frame, pred)
             if progress:
                 progress(1)
         out.append(frames)

@@ -95,19 +95,32 @@ def _sequence_row(scores: Dict[str, float]) -> Dict[str, float]:
     return {"miou": scores["miou"], "cable_iou": scores["cable_iou"], "frames": scores["frames"]}
 
 
+def paired_change(a: Sequence[float], b: Sequence[float], resamples: int = 2000, seed: int = 0) -> Dict[str, Any]:
+    """The mean per-sequence change b - a and its 95% interval from resampling whole sequences (frames within a
+    sequence are not independent, sequences are), with how many sequences rose and fell."""
+    a, b = np.asarray(a, np.float64), np.asarray(b, np.float64)
+    if not len(a):
+        return {"mean_sequence_delta": None, "sequences_improved": 0, "sequences_lower": 0, "sequences": 0,
+                "interval_95": [None, None]}
+    rng = np.random.default_rng(seed)
+    picks = rng.integers(0, len(a), (resamples, len(a)))
+    means = (b[picks] - a[picks]).mean(axis=1)
+    return {"mean_sequence_delta": float((b - a).mean()), "sequences_improved": int((b > a).sum()),
+            "sequences_lower": int((b < a).sum()), "sequences": int(len(a)),
+            "interval_95": [float(np.percentile(means, 2.5)), float(np.percentile(means, 97.5))]}
+
+
 def sw_effect(without: Dict[str, Any], with_sw: Dict[str, Any], resamples: int = 2000, seed: int = 0) -> Dict[str, Any]:
     """How SW changes the 2-class mIoU: pooled difference, on how many sequences it helps, and a 95% interval
-    from resampling whole sequences (frames within a sequence are not independent, sequences are)."""
+    from resampling whole sequences (:func:`paired_change`)."""
     # a sequence without a single labelled frame says nothing about SW
     scored = [i for i, s in enumerate(without["per_sequence"]) if s.get("frames", 1)]
     a = np.array([without["per_sequence"][i]["miou"] for i in scored])
     b = np.array([with_sw["per_sequence"][i]["miou"] for i in scored])
-    rng = np.random.default_rng(seed)
-    picks = rng.integers(0, len(a), (resamples, len(a)))
-    means = (b[picks] - a[picks]).mean(axis=1)
-    return {"delta_miou": with_sw["miou"] - without["miou"], "mean_sequence_delta": float((b - a).mean()),
-            "sequences_improved": int((b > a).sum()), "sequences": int(len(a)),
-            "interval_95": [float(np.percentile(means, 2.5)), float(np.percentile(means, 97.5))]}
+    change = paired_change(a, b, resamples, seed)
+    return {"delta_miou": with_sw["miou"] - without["miou"], "mean_sequence_delta": change["mean_sequence_delta"],
+            "sequences_improved": change["sequences_improved"], "sequences": change["sequences"],
+            "interval_95": change["interval_95"]}
 
 
 def sw_effect_with_morphology(masks, without: Dict[str, Any], with_sw: Dict[str, Any],
