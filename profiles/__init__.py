@@ -2,7 +2,8 @@
 
 Export reads the constraints (highest ONNX opset, exporter, precisions, int8 activation type); the benchmark
 reads the hardware peaks, the measurement protocol and the published reference points; ascsw-frontier the
-real-time budget. The schema check is small and explicit so that a mistyped profile fails with the file and
+real-time budget; SW tuning (ascsw-eval --sweep) the objective it optimises (``[objective]``: by what the robot
+needs, ascsw.evaluation.objective, or by pixel IoU). The schema check is small and explicit so that a mistyped profile fails with the file and
 key named, before any work. Profiles are named by file stem, by an alias (``orin`` = ``orin-nano``) or by an
 unambiguous prefix.
 """
@@ -30,6 +31,13 @@ MAX_PROFILE_THREADS = 256  # more than any board has cores; a bigger number only
 PROTOCOL_MAX = {"warmup_s": 600.0, "duration_s": 3600.0, "min_iterations": 10 ** 6}
 NONNEGATIVE_HARDWARE = ("peak_fp32_tflops", "peak_fp16_tflops", "peak_int8_tops")
 POSITIVE_HARDWARE = ("memory_bandwidth_gbs", "cpu_slowdown_vs_host")
+# [objective]: what SW tuning maximises (ascsw.evaluation.objective reads it; every key optional)
+OBJECTIVE_KINDS = ("robot", "iou")
+PHANTOM_METRICS = ("phantom_cells_per_frame", "phantom_obstacles_per_frame", "phantom_frame_rate",
+                   "phantom_frame_rate_near")
+OBJECTIVE_POSITIVE = ("tolerance_m", "near_m", "cell_m")
+OBJECTIVE_KEYS = ("kind", "phantom_metric", "max_phantom", "recall_loss_max", "bands_m", "min_points",
+                  "decay_frames") + OBJECTIVE_POSITIVE
 
 
 def list_profiles() -> List[str]:
@@ -107,6 +115,7 @@ def validate(data: Dict[str, Any], path: Path) -> Dict[str, Any]:
     if not isinstance(dep, dict) or any(not _number(dep[k]) or dep[k] <= 0 for k in ("budget_ms", "realtime_fps")
                                         if k in dep):
         _fail(path, "deployment.budget_ms and deployment.realtime_fps must be positive numbers")
+    _validate_objective(data.get("objective", {}), path)
     for key in ("detect", "aliases"):
         if not isinstance(data.get(key, []), list) or not all(isinstance(x, str) for x in data.get(key, [])):
             _fail(path, f"`{key}` must be a list of strings")
@@ -124,6 +133,35 @@ def validate(data: Dict[str, Any], path: Path) -> Dict[str, Any]:
         if not _number(ref["latency_ms"]) or ref["latency_ms"] <= 0:
             _fail(path, f"reference #{i + 1} latency_ms must be a positive number")
     return data
+
+
+def _validate_objective(obj: Any, path: Path) -> None:
+    if not isinstance(obj, dict):
+        _fail(path, "`objective` must be a table")
+    unknown = sorted(set(obj) - set(OBJECTIVE_KEYS))
+    if unknown:
+        _fail(path, f"objective.{unknown[0]} is not an objective setting; valid: {', '.join(OBJECTIVE_KEYS)}")
+    if obj.get("kind", "robot") not in OBJECTIVE_KINDS:
+        _fail(path, f"objective.kind must be one of {', '.join(OBJECTIVE_KINDS)}, got {obj.get('kind')!r}")
+    if obj.get("phantom_metric", PHANTOM_METRICS[0]) not in PHANTOM_METRICS:
+        _fail(path, f"objective.phantom_metric must be one of {', '.join(PHANTOM_METRICS)}, got "
+                    f"{obj.get('phantom_metric')!r}")
+    for key in OBJECTIVE_POSITIVE:
+        if key in obj and (not _number(obj[key]) or obj[key] <= 0):
+            _fail(path, f"objective.{key} must be a positive number of metres, got {obj[key]!r}")
+    if "max_phantom" in obj and (not _number(obj["max_phantom"]) or obj["max_phantom"] < 0):
+        _fail(path, f"objective.max_phantom must be a number >= 0, got {obj['max_phantom']!r}")
+    if "recall_loss_max" in obj and (not _number(obj["recall_loss_max"]) or not 0 <= obj["recall_loss_max"] <= 1):
+        _fail(path, f"objective.recall_loss_max must be a number from 0 to 1, got {obj['recall_loss_max']!r}")
+    bands = obj.get("bands_m", [0, 1])
+    if not isinstance(bands, list) or len(bands) < 2 or not all(_number(b) for b in bands) or bands[0] < 0 or \
+            any(a >= b for a, b in zip(bands, bands[1:])):
+        _fail(path, f"objective.bands_m must be increasing distances from 0 (e.g. [0, 1, 2, 3, 5]), got {bands!r}")
+    for key, high in (("min_points", 10 ** 6), ("decay_frames", 10_000)):
+        v = obj.get(key, 1)
+        if not isinstance(v, int) or isinstance(v, bool) or not (key == "decay_frames" or v >= 1) or not 0 <= v <= high:
+            _fail(path, f"objective.{key} must be a whole number from {0 if key == 'decay_frames' else 1} to {high}, "
+                        f"got {v!r}")
 
 
 def _read(path: Path) -> Dict[str, Any]:

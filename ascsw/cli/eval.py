@@ -1,8 +1,11 @@
-"""ascsw-eval: cable IoU and 2-class mIoU with and without SW on labelled sequences, in temporal order.
+"""ascsw-eval: cable IoU and 2-class mIoU with and without SW on labelled sequences, in temporal order, and,
+where the sequences have depth and intrinsics, what the robot's costmap gets: each cable found or missed by
+distance band, time to first detection, phantom obstacles and how long they last.
 
 Default data: the synthetic oblique test sequences (rendered once into the cache). Default models: the
 bundled checkpoints (with torch) or the default export (without). Also prints the cross-view table (trained
-top-down, tested oblique: the paper's Table III) and, with --sweep, the SW parameter sweep and its plot.
+top-down, tested oblique: the paper's Table III) and, with --sweep, the SW parameter sweep and its plot and the
+setting the profile's objective picks (by default: recall within 2 m kept, phantom obstacles cut, else SW off).
 """
 from __future__ import annotations
 
@@ -38,6 +41,14 @@ def build_parser() -> argparse.ArgumentParser:
                         "0.05 x mask diagonal only)")
     p.add_argument("--sw-match-distance", type=float, help="default: the model's recommended value, else "
                    "0.05 x the mask diagonal")
+    p.add_argument("--sweep-kernels", type=int, nargs="+", metavar="RxC", help="only these kernels in the sweep, as "
+                   "ROWS COLS pairs (e.g. 1 1 2 1; default the paper's four)")
+    p.add_argument("--sweep-windows", type=int, nargs="+", metavar="N", help="only these windows (default 5 ... 65)")
+    p.add_argument("--sweep-tolerances", type=int, nargs="+", metavar="K", help="only these tolerances (default 2 5 10 20)")
+    p.add_argument("--profile", default="host", help="whose [objective] the sweep's choice follows (default host)")
+    p.add_argument("--objective", choices=("robot", "iou"), help="override the profile's objective kind: robot "
+                   "(recall within 2 m kept, phantom obstacles cut) or iou (the surest mIoU gain)")
+    p.add_argument("--no-obstacles", action="store_true", help="pixel IoU only: skip the obstacle metrics")
     p.add_argument("--workers", type=int, default=os.cpu_count() or 1, help="processes for the sweep and the corpus")
     p.add_argument("--corpus", nargs="+", metavar="SPEC", help="evaluate a corpus: folders, globs or list files of bags "
                    "and labelled sequence folders (needs --bundle and -o OUTDIR; resumable)")
@@ -67,11 +78,14 @@ def body(argv: Optional[List[str]]) -> int:
         return corpus_main("eval", args, _corpus_sw(args, overrides))
     if args.out:
         check_writable(args.out, args.force)
+    objective = _objective(args)
     opts = EvalOptions(data=args.data, bundles=args.bundle, checkpoints=args.checkpoint, precision=args.precision,
                        backend=args.backend, mask_topic=args.mask_topic, colour_topic=args.colour_topic,
                        sw_modes={"on": [True], "off": [False], "both": [False, True]}[args.sw],
                        sw_overrides=overrides, paper_sw=args.paper_sw, sweep=args.sweep,
                        sweep_match_distances=args.sweep_match_distance, workers=args.workers,
+                       sweep_kernels=_kernels(args.sweep_kernels), sweep_windows=args.sweep_windows,
+                       sweep_tolerances=args.sweep_tolerances, objective=objective, obstacles=not args.no_obstacles,
                        plot_stem=Path(args.out).with_suffix("") if args.out else None, quiet=args.quiet)
     report = run_evaluation(opts)
     text = json.dumps(report, indent=2) if args.format == "json" else markdown(report)
@@ -80,6 +94,27 @@ def body(argv: Optional[List[str]]) -> int:
             tmp.write_text(text)
     print(text)
     return 0
+
+
+def _kernels(values: Optional[List[int]]):
+    from ascsw.errors import AscswError
+
+    if not values:
+        return None
+    if len(values) % 2 or any(v < 1 or v > 64 for v in values):
+        raise AscswError(f"--sweep-kernels takes ROWS COLS pairs of sizes from 1 to 64, got {' '.join(map(str, values))}")
+    return [tuple(values[i:i + 2]) for i in range(0, len(values), 2)]
+
+
+def _objective(args):
+    """The profile's objective, its kind overridden by --objective."""
+    import dataclasses
+
+    from ascsw.evaluation.objective import Objective
+    from ascsw.profiles import load_profile
+
+    objective = Objective.from_profile(load_profile(args.profile))
+    return dataclasses.replace(objective, kind=args.objective) if args.objective else objective
 
 
 def _corpus_sw(args, overrides) -> Dict[str, Any]:

@@ -1,6 +1,9 @@
 """The evaluation job ascsw-eval runs: models and labelled sequences in, the report's data out.
 
 Raw masks are computed once per model; every SW setting (on, off, the sweep) re-runs only the filter over them.
+Where the sequences have depth and intrinsics, every row also carries the obstacle metrics (what the robot's
+costmap gets: ascsw.evaluation.obstacles) and every SW effect its effect on them; the sweep's choice follows
+the profile's objective (ascsw.evaluation.objective).
 """
 from __future__ import annotations
 
@@ -25,9 +28,15 @@ class EvalOptions:
     paper_sw: bool = False  # the paper's SW (55, 10, (1, 1)) instead of the model's recommended one
     sweep: bool = False
     sweep_match_distances: Optional[Sequence[float]] = None
+    sweep_kernels: Optional[Sequence[tuple]] = None  # None: the paper's grid (sw_sweep.SWEEP_*)
+    sweep_windows: Optional[Sequence[int]] = None
+    sweep_tolerances: Optional[Sequence[int]] = None
     workers: int = 1
-    plot_stem: Optional[Path] = None  # sweep plots go to STEM_NAME_sweep.png
+    plot_stem: Optional[Path] = None  # sweep plots go to STEM_NAME_sweep.png, obstacle pictures beside them
     quiet: bool = False
+    obstacles: bool = True  # obstacle metrics where the data allow (depth, intrinsics)
+    objective: Optional[Any] = None  # an ascsw.evaluation.objective.Objective; None: the profile's
+    profile: str = "host"  # whose [objective] the sweep's choice follows when ``objective`` is None
 
 
 def default_models(opts: EvalOptions) -> List[Any]:
@@ -53,11 +62,18 @@ def default_models(opts: EvalOptions) -> List[Any]:
 def run_evaluation(opts: EvalOptions) -> Dict[str, Any]:
     from ascsw.data.cache import default_oblique
     from ascsw.data.io import load_sequences
-    from ascsw.evaluation import scoring, sw_sweep
+    from ascsw.evaluation import sw_sweep
+    from ascsw.evaluation.ground_truth import TruthCollector
+    from ascsw.evaluation.objective import Objective, choose_sw, verdict
+    from ascsw.evaluation.obstacle_scoring import count_with_obstacles, obstacle_effect, obstacle_scores_of
     from ascsw.evaluation.predictors import raw_masks
+    from ascsw.evaluation.scoring import score, scores_of, sw_effect
+    from ascsw.profiles import load_profile
     from ascsw.progress import progress_bar
     from ascsw.runtime.contract import PAPER_SW
 
+    objective = opts.objective or Objective.from_profile(load_profile(opts.profile))
+    settings = objective.obstacles
     data = opts.data or str(default_oblique(quiet=opts.quiet))
     sequences = load_sequences(data, opts.mask_topic, opts.colour_topic)
     models = default_models(opts)
@@ -65,31 +81,76 @@ def run_evaluation(opts: EvalOptions) -> Dict[str, Any]:
         raise AscswError("no model to evaluate: pass --bundle or --checkpoint")
     total = sum(len(s) for s in sequences)
     rows: List[Dict[str, Any]] = []
-    effects, sweeps, raw_miou = [], {}, {}
+    effects, sweeps, raw_miou, choices, notes, pictures = [], {}, {}, {}, [], []
     for m in models:
+        base = PAPER_SW if opts.paper_sw else (m.sw or PAPER_SW)
+        sw_cfg = base.replace(**opts.sw_overrides).filter_options()
+        dilating = sw_cfg.get("morph", "erode") != "erode"
+        collector = TruthCollector(settings.voxel_m, settings.z_range,
+                                   tuple(sw_cfg["kernel"]) if dilating else None) if opts.obstacles else None
         with progress_bar(total, f"eval {m.name}", disable=opts.quiet) as bar:
-            masks = raw_masks(m, sequences, bar.update)
+            masks = raw_masks(m, sequences, bar.update, observe=collector)
         if not any(gt is not None for seq in masks for _, gt, _ in seq):
             raise AscswError(f"{data}: no frame has a label; a bag's masks must carry the colour frames' header "
                              "stamps (within 5 ms)")
-        base = PAPER_SW if opts.paper_sw else (m.sw or PAPER_SW)
-        sw_cfg = base.replace(**opts.sw_overrides).filter_options()
-        own = []
+        truths = collector.finish(len(sequences)) if collector is not None else None
+        if collector is not None and not notes:
+            notes = _summarise_notes(collector.notes, len(sequences))
+        if truths is not None and not any(t is not None for t in truths):
+            truths = None
+        own, logs = [], {}
         for sw in opts.sw_modes:
-            s = scoring.score(masks, sw_cfg if sw else None, per_sequence=True)
+            logs["on" if sw else "off"] = []
+            ious, obstacles = count_with_obstacles(masks, truths, sw_cfg if sw else None, settings,
+                                                   log=logs["on" if sw else "off"])
             own.append({"model": m.name, "artifact": m.label, "sw": sw, "sw_params": sw_cfg if sw else None,
-                        "training_view": m.training_view, "testing_view": "mobile robot (oblique)", **s})
+                        "training_view": m.training_view, "testing_view": "mobile robot (oblique)",
+                        **scores_of(ious, per_sequence=True),
+                        "obstacles": obstacle_scores_of(obstacles, settings) if truths else None})
         if len(own) == 2:
-            effects.append({"model": m.name, "artifact": m.label,
-                            **scoring.sw_effect_with_morphology(masks, own[0], own[1], sw_cfg)})
+            # how much of the change the morphology alone makes (the same kernel, a one-frame window: no vote)
+            morph_ious, morph_obstacles = count_with_obstacles(masks, truths, {**sw_cfg, "window": 1, "tolerance": 0},
+                                                               settings)
+            effect = {"model": m.name, "artifact": m.label, **sw_effect(own[0], own[1]),
+                      "morphology_only_delta_miou": scores_of(morph_ious)["miou"] - own[0]["miou"]}
+            if truths:
+                morph = obstacle_scores_of(morph_obstacles, settings)
+                effect["obstacles"] = obstacle_effect(own[0]["obstacles"], own[1]["obstacles"])
+                effect["obstacles_morphology_only"] = obstacle_effect(own[0]["obstacles"], morph)
+                if objective.kind == "robot":
+                    v = verdict(own[0]["obstacles"], own[1]["obstacles"], objective)
+                    effect["meets_objective"] = {"eligible": v["eligible"], "reasons": v["reasons"]}
+            effects.append(effect)
         rows += own
         if opts.sweep:
-            raw_miou[m.name] = scoring.score(masks, None)["miou"]
+            raw_miou[m.name] = score(masks, None)["miou"]
             distances = list(opts.sweep_match_distances or [None])
-            n = len(sw_sweep.SWEEP_KERNELS) * len(sw_sweep.SWEEP_WINDOWS) * len(sw_sweep.SWEEP_TOLERANCES) * len(distances)
+            grid = dict(kernels=tuple(map(tuple, opts.sweep_kernels or sw_sweep.SWEEP_KERNELS)),
+                        windows=tuple(opts.sweep_windows or sw_sweep.SWEEP_WINDOWS),
+                        tolerances=tuple(opts.sweep_tolerances or sw_sweep.SWEEP_TOLERANCES))
+            n = len(grid["kernels"]) * len(grid["windows"]) * len(grid["tolerances"]) * len(distances)
+            robot = objective.kind == "robot" and truths is not None
             with progress_bar(n, f"SW sweep {m.name}", disable=opts.quiet) as bar:
                 sweeps[m.name] = sw_sweep.sweep(masks, match_distances=distances, progress=bar.update,
-                                             workers=max(1, opts.workers))
+                                                workers=max(1, opts.workers), truths=truths if robot else None,
+                                                obstacle_settings=settings, **grid)
+            without = next((r for r in own if not r["sw"]), None)
+            if without is None:
+                without = {"model": m.name, **score(masks, None, per_sequence=True),
+                           "obstacles": obstacle_scores_of(count_with_obstacles(masks, truths, None, settings)[1],
+                                                           settings) if truths else None}
+            if objective.kind == "robot" and not robot:
+                iou = Objective(kind="iou", obstacles=settings)
+                choices[m.name] = {**choose_sw(sweeps[m.name], without, iou), "objective_unavailable":
+                                   "no obstacle metrics (the data have no depth and intrinsics): chosen by the surest "
+                                   "mIoU gain instead of the robot objective"}
+            else:
+                choices[m.name] = choose_sw(sweeps[m.name], without, objective)
+        if opts.plot_stem and truths and len(own) == 2:
+            from ascsw.evaluation import robot_plots
+
+            pictures += robot_plots.eval_pictures(Path(opts.plot_stem), m.name, own[0], own[1], masks, truths,
+                                                  sequences, sw_cfg, settings, logs)
     plots = []
     if opts.sweep:
         stem = Path(opts.plot_stem) if opts.plot_stem else Path("eval-results") / "sw_sweep"
@@ -98,4 +159,17 @@ def run_evaluation(opts: EvalOptions) -> Dict[str, Any]:
             p = sw_sweep.plot_sweep(sw_rows, raw_miou[name], f"{stem}_{name}_sweep.png", f"SW sweep, {name}")
             plots.append(p or "matplotlib not installed: no plot (pip install 'ascsw[plot]')")
     return {"data": data, "sequences": len(sequences), "frames": total, "rows": rows, "sw_effect": effects,
-            "sweep": sweeps, "plots": plots, "paper_mean_iou_is_most_likely": "mean_frame_cable_iou"}
+            "sweep": sweeps, "sweep_choice": choices, "objective": objective.to_dict(), "obstacle_notes": notes,
+            "plots": plots + pictures, "paper_mean_iou_is_most_likely": "mean_frame_cable_iou"}
+
+
+def _summarise_notes(notes: List[str], sequences: int) -> List[str]:
+    """One note for the sequences whose obstacle metrics were skipped, others as they are."""
+    skipped = [n for n in notes if "no depth/" in n or "no intrinsics" in n or "carry no aligned depth" in n]
+    rest = [n for n in notes if n not in skipped]
+    out = []
+    if skipped:
+        out.append(f"obstacle metrics skipped for {len(skipped)} of {sequences} sequences (IoU is still reported): "
+                   + "; ".join(skipped[:3]) + (f"; and {len(skipped) - 3} more" if len(skipped) > 3 else "")
+                   + ". They need depth/ beside rgb/ and the intrinsics in sequence.json")
+    return out + rest

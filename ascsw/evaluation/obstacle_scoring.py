@@ -53,11 +53,13 @@ def phantom_causes(match: FrameMatch, frame: FrameTruth, settings: ObstacleSetti
 
 
 def count_with_obstacles(masks, truths: Optional[Sequence[Optional[SequenceTruth]]], sw: Optional[Dict[str, Any]],
-                         settings: ObstacleSettings, capture: Optional[Dict[Tuple[int, int], Any]] = None
+                         settings: ObstacleSettings, capture: Optional[Dict[Tuple[int, int], Any]] = None,
+                         log: Optional[List[Tuple[int, int, int, int]]] = None
                          ) -> Tuple[List[Counts], List[Optional[ObstacleCounts]]]:
     """IoU counts and obstacle counts per sequence (None where the sequence has no truth), SW run in temporal
     order when ``sw`` is given. ``capture``: {(sequence, frame): None} is filled with that frame's filtered mask,
-    detections and match (for pictures)."""
+    detections and match; ``log`` gets (sequence, frame, cables missed within near_m, phantom obstacles) for
+    every scored frame (for pictures)."""
     ious, obstacles = [], []
     for s, seq in enumerate(masks):
         filt = SlidingWindowFilter(**sw) if sw is not None else None
@@ -76,8 +78,11 @@ def count_with_obstacles(masks, truths: Optional[Sequence[Optional[SequenceTruth
                 continue
             points = detections(truth, i, frame, pred, kept, settings)
             match = match_frame(points, frame.cables, settings, truth.geometry.planar)
-            acc.add(i, match, truth.geometry.poses.get(i), phantom_causes(match, frame, settings, truth.geometry.planar),
-                    frame.components)
+            phantoms = acc.add(i, match, truth.geometry.poses.get(i),
+                               phantom_causes(match, frame, settings, truth.geometry.planar), frame.components)
+            if log is not None:
+                near = settings.near_label
+                log.append((s, i, len(match.in_view[near]) - len(match.detected[near]), phantoms))
             if capture is not None and (s, i) in capture:
                 capture[(s, i)] = {"kept": kept, "points": points, "match": match}
         ious.append(own)

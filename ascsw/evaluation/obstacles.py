@@ -18,9 +18,11 @@ Every definition, with the numbers in :class:`ObstacleSettings`:
 - **Phantom point**: a detected voxel in range that matches no true voxel. **Phantom cells**: the cells of a
   ``cell_m`` grid holding a phantom point: on the floor of a world-fixed grid when camera poses are known (what a
   costmap's global frame keeps), else of the base frame (x, z of the optical frame in the camera frame).
-  **Phantom obstacles** of a frame: its 8-connected groups of phantom cells. **Phantom-obstacle frames**: the
-  frames' phantom obstacles summed (reported per frame: ``phantom_obstacles_per_frame``);
-  ``phantom_frame_rate`` is the share of frames with at least one (``_near``: with a phantom point within near_m).
+  ``phantom_cells_per_frame``: phantom cells summed over frames, per frame: the costmap area wrongly marked,
+  times how long (what the default objective cuts). **Phantom obstacles** of a frame: its 8-connected groups of
+  phantom cells (``phantom_obstacles_per_frame``: summed over frames, per frame; an erosion that splits one
+  phantom into pieces raises it). ``phantom_frame_rate``: the share of frames with at least one phantom obstacle
+  (``_near``: with a phantom point within near_m); it saturates while a persistent distractor is in view.
 - **Persistence**: a phantom obstacle in frame t continues every phantom event that had a cell within one cell
   (Chebyshev) of one of its cells in frames t-1 ... t-1-``decay_frames``; events it joins merge. With decay 0
   the events are the 26-connected groups of phantom cells in (cell x, cell y, frame). An event lasts last - first
@@ -424,7 +426,8 @@ class SequenceObstacles:
         self.first_frame: Optional[int] = None
 
     def add(self, frame: int, match: FrameMatch, pose: Optional[Tuple[float, float, float]] = None,
-            causes: Optional[np.ndarray] = None, components: bool = False) -> None:
+            causes: Optional[np.ndarray] = None, components: bool = False) -> int:
+        """Count one frame (in temporal order); returns its number of phantom obstacles."""
         c = self.counts
         c.frames += 1
         c.component_frames += int(components)
@@ -455,6 +458,7 @@ class SequenceObstacles:
                                                      "range_in_view_m": nearest, "detected_frame": None})
                 if rec["detected_frame"] is None and cable in match.any_detected:
                     rec["detected_frame"], rec["range_detected_m"] = frame, nearest
+        return obstacles
 
     def finish(self) -> ObstacleCounts:
         c = self.counts

@@ -1,5 +1,6 @@
 """The paper's SW parameter sweep (kernel x window x tolerance, and match distances) over stored raw masks, in
-parallel processes, and its plot (the paper's Figure "para")."""
+parallel processes, and its plot (the paper's Figure "para"). Given the sequences' obstacle truth, each point
+is also scored for obstacles (what a robot objective chooses by), in the same SW pass."""
 from __future__ import annotations
 
 from typing import Any, Dict, List, Optional, Sequence
@@ -16,6 +17,7 @@ SWEEP_TOLERANCES = (2, 5, 10, 20)
 
 SWEEP_UNPACKED_BYTES = 2 * 1024 ** 3  # per sweep process; longer recordings stay packed and unpack per use
 _SWEEP_MASKS: List[List[tuple]] = []
+_SWEEP_TRUTH: List[Any] = []  # [truths, ObstacleSettings] when points are scored for obstacles too
 
 
 def _unpack_for_sweep(masks) -> None:
@@ -29,23 +31,34 @@ def _unpack_for_sweep(masks) -> None:
                            for seq in masks]
 
 
-def _sweep_worker(masks) -> None:
+def _sweep_worker(masks, truth=None) -> None:
     from ascsw.fsutil import quiet_worker
 
     quiet_worker()  # SIGTERM / Ctrl-C end it silently; the parent reports once
     _unpack_for_sweep(masks)
+    _SWEEP_TRUTH[:] = truth or []
 
 
 def _sweep_point(sw: Dict[str, Any]) -> Dict[str, Any]:
     # per sequence too, so that a setting can be chosen for helping most sequences, not a few by a lot
-    return score(_SWEEP_MASKS, sw, per_sequence=True)
+    if not _SWEEP_TRUTH:
+        return score(_SWEEP_MASKS, sw, per_sequence=True)
+    from ascsw.evaluation.obstacle_scoring import count_with_obstacles, obstacle_scores_of
+    from ascsw.evaluation.scoring import scores_of
+
+    truths, settings = _SWEEP_TRUTH
+    ious, obstacles = count_with_obstacles(_SWEEP_MASKS, truths, sw, settings)
+    return {**scores_of(ious, per_sequence=True), "obstacles": obstacle_scores_of(obstacles, settings)}
 
 
 def sweep(masks, kernels: Sequence[tuple] = SWEEP_KERNELS, windows: Sequence[int] = SWEEP_WINDOWS,
           tolerances: Sequence[int] = SWEEP_TOLERANCES, match_distances: Sequence[Optional[float]] = (None,),
-          progress=None, workers: int = 1) -> List[Dict[str, Any]]:
+          progress=None, workers: int = 1, truths=None, obstacle_settings=None) -> List[Dict[str, Any]]:
     """Score every (kernel, window, tolerance, match distance); ``None`` is the filter's default distance.
-    With ``workers`` > 1 the points run in parallel processes, each holding its own unpacked copy of the masks."""
+    With ``workers`` > 1 the points run in parallel processes, each holding its own unpacked copy of the masks.
+    With ``truths`` (ascsw.evaluation.ground_truth) and ``obstacle_settings``, each row also carries its
+    ``obstacles`` scores."""
+    truth = [truths, obstacle_settings] if truths is not None and any(t is not None for t in truths) else None
     points = [{"kernel": tuple(k), "window": w, "tolerance": t, **({} if d is None else {"match_distance": d})}
               for d in match_distances for k in kernels for w in windows for t in tolerances]
     if workers > 1 and len(points) > 1:
@@ -53,7 +66,7 @@ def sweep(masks, kernels: Sequence[tuple] = SWEEP_KERNELS, windows: Sequence[int
 
         from concurrent.futures.process import BrokenProcessPool
 
-        with ProcessPoolExecutor(workers, initializer=_sweep_worker, initargs=(masks,)) as pool:
+        with ProcessPoolExecutor(workers, initializer=_sweep_worker, initargs=(masks, truth)) as pool:
             results = []
             try:
                 for r in pool.map(_sweep_point, points):
@@ -65,12 +78,16 @@ def sweep(masks, kernels: Sequence[tuple] = SWEEP_KERNELS, windows: Sequence[int
                                  "written: try fewer --workers") from None
     else:
         _unpack_for_sweep(masks)
+        _SWEEP_TRUTH[:] = truth or []
         results = []
-        for sw in points:
-            results.append(_sweep_point(sw))
-            if progress:
-                progress(1)
-        _SWEEP_MASKS.clear()
+        try:
+            for sw in points:
+                results.append(_sweep_point(sw))
+                if progress:
+                    progress(1)
+        finally:
+            _SWEEP_MASKS.clear()
+            _SWEEP_TRUTH.clear()
     return [{**sw, "kernel": list(sw["kernel"]), "match_distance": sw.get("match_distance"), **r}
             for sw, r in zip(points, results)]
 
