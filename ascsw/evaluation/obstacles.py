@@ -410,6 +410,14 @@ def _first_detection_summary(records: List[Dict[str, Any]], fps: Optional[float]
            "missed": [{"sequence": r.get("sequence"), "cable": r["cable"]} for r in records if r["delay_frames"] is None]}
     if fps and delays:
         out["median_delay_s_after_entering"] = float(np.median(delays)) / fps
+        out["max_delay_s_after_entering"] = float(max(delays)) / fps
+    # each cable's own record, so that a report can be checked against what was drawn, cable by cable
+    out["per_cable"] = [{"sequence": r.get("sequence"), "cable": r["cable"], "in_view_frame": r["in_view_frame"],
+                         "entered": r["entered"], "detected_frame": r["detected_frame"],
+                         "delay_frames": r["delay_frames"],
+                         "delay_s": None if r["delay_frames"] is None or not fps else r["delay_frames"] / fps,
+                         "range_in_view_m": r["range_in_view_m"], "range_detected_m": r.get("range_detected_m")}
+                        for r in records]
     return out
 
 

@@ -69,7 +69,8 @@ def plot_persistence(rows: Sequence[Tuple[str, Dict[str, Any]]], path: str, titl
         for x, b in zip(xs, bins):
             if hist[b]:
                 ax.text(x, hist[b] * 1.05, str(hist[b]), ha="center", fontsize=7)
-    ax.set_yscale("log")
+    if any(o["phantom_events"] for _, o in rows):  # a log axis needs something to show
+        ax.set_yscale("log")
     ax.set_xticks(np.arange(len(bins)), bins)
     ax.set_xlabel("phantom event duration (consecutive frames)")
     ax.set_ylabel("phantom events")
