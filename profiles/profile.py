@@ -84,6 +84,7 @@ class Profile:
     aliases: Tuple[str, ...]
     reference: Tuple[Mapping[str, Any], ...]
     tensorrt_points: bool
+    objective: Mapping[str, Any]  # what SW tuning maximises (read by ascsw.evaluation.objective)
     raw: Mapping[str, Any]
 
     @property
@@ -110,4 +111,4 @@ class Profile:
                               min_iterations=int(pr.get("min_iterations", 10)), pin_clocks=pr.get("pin_clocks")),
             detect=tuple(d.get("detect", [])), aliases=tuple(d.get("aliases", [])),
             reference=tuple(d.get("reference", [])), tensorrt_points=bool(d.get("tensorrt_points", False)),
-            raw=d)
+            objective=dict(d.get("objective", {})), raw=d)
