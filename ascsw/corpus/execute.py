@@ -2,22 +2,20 @@
 
 Both take the same units and return the same results in the same order. Faults: a recording that fails comes
 back failed (units.run_unit catches its errors); a worker lost mid-task (killed, out of memory, a node gone)
-has its recording retried, up to ``retries`` times, and is reported failed after that. Ray is imported only
-here and only when asked for ([cluster] extra); an unreachable address fails within seconds, not a hang.
+has its recording retried, up to ``retries`` times, and is reported failed after that; on Ray, the head lost
+stops the run with one message (ascsw.cluster.HeadLost). Ray is imported only in ascsw.cluster and only
+when asked for ([cluster] extra); an unreachable address fails within seconds, not a hang.
 """
 from __future__ import annotations
 
-import socket
+import dataclasses
 import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from concurrent.futures.process import BrokenProcessPool
 from typing import Any, Callable, Dict, Optional, Sequence
 
+from ascsw.cluster import RETRIES
 from ascsw.corpus.units import Job, run_unit
-from ascsw.errors import AscswError
-
-RETRIES = 2
-CONNECT_TIMEOUT_S = 5.0
 
 
 def run_local(recordings: Sequence[str], job: Job, workers: int, on_result: Callable[[Dict[str, Any]], None],
@@ -49,50 +47,30 @@ def run_local(recordings: Sequence[str], job: Job, workers: int, on_result: Call
                     todo.append(r)
 
 
-def _reachable(address: str) -> None:
-    if address in ("auto", "local"):
-        return
-    host, _, port = address.replace("ray://", "").rpartition(":")
-    try:
-        socket.create_connection((host or "127.0.0.1", int(port)), timeout=CONNECT_TIMEOUT_S).close()
-    except (OSError, ValueError) as exc:
-        raise AscswError(f"--ray {address}: cannot reach a Ray cluster there ({exc}); start one with "
-                         "`ray start --head` or give its HOST:PORT") from None
-
-
-def _ray():
-    try:
-        import ray
-    except ImportError:
-        raise AscswError("--ray needs the [cluster] extra: pip install 'ascsw[cluster]'") from None
-    return ray
+def _unit_on_host(recording: str, job: Job, shipped) -> Dict[str, Any]:
+    """A unit on a cluster host: the bundle from this host's copy of the shipped bytes (one fetch per host)."""
+    if shipped is not None:
+        job = dataclasses.replace(job, bundle_path=shipped.local_path())
+    return run_unit(recording, job)
 
 
 def run_ray(address: str, recordings: Sequence[str], job: Job, files: Optional[Dict[str, bytes]],
             on_result: Callable[[Dict[str, Any]], None], retries: int = RETRIES) -> Dict[str, Any]:
-    """Units as Ray tasks on the cluster at ``address`` ('auto': the one this machine joined). The bundle's
-    files go into the object store once; each task gets a reference, which Ray resolves on its node."""
-    _reachable(address)
-    ray = _ray()
+    """Units as Ray tasks on the cluster at ``address`` ('auto': the one this machine joined); ascsw.cluster
+    ships the bundle once per host, retries units lost with their worker or host and stops on a lost head.
+    Each result says the host that ran it and how many attempts it took."""
+    from ascsw.cluster import Cluster
+
     t0 = time.perf_counter()
-    try:
-        ray.init(address=address, ignore_reinit_error=True, log_to_driver=False, logging_level="ERROR")
-    except Exception as exc:  # ConnectionError, AuthenticationError, RuntimeError... all mean: no usable cluster
-        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
-        hint = " (the cluster uses token authentication: set RAY_AUTH_TOKEN to its token)" if "uth" in first else ""
-        raise AscswError(f"--ray {address}: cannot connect: {first[:200]}{hint}") from None
-    try:
-        files_ref = ray.put(files) if files is not None else None
-        task = ray.remote(num_cpus=1, max_retries=retries, retry_exceptions=False)(run_unit)
-        pending = {task.remote(r, job, files_ref): r for r in recordings}
-        while pending:
-            done, _ = ray.wait(list(pending), num_returns=1)
-            ref = done[0]
-            r = pending.pop(ref)
-            try:
-                on_result(ray.get(ref))
-            except ray.exceptions.RayError as exc:  # retries exhausted: the worker kept dying
-                on_result({"recording": r, "ok": False, "error": f"worker lost: {type(exc).__name__}"})
-        return {"address": address, "nodes": len(ray.nodes()), "connect_and_run_s": time.perf_counter() - t0}
-    finally:
-        ray.shutdown()
+    with Cluster(address) as cluster:
+        shipped = cluster.ship(files, job.manifest_sha256) if files is not None else None
+
+        def report(o) -> None:
+            if o.ok:
+                on_result({**o.value, "host": o.host, "attempts": o.attempts})
+            else:
+                on_result({"recording": o.item, "ok": False, "error": o.error, "attempts": o.attempts})
+
+        cluster.map(_unit_on_host, list(recordings), args=(job, shipped), on_outcome=report, retries=retries)
+        return {"connect_and_run_s": time.perf_counter() - t0, "bundle_bytes": shipped.nbytes if shipped else 0,
+                **cluster.summary()}

@@ -86,8 +86,14 @@ def run_corpus(specs: Sequence[str], job: Job, out: str, workers: int = 1, ray_a
     t0 = time.perf_counter()
     cluster = None
     if ray_address:
+        from ascsw.cluster import HeadLost
+
         files = bundle.snapshot()  # checked bytes, shipped once
-        cluster = execute.run_ray(ray_address, todo, job, files, keep)
+        try:
+            cluster = execute.run_ray(ray_address, todo, job, files, keep)
+        except HeadLost as exc:
+            raise AscswError(f"{exc}; {len(done)} of {len(recordings)} recordings are stored in {results_dir}: run the "
+                             "same command again against a running cluster to do the rest") from None
     else:
         execute.run_local(todo, job, workers, keep)
     wall = time.perf_counter() - t0
