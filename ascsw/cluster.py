@@ -98,7 +98,37 @@ def this_host() -> Dict[str, Any]:
 
 # --------------------------------------------------------------------------------------------- shipping
 
-_SHIPPED_HERE: List[Dict[str, Any]] = []  # copies this process made during the current task
+_SHIPPED_HERE: List[Dict[str, Any]] = []  # copies this process fetched during the current task
+
+
+def _install(key: str, fill: Callable[[Path], Optional[Dict[str, Any]]]) -> str:
+    """This host's folder for ``key``: made once by ``fill(staging)`` under a file lock (a second task on the
+    host waits for the first), then renamed into place; ``fill``'s event, if any, is logged."""
+    import fcntl
+    import shutil
+
+    root = Path(tempfile.gettempdir()) / SHIPPED_DIR
+    root.mkdir(parents=True, exist_ok=True)
+    final = root / key
+    with open(root / f"{key}.lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        if (final / ".complete").is_file():
+            return str(final)
+        staging = Path(tempfile.mkdtemp(prefix=f".{key}.", dir=root))
+        try:
+            event = fill(staging)
+            (staging / ".complete").write_text("")
+            if final.exists():  # a copy left half-made by a task killed mid-write
+                shutil.rmtree(final)
+            os.replace(staging, final)
+        except BaseException:
+            shutil.rmtree(staging, ignore_errors=True)
+            raise
+        if event is not None:
+            with open(root / "materialised.jsonl", "a") as log:
+                log.write(json.dumps(event) + "\n")
+            _SHIPPED_HERE.append(event)
+    return str(final)
 
 
 @dataclasses.dataclass
@@ -112,39 +142,33 @@ class Shipped:
     files: int
 
     def local_path(self) -> str:
-        """This host's copy, written the first time any task here asks (one fetch per host)."""
-        import fcntl
+        """This host's copy, fetched and written the first time any task here asks (one fetch per host)."""
+        def fetch(staging: Path) -> Dict[str, Any]:
+            import ray
 
-        import ray
+            from ascsw.runtime.paths import confined
 
-        from ascsw.runtime.paths import confined
-
-        root = Path(tempfile.gettempdir()) / SHIPPED_DIR
-        root.mkdir(parents=True, exist_ok=True)
-        final = root / self.key
-        with open(root / f"{self.key}.lock", "w") as lock:
-            fcntl.flock(lock, fcntl.LOCK_EX)  # a second task on this host waits for the first copy
-            if (final / ".complete").is_file():
-                return str(final)
             t0 = time.perf_counter()
             files: Dict[str, bytes] = ray.get(self.ref)
-            staging = Path(tempfile.mkdtemp(prefix=f".{self.key}.", dir=root))
             for name, data in files.items():  # names from the driver's checked manifest; confined all the same
                 target = confined(staging, name, "shipped file")
                 target.parent.mkdir(parents=True, exist_ok=True)
                 target.write_bytes(data)
-            (staging / ".complete").write_text("")
-            if final.exists():  # a copy left half-made by a task killed mid-write
-                import shutil
+            return {"key": self.key, "bytes": sum(len(d) for d in files.values()), "files": len(files),
+                    "seconds": time.perf_counter() - t0, "pid": os.getpid(), "time": time.time(), **this_host()}
 
-                shutil.rmtree(final)
-            os.replace(staging, final)
-            event = {"key": self.key, "bytes": sum(len(d) for d in files.values()), "files": len(files),
-                     "seconds": time.perf_counter() - t0, "pid": os.getpid(), "time": time.time(), **this_host()}
-            with open(root / "materialised.jsonl", "a") as log:
-                log.write(json.dumps(event) + "\n")
-            _SHIPPED_HERE.append(event)
-        return str(final)
+        return _install(self.key, fetch)
+
+
+def keep_as_shipped(folder: str, key: str) -> str:
+    """On a worker: a folder this host made itself (an export) registered as its copy of the shipment ``key``,
+    so that the bytes are not fetched back to the host that made them (nothing is logged: nothing travelled)."""
+    import shutil
+
+    def copy(staging: Path) -> None:
+        shutil.copytree(folder, staging, dirs_exist_ok=True)
+
+    return _install(key, copy)
 
 
 # --------------------------------------------------------------------------------------------- tasks
@@ -285,8 +309,9 @@ class Cluster:
                 o.ok = True
                 o.timing = {**o.timing, "submitted": submitted[i], "received": time.time()}
             except ray.exceptions.RayTaskError as exc:  # the function raised: this item's failure, not the host's
-                o.error = f"{type(exc.cause).__name__ if getattr(exc, 'cause', None) else 'error'}: " \
-                          f"{str(getattr(exc, 'cause', exc))[:300]}"
+                cause = getattr(exc, "cause", None) or exc
+                where = f" (on {exc.ip})" if getattr(exc, "ip", None) else ""
+                o.error = f"{type(cause).__name__}{where}: {str(cause).strip()[:300]}"
             except ray.exceptions.TaskCancelledError:
                 o.error = "cancelled"
             except ray.exceptions.RayError as exc:  # the worker or its host is gone: try again elsewhere
@@ -300,9 +325,10 @@ class Cluster:
                 on_outcome(o)
         return outcomes
 
-    def run(self, fn: Callable, item: Any, args: Sequence[Any] = (), num_cpus: float = 1) -> Outcome:
+    def run(self, fn: Callable, item: Any, args: Sequence[Any] = (), num_cpus: float = 1,
+            label: Optional[str] = None) -> Outcome:
         """One task; its failure (after the retries) is an error naming the function."""
-        o = self.map(fn, [item], args, num_cpus=num_cpus)[0]
+        o = self.map(fn, [item], args, num_cpus=num_cpus, label=lambda _: label or getattr(fn, "__name__", "task"))[0]
         if not o.ok:
             raise AscswError(f"{self.option} {self.address}: {getattr(fn, '__name__', fn)} failed on the cluster: "
                              f"{o.error}")

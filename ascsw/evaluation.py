@@ -237,14 +237,56 @@ def _sweep_point(sw: Dict[str, Any]) -> Dict[str, Any]:
     return score(_SWEEP_MASKS, sw, per_sequence=True)
 
 
+SWEEP_CHUNKS_PER_CPU = 2  # on Ray: enough chunks to even out hosts of different speed, few enough to unpack rarely
+
+
+def _sweep_chunk(chunk: Tuple[int, List[Dict[str, Any]]], masks) -> List[Dict[str, Any]]:
+    """One Ray task: a run of consecutive sweep points over the masks (unpacked once for the chunk)."""
+    _unpack_for_sweep(masks)
+    try:
+        return [_sweep_point(sw) for sw in chunk[1]]
+    finally:
+        _SWEEP_MASKS.clear()
+
+
+def _sweep_on_ray(address: str, masks, points: List[Dict[str, Any]], progress,
+                  execution: Optional[Dict[str, Any]]) -> List[Dict[str, Any]]:
+    from ascsw.cluster import Cluster
+
+    with Cluster(address) as cluster:
+        n = max(1, min(len(points), SWEEP_CHUNKS_PER_CPU * int(cluster.summary()["cpus"] or 1)))
+        size = -(-len(points) // n)
+        chunks = [(i, points[i:i + size]) for i in range(0, len(points), size)]
+        masks_ref = cluster.put(masks)  # into the object store once; each host fetches it once
+
+        def done(o) -> None:
+            if progress and o.ok:
+                progress(len(o.item[1]))
+
+        outcomes = cluster.map(_sweep_chunk, chunks, args=(masks_ref,), on_outcome=done,
+                               label=lambda c: f"sweep points {c[0]}-{c[0] + len(c[1]) - 1}")
+        bad = [o for o in outcomes if not o.ok]
+        if bad:
+            raise AscswError(f"--ray {address}: {len(bad)} sweep chunk(s) failed on the cluster; first: "
+                             f"{bad[0].label}: {bad[0].error}")
+        if execution is not None:
+            execution.update(cluster.summary(), chunks=len(chunks), points_per_chunk=size)
+    return [r for o in outcomes for r in o.value]
+
+
 def sweep(masks, kernels: Sequence[tuple] = SWEEP_KERNELS, windows: Sequence[int] = SWEEP_WINDOWS,
           tolerances: Sequence[int] = SWEEP_TOLERANCES, match_distances: Sequence[Optional[float]] = (None,),
-          progress=None, workers: int = 1) -> List[Dict[str, Any]]:
+          progress=None, workers: int = 1, ray_address: Optional[str] = None,
+          execution: Optional[Dict[str, Any]] = None) -> List[Dict[str, Any]]:
     """Score every (kernel, window, tolerance, match distance); ``None`` is the filter's default distance.
-    With ``workers`` > 1 the points run in parallel processes, each holding its own unpacked copy of the masks."""
+    With ``workers`` > 1 the points run in parallel processes, each holding its own unpacked copy of the masks;
+    with ``ray_address``, in chunks of consecutive points as Ray tasks on that cluster (the masks shipped once
+    through its object store; ``execution`` receives where the chunks ran). The rows are the same either way."""
     points = [{"kernel": tuple(k), "window": w, "tolerance": t, **({} if d is None else {"match_distance": d})}
               for d in match_distances for k in kernels for w in windows for t in tolerances]
-    if workers > 1 and len(points) > 1:
+    if ray_address:
+        results = _sweep_on_ray(ray_address, masks, points, progress, execution)
+    elif workers > 1 and len(points) > 1:
         from concurrent.futures import ProcessPoolExecutor
 
         with ProcessPoolExecutor(workers, initializer=_unpack_for_sweep, initargs=(masks,)) as pool:

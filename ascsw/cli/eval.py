@@ -44,7 +44,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--corpus", nargs="+", metavar="SPEC", help="evaluate a corpus: folders, globs or list files of bags "
                    "and labelled sequence folders (needs --bundle and -o OUTDIR; resumable)")
     p.add_argument("--ray", metavar="ADDRESS", help="with --corpus: run each recording as a Ray task on the cluster at "
-                   "HOST:PORT ('auto': the one this machine joined); needs the [cluster] extra")
+                   "HOST:PORT ('auto': the one this machine joined); with --sweep: the sweep's points, in chunks; "
+                   "needs the [cluster] extra")
     p.add_argument("--format", default="md", choices=("md", "json"))
     p.add_argument("-o", "--out", help="write the report here (the sweep plot goes beside it)")
     p.add_argument("--force", action="store_true")
@@ -81,8 +82,10 @@ def body(argv: Optional[List[str]]) -> int:
     from ascsw.runtime.contract import PAPER_SW
 
     args = build_parser().parse_args(argv)
-    if args.corpus or args.ray:
+    if args.corpus:
         return corpus_main(args)
+    if args.ray and not args.sweep:
+        raise AscswError("--ray goes with --corpus SPEC ... or --sweep")
     if args.out:
         check_writable(args.out, args.force)
     data = args.data or str(default_oblique(quiet=args.quiet))
@@ -92,7 +95,7 @@ def body(argv: Optional[List[str]]) -> int:
         raise AscswError("no model to evaluate: pass --bundle or --checkpoint")
     modes = {"on": [True], "off": [False], "both": [False, True]}[args.sw]
     total = sum(len(s) for s in sequences)
-    rows, effects, sweeps, raw_miou = [], [], {}, {}
+    rows, effects, sweeps, raw_miou, sweep_execution = [], [], {}, {}, {}
     for m in models:
         with progress_bar(total, f"eval {m.name}", disable=args.quiet) as bar:
             masks = ev.raw_masks(m, sequences, bar.update)
@@ -116,8 +119,10 @@ def body(argv: Optional[List[str]]) -> int:
             distances = args.sweep_match_distance or [None]
             n = len(ev.SWEEP_KERNELS) * len(ev.SWEEP_WINDOWS) * len(ev.SWEEP_TOLERANCES) * len(distances)
             with progress_bar(n, f"SW sweep {m.name}", disable=args.quiet) as bar:
+                sweep_execution[m.name] = {}
                 sweeps[m.name] = ev.sweep(masks, match_distances=distances, progress=bar.update,
-                                          workers=max(1, args.workers))
+                                          workers=max(1, args.workers), ray_address=args.ray,
+                                          execution=sweep_execution[m.name])
     plots = []
     if args.sweep:
         base = Path(args.out).with_suffix("") if args.out else Path("eval-results") / "sw_sweep"
@@ -126,7 +131,7 @@ def body(argv: Optional[List[str]]) -> int:
             p = ev.plot_sweep(sw_rows, raw_miou[name], f"{base}_{name}_sweep.png", f"SW sweep, {name}")
             plots.append(p or "matplotlib not installed: no plot (pip install 'ascsw[plot]')")
     report = {"data": data, "sequences": len(sequences), "frames": total, "rows": rows, "sw_effect": effects,
-              "sweep": sweeps,
+              "sweep": sweeps, **({"sweep_execution": sweep_execution} if args.ray else {}),
               "plots": plots, "paper_mean_iou_is_most_likely": "mean_frame_cable_iou"}
     text = json.dumps(report, indent=2) if args.format == "json" else markdown(report)
     if args.out:
@@ -146,8 +151,6 @@ def corpus_main(args) -> int:
     from ascsw.runtime.bundle import Bundle
     from ascsw.runtime.contract import PAPER_SW
 
-    if not args.corpus:
-        raise AscswError("--ray goes with --corpus SPEC ...")
     if len(args.bundle) != 1 or not args.out:
         raise AscswError("--corpus needs one --bundle DIR and -o OUTDIR (per-recording results are kept there)")
     bundle = Bundle(args.bundle[0])

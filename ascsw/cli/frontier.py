@@ -39,6 +39,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--duration", type=float, help="seconds of latency measurement per pipeline (default 2)")
     p.add_argument("--threads", type=int, help="inference threads (default: the profile's)")
     p.add_argument("--workers", type=int, default=os.cpu_count() or 1, help="processes for the SW sweeps")
+    p.add_argument("--ray", metavar="ADDRESS", help="run exports, points and the latency run as Ray tasks on the "
+                   "cluster at HOST:PORT (the data must be on storage every host reads); needs the [cluster] extra")
     p.add_argument("--record", action="store_true", help="record the recommendation beside the checkpoint for "
                    "`ascsw-export --profile P`")
     p.add_argument("-o", "--out", help="report stem (default frontier-results/PROFILE-DATE)")
@@ -78,7 +80,7 @@ def body(argv: Optional[List[str]]) -> int:
     command = " ".join(shlex.quote(a) for a in ["ascsw-frontier"] + list(sys.argv[1:] if argv is None else argv))
     report = run_frontier(args.profile, args.checkpoint, args.data, args.val_data, sizes, args.precision, args.resize,
                           args.budget_ms, args.frames or None, args.duration, args.threads, max(1, args.workers),
-                          args.quiet, command, args.backend)
+                          args.quiet, command, args.backend, ray_address=args.ray)
     texts = {"md": rep.markdown(report), "json": rep.to_json(report), "csv": rep.to_csv(report)}
     for kind in ("md", "json", "csv"):
         with atomic_file(outputs[kind], force=args.force) as tmp:

@@ -22,6 +22,11 @@ def _effect(r: Dict[str, Any]) -> str:
     return f"{e['delta_miou']:+.4f} [{lo:+.3f}, {hi:+.3f}] {e['sequences_improved']}/{e['sequences']}"
 
 
+def _measured_where(report: Dict[str, Any]) -> str:
+    where = report.get("latency_measured_on", "local")
+    return "" if where == "local" else f"; host latency measured on cluster host {where}"
+
+
 def markdown(report: Dict[str, Any]) -> str:
     d = report["data"]
     rec = report["recommended"]
@@ -29,7 +34,7 @@ def markdown(report: Dict[str, Any]) -> str:
     lines = [f"# ascsw-frontier: profile {report['profile']} ({report['device']})\n",
              f"Date {report['date']}; checkpoint {report['checkpoint']['name']} (sha256 "
              f"{report['checkpoint']['sha256'][:12]}...); host {host['cpu']} ({host['cores']} cores, "
-             f"{report['threads']} inference threads). Command: `{report['command']}`\n",
+             f"{report['threads']} inference threads{_measured_where(report)}). Command: `{report['command']}`\n",
              f"Validation (chooses SW and the recommendation): {d['validation']['path']}, {d['validation']['sequences']} "
              f"sequences, {d['validation']['frames']} frames. Test (reported only): {d['test']['path']}, "
              f"{d['test']['sequences']} sequences, {d['test']['frames']} frames. Camera {report['camera'][0]}x"

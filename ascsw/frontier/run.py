@@ -58,7 +58,7 @@ def run_frontier(profile_name: str, checkpoint: Optional[str], data: Optional[st
                  sizes: Sequence, precisions: Optional[Sequence[str]], resizes: Sequence[str],
                  budget_ms: Optional[float], frames: Optional[int], duration_s: Optional[float],
                  threads: Optional[int], workers: int, quiet: bool, command: str,
-                 backends: Optional[Sequence[str]] = None) -> Dict[str, Any]:
+                 backends: Optional[Sequence[str]] = None, ray_address: Optional[str] = None) -> Dict[str, Any]:
     from ascsw.bench import device, estimate
     from ascsw.data.cache import DEFAULT_SEED, default_oblique
     from ascsw.export.build import load_source
@@ -97,11 +97,25 @@ def run_frontier(profile_name: str, checkpoint: Optional[str], data: Optional[st
         from ascsw.runtime.sessions import openvino_available
 
         backends = ["onnxruntime"] + (["openvino"] if openvino_available() else [])
-    points = score_points(source, variants, precisions, backends, val, test, val_path, test_path, frames, threads,
-                          workers, quiet)
+    execution: Dict[str, Any] = {"where": "local"}
+    if ray_address:  # exports, points and the latency run as Ray tasks (frontier/on_ray.py)
+        from ascsw.cluster import Cluster
+        from ascsw.frontier import on_ray
 
-    say(f"measuring {2 * len(points)} pipelines interleaved on {'the device' if on_target else 'this host'}")
-    stats, protocol = measure_points(points, camera_hw, run_profile, on_target, threads, duration_s, quiet)
+        with Cluster(ray_address) as cluster:
+            points = on_ray.score_points(cluster, source, variants, precisions, backends, val, val_path, test_path,
+                                         frames, threads, quiet)
+            say(f"measuring {2 * len(points)} pipelines interleaved on one host of the cluster at {ray_address}")
+            stats, protocol, measured_on = on_ray.measure_points(cluster, points, camera_hw, run_profile, on_target,
+                                                                 threads, duration_s)
+            execution = {"where": "ray", **cluster.summary()}
+    else:
+        points = score_points(source, variants, precisions, backends, val, test, val_path, test_path, frames, threads,
+                              workers, quiet)
+        say(f"measuring {2 * len(points)} pipelines interleaved on {'the device' if on_target else 'this host'}")
+        stats, protocol = measure_points(points, camera_hw, run_profile, on_target, threads, duration_s, quiet)
+        measured_on = {"where": "local", **device.host_info()}
+    measured_by = measured_on["host"] if measured_on["where"] == "ray" else "local"
 
     est = None
     if profile["name"] != "host" and not on_target:
@@ -142,7 +156,8 @@ def run_frontier(profile_name: str, checkpoint: Optional[str], data: Optional[st
                     "validation": {"cable_iou": va["cable_iou"], "miou": va["miou"]},
                     "sw_effect": {"test": acc["test_sw_effect"], "validation": acc["validation_sw_effect"]} if sw_on else None,
                     "latency_ms": {"median": host["total"]["median"], "p99": host["total"]["p99"],
-                                   "stages_median": {s: host[s]["median"] for s in host if host[s]}},
+                                   "stages_median": {s: host[s]["median"] for s in host if host[s]},
+                                   "measured_on": measured_by},
                     "device_latency_ms": device_lat, "fps": 1000.0 / device_lat["median"],
                     "gflops": sum(n["flops"] for n in nodes if n.get("kind") in ("Conv", "DepthwiseConv")) / 1e9,
                     "paper_point": tuple(v.input_size) == grid.PAPER_SIZE and v.resize == "stretch",
@@ -164,7 +179,8 @@ def run_frontier(profile_name: str, checkpoint: Optional[str], data: Optional[st
                     "tolerances": list(grid.SW_TOLERANCES), "match_distances": list(grid.SW_MATCH_DISTANCES),
                     "rule": "highest lower end of the 95% sequence-bootstrap interval of the mean mIoU change "
                             "(ascsw.evaluation.most_consistent), on validation"},
-        "host": device.host_info(), "threads": threads, "protocol": protocol,
+        "host": {k: v for k, v in measured_on.items() if k != "where"}, "latency_measured_on": measured_by,
+        "execution": execution, "threads": threads, "protocol": protocol,
         "estimator": {"calibration": est.calibration, "held_out": est.held_out} if est is not None else None,
         "camera": list(camera_hw), "command": command,
         "date": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),

@@ -57,19 +57,10 @@ def export_variant(checkpoint: Path, checkpoint_sha: str, variant: Variant, prec
     ``frames_from``: a labelled sequence (of the validation set: the camera's own frames, never the test set)
     for int8 calibration, and ``parity_from`` (one with 16 frames or more) for parity, which then also reports
     the cable IoU the artifact costs."""
-    from ascsw.fsutil import cache_root
-    from ascsw.runtime.bundle import Bundle
-    from ascsw.runtime.contract import FORMAT_VERSION
-
-    want = sorted({"fp32"} | ({"int8"} if "int8" in precisions else set()))
-    key = hashlib.sha256(f"{frames_from and Path(frames_from).resolve()}|{parity_from}".encode()).hexdigest()[:8]
-    out = cache_root() / "frontier" / "exports" / f"{checkpoint_sha[:16]}-{variant.key}-{'-'.join(want)}-{key}"
-    try:
-        m = Bundle(out).manifest
-        if m.format_version == FORMAT_VERSION and sorted(m.precisions()) == want:
-            return out
-    except AscswError:
-        pass
+    out = export_path(checkpoint_sha, variant, precisions, frames_from, parity_from)
+    want = export_precisions(precisions)
+    if is_exported(out, precisions):
+        return out
     from ascsw.export.build import build
     from ascsw.export.options import ExportOptions
 
@@ -78,6 +69,31 @@ def export_variant(checkpoint: Path, checkpoint_sha: str, variant: Variant, prec
                         calib_frames=CALIB_FRAMES,
                         force=True, quiet=quiet, command=f"ascsw-frontier (export {variant.label})"))
     return out
+
+
+def export_precisions(precisions: Sequence[str]) -> List[str]:
+    return sorted({"fp32"} | ({"int8"} if "int8" in precisions else set()))
+
+
+def export_path(checkpoint_sha: str, variant: Variant, precisions: Sequence[str], frames_from: Optional[str],
+                parity_from: Optional[str] = None) -> Path:
+    """Where :func:`export_variant` keeps the variant's bundle in this machine's cache."""
+    from ascsw.fsutil import cache_root
+
+    key = hashlib.sha256(f"{frames_from and Path(frames_from).resolve()}|{parity_from}".encode()).hexdigest()[:8]
+    return cache_root() / "frontier" / "exports" / (f"{checkpoint_sha[:16]}-{variant.key}-"
+                                                    f"{'-'.join(export_precisions(precisions))}-{key}")
+
+
+def is_exported(out: Path, precisions: Sequence[str]) -> bool:
+    from ascsw.runtime.bundle import Bundle
+    from ascsw.runtime.contract import FORMAT_VERSION
+
+    try:
+        m = Bundle(out).manifest
+        return m.format_version == FORMAT_VERSION and sorted(m.precisions()) == export_precisions(precisions)
+    except AscswError:
+        return False
 
 
 def host_precision(precision: str) -> str:

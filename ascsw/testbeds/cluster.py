@@ -270,3 +270,53 @@ class NamespacedCluster:
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+
+class LocalHead:
+    """One Ray node (a head with CPUs) on 127.0.0.1, for checks that need a cluster but not several hosts. It runs
+    in a process group of its own (``ray start --block``) and is stopped by that group: never `ray stop`, which
+    stops every Ray node on the machine, other people's included."""
+
+    def __init__(self, workdir: Path, cpus: int = 2, start_timeout: float = 120.0):
+        from ascsw.testbeds.ros1 import free_port
+
+        self.workdir = Path(workdir).resolve()
+        (self.workdir / "tmp").mkdir(parents=True, exist_ok=True)
+        self.port = free_port()
+        self.address = f"127.0.0.1:{self.port}"
+        self.env = {**os.environ, "RAY_AUTH_TOKEN": secrets.token_hex(16), "RAY_USAGE_STATS_ENABLED": "0",
+                    "TMPDIR": str(self.workdir / "tmp")}
+        self.log = self.workdir / "ray-head.log"
+        argv = [str(Path(sys.executable).parent / "ray"), "start", "--head", "--block", "--node-ip-address=127.0.0.1",
+                f"--port={self.port}", f"--num-cpus={cpus}", "--include-dashboard=false", "--disable-usage-stats",
+                f"--temp-dir={self.workdir / 'ray'}", "--object-store-memory=100000000"]
+        self.proc = subprocess.Popen(argv, env=self.env, stdout=open(self.log, "wb"), stderr=subprocess.STDOUT,
+                                     start_new_session=True)
+        deadline = time.monotonic() + start_timeout
+        while b"Ray runtime started" not in self.log.read_bytes():
+            if self.proc.poll() is not None or time.monotonic() > deadline:
+                self.close()
+                raise AscswError(f"the Ray head did not start; see {self.log}")
+            time.sleep(0.2)
+
+    def close(self) -> None:
+        for sig, wait in ((signal.SIGTERM, 3), (signal.SIGKILL, 10)):
+            try:
+                os.killpg(self.proc.pid, sig)
+            except ProcessLookupError:
+                return
+            try:
+                self.proc.wait(wait)
+                os.killpg(self.proc.pid, signal.SIGKILL)  # what the group's leader leaves behind
+            except subprocess.TimeoutExpired:
+                continue
+            except ProcessLookupError:
+                pass
+            return
+
+    def __enter__(self) -> "LocalHead":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
