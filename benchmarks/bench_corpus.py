@@ -8,10 +8,7 @@ Writes benchmarks/results/corpus.md and .json.
 import datetime
 import json
 import os
-import secrets
 import shutil
-import socket
-import subprocess
 import sys
 import tempfile
 from pathlib import Path
@@ -40,18 +37,13 @@ def main():
                   backend="onnxruntime", precision="int8")
         out = work / label.replace(" ", "_").replace(",", "")
         if address:
-            os.environ.setdefault("RAY_AUTH_TOKEN", secrets.token_hex(16))
-            os.environ["RAY_USAGE_STATS_ENABLED"] = "0"
-            with socket.socket() as s:
-                s.bind(("127.0.0.1", 0))
-                port = s.getsockname()[1]
-            ray = shutil.which("ray") or os.path.join(os.path.dirname(sys.executable), "ray")
-            subprocess.run([ray, "start", "--head", "--node-ip-address=127.0.0.1", f"--port={port}", "--num-cpus=2",
-                            "--include-dashboard=false", "--disable-usage-stats"], check=True, capture_output=True)
-            try:
-                r = run_corpus([str(work / "corpus")], job, str(out), ray_address=f"127.0.0.1:{port}", quiet=True)
-            finally:
-                subprocess.run([ray, "stop", "--force"], capture_output=True)
+            from ascsw.testbeds.cluster import LocalHead
+
+            # stopped by its process group, never `ray stop` (which stops every Ray node on the machine)
+            with LocalHead(work / "head", cpus=2) as head:
+                os.environ["RAY_AUTH_TOKEN"] = head.env["RAY_AUTH_TOKEN"]
+                os.environ["RAY_USAGE_STATS_ENABLED"] = "0"
+                r = run_corpus([str(work / "corpus")], job, str(out), ray_address=head.address, quiet=True)
         else:
             r = run_corpus([str(work / "corpus")], job, str(out), workers=workers, quiet=True)
         rows.append({"run": label, "recordings": r["recordings"], "frames": r["frames_this_run"], "wall_s": r["wall_s"],

@@ -51,6 +51,12 @@ def available() -> Optional[str]:
     return None
 
 
+def _short_dir() -> str:
+    import tempfile
+
+    return tempfile.mkdtemp(prefix="ascsw-ray-", dir="/tmp")
+
+
 def _ip(*args: str, check: bool = True) -> subprocess.CompletedProcess:
     done = subprocess.run(["ip", *args], capture_output=True, text=True)
     if check and done.returncode != 0:
@@ -85,7 +91,8 @@ def teardown(workdir: Path) -> List[str]:
     state = Path(workdir) / STATE_FILE
     if not state.is_file():
         return []
-    names = json.loads(state.read_text())["namespaces"]
+    recorded = json.loads(state.read_text())
+    names = recorded["namespaces"]
     hosts = [n for n in names if not n.endswith("-sw")]
     for n in hosts:
         _kill_namespace(n, grace_s=1.0)  # Ray's processes hold no state the test bed needs: no long grace
@@ -94,6 +101,8 @@ def teardown(workdir: Path) -> List[str]:
         if _ip("netns", "del", n, check=False).returncode == 0:
             removed.append(n)
     state.unlink()
+    if recorded.get("ray_root", "").startswith("/tmp/ascsw-ray-"):
+        shutil.rmtree(recorded["ray_root"], ignore_errors=True)
     return removed
 
 
@@ -120,6 +129,7 @@ class NamespacedCluster:
         self.extra_env = dict(env or {})
         self.bin = Path(sys.executable).parent
         self.namespaces: List[str] = []
+        self.ray_root = Path(_short_dir())  # Ray's socket paths must stay under 108 bytes
         try:
             self._build_network()
             if start:
@@ -134,8 +144,27 @@ class NamespacedCluster:
         return f"{self.prefix}-{host}"
 
     def _record(self) -> None:
-        (self.workdir / STATE_FILE).write_text(json.dumps({"namespaces": self.namespaces, "prefix": self.prefix,
-                                                           "addresses": self.addresses}, indent=1))
+        state = self.workdir / STATE_FILE
+        state.touch(mode=0o600)  # it holds the test bed's token, for `attach`
+        state.write_text(json.dumps({"namespaces": self.namespaces, "prefix": self.prefix, "addresses": self.addresses,
+                                     "ray_root": str(self.ray_root), "workers": self.workers, "token": self.token,
+                                     "cpus_per_worker": self.cpus_per_worker, "object_store_mb": self.object_store_mb,
+                                     "env": self.extra_env}, indent=1))
+
+    @classmethod
+    def attach(cls, workdir: Path) -> "NamespacedCluster":
+        """The test bed another process built in WORKDIR and left running (scripts/cluster_testbed.py up)."""
+        state = Path(workdir).resolve() / STATE_FILE
+        if not state.is_file():
+            raise AscswError(f"{workdir}: no test bed here ({STATE_FILE} missing); build one with "
+                             "`scripts/cluster_testbed.py up WORKDIR`")
+        s = json.loads(state.read_text())
+        bed = cls.__new__(cls)
+        bed.workdir, bed.prefix, bed.token = state.parent, s["prefix"], s["token"]
+        bed.addresses, bed.workers, bed.namespaces = s["addresses"], s["workers"], s["namespaces"]
+        bed.cpus_per_worker, bed.object_store_mb, bed.extra_env = s["cpus_per_worker"], s["object_store_mb"], s["env"]
+        bed.ray_root, bed.bin = Path(s["ray_root"]), Path(sys.executable).parent
+        return bed
 
     def _add_namespace(self, name: str) -> None:
         _ip("netns", "add", name)
@@ -201,7 +230,7 @@ class NamespacedCluster:
         d = self.host_dir(host)
         common = [str(self.bin / "ray"), "start", f"--node-ip-address={self.addresses[host]}",
                   f"--object-store-memory={self.object_store_mb * 1024 * 1024}", "--disable-usage-stats",
-                  f"--temp-dir={d / 'ray'}"]
+                  f"--temp-dir={self.ray_root / host}"]
         if host == "head":
             argv = common + ["--head", f"--port={GCS_PORT}", "--num-cpus=0", "--include-dashboard=false"]
         else:
@@ -264,6 +293,7 @@ class NamespacedCluster:
                 _ip("netns", "del", ns, check=False)
             self.namespaces = []
             (self.workdir / STATE_FILE).unlink(missing_ok=True)
+            shutil.rmtree(self.ray_root, ignore_errors=True)
 
     def __enter__(self) -> "NamespacedCluster":
         return self
@@ -287,9 +317,10 @@ class LocalHead:
         self.env = {**os.environ, "RAY_AUTH_TOKEN": secrets.token_hex(16), "RAY_USAGE_STATS_ENABLED": "0",
                     "TMPDIR": str(self.workdir / "tmp")}
         self.log = self.workdir / "ray-head.log"
+        self.ray_root = Path(_short_dir())  # Ray's socket paths must stay under 108 bytes
         argv = [str(Path(sys.executable).parent / "ray"), "start", "--head", "--block", "--node-ip-address=127.0.0.1",
                 f"--port={self.port}", f"--num-cpus={cpus}", "--include-dashboard=false", "--disable-usage-stats",
-                f"--temp-dir={self.workdir / 'ray'}", "--object-store-memory=100000000"]
+                f"--temp-dir={self.ray_root}", "--object-store-memory=100000000"]
         self.proc = subprocess.Popen(argv, env=self.env, stdout=open(self.log, "wb"), stderr=subprocess.STDOUT,
                                      start_new_session=True)
         deadline = time.monotonic() + start_timeout
@@ -300,19 +331,22 @@ class LocalHead:
             time.sleep(0.2)
 
     def close(self) -> None:
-        for sig, wait in ((signal.SIGTERM, 3), (signal.SIGKILL, 10)):
-            try:
-                os.killpg(self.proc.pid, sig)
-            except ProcessLookupError:
+        try:
+            for sig, wait in ((signal.SIGTERM, 3), (signal.SIGKILL, 10)):
+                try:
+                    os.killpg(self.proc.pid, sig)
+                except ProcessLookupError:
+                    return
+                try:
+                    self.proc.wait(wait)
+                    os.killpg(self.proc.pid, signal.SIGKILL)  # what the group's leader leaves behind
+                except subprocess.TimeoutExpired:
+                    continue
+                except ProcessLookupError:
+                    pass
                 return
-            try:
-                self.proc.wait(wait)
-                os.killpg(self.proc.pid, signal.SIGKILL)  # what the group's leader leaves behind
-            except subprocess.TimeoutExpired:
-                continue
-            except ProcessLookupError:
-                pass
-            return
+        finally:
+            shutil.rmtree(self.ray_root, ignore_errors=True)
 
     def __enter__(self) -> "LocalHead":
         return self

@@ -1,11 +1,8 @@
 """Corpora: which entries are recordings, pooled results equal one evaluation, faults and resume; Ray gives the
 same figures as the local run."""
 import json
-import os
 import shutil
 import socket
-import subprocess
-import sys
 import time
 
 import pytest
@@ -133,29 +130,20 @@ def test_corpus_replay_writes_a_bag_per_recording(corpus, tiny_bundle, tmp_path,
 @pytest.mark.slow
 def test_ray_cluster_gives_the_local_figures(corpus, tiny_bundle, tmp_path, capsys, monkeypatch):
     """A Ray head on 127.0.0.1 with 2 CPUs, started here; the same corpus, the same JSON figures."""
-    import secrets
-
     pytest.importorskip("ray")
-    monkeypatch.setenv("RAY_AUTH_TOKEN", secrets.token_hex(16))  # Ray >= 2.61 authenticates every cluster
-    monkeypatch.setenv("RAY_USAGE_STATS_ENABLED", "0")
-    ray_bin = shutil.which("ray") or os.path.join(os.path.dirname(sys.executable), "ray")
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        port = s.getsockname()[1]
-    env = dict(os.environ)
-    subprocess.run([ray_bin, "start", "--head", "--node-ip-address=127.0.0.1", f"--port={port}", "--num-cpus=2",
-                    "--include-dashboard=false", "--disable-usage-stats"], check=True, capture_output=True, env=env,
-                   timeout=120)
-    try:
+    from ascsw.testbeds.cluster import LocalHead
+
+    # stopped by its own process group: `ray stop` would stop every Ray node on the machine
+    with LocalHead(tmp_path / "head", cpus=2) as head:
+        monkeypatch.setenv("RAY_AUTH_TOKEN", head.env["RAY_AUTH_TOKEN"])  # Ray >= 2.61 authenticates every cluster
+        monkeypatch.setenv("RAY_USAGE_STATS_ENABLED", "0")
         common = ["--corpus", f"{corpus}/seq_*", "--bundle", str(tiny_bundle), "--backend", "onnxruntime", "-q"]
         rc, _ = run_eval(common + ["-o", str(tmp_path / "local"), "--workers", "2"], capsys)
         assert rc == 0
-        rc, _ = run_eval(common + ["-o", str(tmp_path / "ray"), "--ray", f"127.0.0.1:{port}"], capsys)
+        rc, _ = run_eval(common + ["-o", str(tmp_path / "ray"), "--ray", head.address], capsys)
         assert rc == 0
         local = json.loads((tmp_path / "local" / "report.json").read_text())
         ray = json.loads((tmp_path / "ray" / "report.json").read_text())
         assert ray["execution"]["nodes"] >= 1 and ray["finished"] == local["finished"] == 3
         assert ray["pooled"] == local["pooled"]
         assert [r["on"] for r in ray["per_recording"]] == [r["on"] for r in local["per_recording"]]
-    finally:
-        subprocess.run([ray_bin, "stop", "--force"], capture_output=True, env=env, timeout=120)

@@ -113,11 +113,12 @@ def test_a_corpus_across_hosts_gives_the_local_figures_and_a_lost_host_costs_onl
         assert starts[v] == [bed.addresses["w2"], bed.addresses["w1"]]
     assert sum(h["units"] for h in ex["hosts"].values()) == RECORDINGS
     # the bundle's bytes reached each worker host once (the hosts' own logs), and never the head or the driver
+    from ascsw.runtime.bundle import Bundle
+
     shipped = bed.shipped_logs()
-    size = sum(p.stat().st_size for p in lively_bundle.rglob("*") if p.is_file() and p.name != "README.md")
+    size = sum(len(b) for b in Bundle(lively_bundle).snapshot().values())
     assert [len(shipped[h]) for h in ("head", "driver", "w1", "w2")] == [0, 0, 1, 1]
-    assert {s["bytes"] for h in ("w1", "w2") for s in shipped[h]} == {ex["bundle_bytes"]}
-    assert ex["bundle_bytes"] <= size
+    assert {s["bytes"] for h in ("w1", "w2") for s in shipped[h]} == {ex["bundle_bytes"]} == {size}
 
 
 def test_the_head_lost_stops_the_driver_with_one_message_and_a_rerun_resumes(
