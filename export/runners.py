@@ -35,7 +35,7 @@ class EngineRunner:
         from ascsw.runtime.engines import OnnxruntimeEngine, OpenVinoEngine
         from ascsw.runtime.segmenter import FramePath, frame_processing, read_onnx_metadata
 
-        self.metadata: ModelMetadata = read_onnx_metadata(model, name)
+        self.metadata: ModelMetadata = read_onnx_metadata(model, name, precision)
         if backend == "openvino":  # as the Segmenter makes it: the frame's processing folded in where it can be
             self.engine = OpenVinoEngine(model, name, threads, external, precision, inference_precision,
                                          frame_processing(self.metadata))

@@ -12,7 +12,12 @@ import shlex
 import sys
 from typing import List, Optional
 
-from ascsw.cli._common import parse_hw, require_export_extra, run_cli
+from ascsw.cli._common import Bound, check_bounds, require_export_extra, run_cli
+from ascsw.runtime.sizes import parse_hw
+
+EXPORT_BOUNDS = {"calib_frames": Bound(1, 1024, why="each frame is held in memory"),
+                 "parity_frames": Bound(16, 256, why="the frames are stored in the bundle's parity reference"),
+                 "opset": Bound(7, 30)}
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -76,6 +81,10 @@ def body(argv: Optional[List[str]]) -> int:
     from ascsw.errors import AscswError
 
     args = build_parser().parse_args(argv)
+    check_bounds(args, EXPORT_BOUNDS)
+    from ascsw.runtime.limits import MAX_NETWORK_SIDE
+
+    input_size = parse_hw(args.input_size, "--input-size", MAX_NETWORK_SIDE) if args.input_size else None
     if args.verify:
         return verify_main(args.verify, _overrides(args.tol), args.expect_sha256)
     if args.expect_sha256:
@@ -89,7 +98,7 @@ def body(argv: Optional[List[str]]) -> int:
     opts = ExportOptions(
         checkpoint=args.checkpoint, out=args.out, profile=args.profile, formats=args.formats,
         precisions=args.precision, opset=args.opset,
-        input_size=parse_hw(args.input_size, "--input-size") if args.input_size else None, resize=args.resize,
+        input_size=input_size, resize=args.resize,
         dynamic_batch=args.dynamic_batch, calib=args.calib, calib_method=args.calib_method,
         calib_frames=args.calib_frames, keep_fp32=args.keep_fp32, parity_data=args.parity_data,
         parity_frames=args.parity_frames, auto_fallback=not args.no_auto_fallback, int8_report=args.int8_report, archive=args.archive, force=args.force, quiet=args.quiet,
@@ -98,12 +107,12 @@ def body(argv: Optional[List[str]]) -> int:
     manifest = build(opts)
     print(f"wrote {args.out} (profile {manifest.profile}, {manifest.extra['timings_s']['total']:.0f} s)")
     for a in manifest.artifacts:
-        p = a.parity
+        p = a.parity.result.measures if a.parity.result is not None else {}
         extra = f", cable IoU {p['cable_iou']:.3f} (drop {p['cable_iou_drop']:+.3f})" if "cable_iou" in p else ""
-        print(f"  {a.file:18s} {a.format:12s} {a.precision:5s} mask agreement {100 * p['mask_agreement']:.2f}%, "
-              f"mask IoU {p['mask_iou']:.4f}{extra}: {'pass' if p['passed'] else 'FAIL'}")
-    if not manifest.parity["passed"]:
-        for f in manifest.parity["failures"]:
+        print(f"  {a.file:18s} {a.format:12s} {a.precision:5s} mask agreement {100 * p.get('mask_agreement', 0):.2f}%, "
+              f"mask IoU {p.get('mask_iou', 0):.4f}{extra}: {'pass' if a.parity.passed else 'FAIL'}")
+    if not manifest.parity.passed:
+        for f in manifest.parity.failures:
             print(f"parity failure: {f}", file=sys.stderr)
         advice = manifest.extra.get("int8_keep_fp32_suggestion")
         if advice:

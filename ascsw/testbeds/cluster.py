@@ -307,7 +307,8 @@ class LocalHead:
     in a process group of its own (``ray start --block``) and is stopped by that group: never `ray stop`, which
     stops every Ray node on the machine, other people's included."""
 
-    def __init__(self, workdir: Path, cpus: int = 2, start_timeout: float = 120.0):
+    def __init__(self, workdir: Path, cpus: int = 2, start_timeout: float = 120.0,
+                 env: Optional[Dict[str, str]] = None):
         from ascsw.testbeds.ros1 import free_port
 
         self.workdir = Path(workdir).resolve()
@@ -315,7 +316,7 @@ class LocalHead:
         self.port = free_port()
         self.address = f"127.0.0.1:{self.port}"
         self.env = {**os.environ, "RAY_AUTH_TOKEN": secrets.token_hex(16), "RAY_USAGE_STATS_ENABLED": "0",
-                    "TMPDIR": str(self.workdir / "tmp")}
+                    "TMPDIR": str(self.workdir / "tmp"), **(env or {})}  # the node's, so its workers' too
         self.log = self.workdir / "ray-head.log"
         self.ray_root = Path(_short_dir())  # Ray's socket paths must stay under 108 bytes
         argv = [str(Path(sys.executable).parent / "ray"), "start", "--head", "--block", "--node-ip-address=127.0.0.1",

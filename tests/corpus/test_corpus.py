@@ -131,10 +131,12 @@ def test_corpus_replay_writes_a_bag_per_recording(corpus, tiny_bundle, tmp_path,
 def test_ray_cluster_gives_the_local_figures(corpus, tiny_bundle, tmp_path, capsys, monkeypatch):
     """A Ray head on 127.0.0.1 with 2 CPUs, started here; the same corpus, the same JSON figures."""
     pytest.importorskip("ray")
+    from ascsw.corpus.units import HANG_ENV
     from ascsw.testbeds.cluster import LocalHead
 
-    # stopped by its own process group: `ray stop` would stop every Ray node on the machine
-    with LocalHead(tmp_path / "head", cpus=2) as head:
+    # stopped by its own process group: `ray stop` would stop every Ray node on the machine; the cluster's
+    # workers only (not this driver) hang on a recording named never_finishes
+    with LocalHead(tmp_path / "head", cpus=2, env={HANG_ENV: "never_finishes"}) as head:
         monkeypatch.setenv("RAY_AUTH_TOKEN", head.env["RAY_AUTH_TOKEN"])  # Ray >= 2.61 authenticates every cluster
         monkeypatch.setenv("RAY_USAGE_STATS_ENABLED", "0")
         common = ["--corpus", f"{corpus}/seq_*", "--bundle", str(tiny_bundle), "--backend", "onnxruntime", "-q"]
@@ -147,3 +149,11 @@ def test_ray_cluster_gives_the_local_figures(corpus, tiny_bundle, tmp_path, caps
         assert ray["execution"]["nodes"] >= 1 and ray["finished"] == local["finished"] == 3
         assert ray["pooled"] == local["pooled"]
         assert [r["on"] for r in ray["per_recording"]] == [r["on"] for r in local["per_recording"]]
+        # a recording that never finishes, on the cluster: the per-recording timeout applies inside each task
+        hang = tmp_path / "never_finishes"
+        shutil.copytree(corpus / "seq_000", hang)
+        rc, _ = run_eval(["--corpus", str(hang), str(corpus / "seq_001"), "--bundle", str(tiny_bundle), "--backend",
+                          "onnxruntime", "-q", "-o", str(tmp_path / "ray_hang"), "--ray", head.address,
+                          "--recording-timeout", "30"], capsys)
+        hung = json.loads((tmp_path / "ray_hang" / "report.json").read_text())
+        assert rc == 3 and hung["finished"] == 1 and "timed out after 30 s" in hung["failed"][0]["error"]
