@@ -88,7 +88,7 @@ def per_recording(report):
 
 def main() -> None:
     from ascsw.bench.device import host_info
-    from ascsw.bench.run import default_bundle
+    from ascsw.bundles import default_bundle
     from ascsw.data.cache import default_oblique
     from ascsw.testbeds.cluster import NamespacedCluster, available
 

@@ -46,7 +46,7 @@ def main(argv=None) -> int:
     try:
         if args.what == "up":
             bed = NamespacedCluster(Path(args.workdir), workers=args.workers, cpus_per_worker=args.cpus_per_worker,
-                                    object_store_mb=args.object_store_mb)
+                                    object_store_mb=args.object_store_mb, guard=False)  # left up until `down`
             print(f"test bed up in {bed.workdir}: hosts {bed.addresses}; --ray {bed.address}")
             return 0
         if args.what == "check":

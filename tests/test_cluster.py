@@ -126,3 +126,39 @@ def test_on_one_node_a_folder_is_fetched_once_and_lost_workers_are_retried(head,
             c.run(_raise, 4)
     log = head.workdir / "tmp" / cluster.SHIPPED_DIR / "materialised.jsonl"
     assert len(log.read_text().splitlines()) == 1  # the host's own record of the fetch
+
+
+HEAD_OWNER = r"""
+import sys
+from pathlib import Path
+from ascsw.testbeds.cluster import LocalHead
+head = LocalHead(Path(sys.argv[1]), cpus=1)
+print(head.proc.pid, flush=True)
+import time; time.sleep(600)
+"""
+
+
+@pytest.mark.slow
+def test_a_local_head_whose_owner_is_killed_is_stopped_by_its_guard(tmp_path):
+    """SIGKILL runs no cleanup: the guard stops the head's process group (never `ray stop`)."""
+    pytest.importorskip("ray")
+    import signal
+    import subprocess
+    import sys
+
+    owner = subprocess.Popen([sys.executable, "-c", HEAD_OWNER, str(tmp_path)], stdout=subprocess.PIPE, text=True)
+    try:
+        pgid = int(owner.stdout.readline())
+        os.killpg(pgid, 0)  # the head runs
+    finally:
+        owner.send_signal(signal.SIGKILL)
+        owner.wait()
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline:
+        try:
+            os.killpg(pgid, 0)
+        except ProcessLookupError:
+            break
+        time.sleep(0.2)
+    with pytest.raises(ProcessLookupError):
+        os.killpg(pgid, 0)

@@ -13,7 +13,11 @@ machine's raylets from the process table, so a driver is told its own host's nod
 Everything started is stopped when the test bed closes, also when the caller fails: every process in each of its
 namespaces (found by namespace, not by name) gets SIGTERM, then SIGKILL; then the namespaces are deleted, which
 removes the veth links with them. A state file (WORKDIR/testbed.json) lists what was created, so that a test bed
-left by a killed process can still be taken down (:func:`teardown`). Needs root and iproute2 (``ip netns``).
+left by a killed process can still be taken down (:func:`teardown`). And since a killed process runs no cleanup
+(SIGKILL, a CI job's timeout, the OOM killer), a guard watches it from outside: a small process in a session of
+its own, holding the read end of a pipe only the owner writes to; the owner gone without saying it closed the test
+bed, the guard takes the test bed down (the same for :class:`LocalHead`: its process group). Needs root and
+iproute2 (``ip netns``).
 """
 from __future__ import annotations
 
@@ -106,12 +110,76 @@ def teardown(workdir: Path) -> List[str]:
     return removed
 
 
+_CLOSED = b"closed"  # what an owner writes to its guard when it has taken down what it started
+
+
+class Guard:
+    """A watcher of this process (see the module's docstring): ``what`` is run by the guard, as
+    ``python -m ascsw.testbeds.cluster guard WHAT...``, if this process ends without :meth:`release`."""
+
+    def __init__(self, *what: str):
+        read, self._write = os.pipe()  # not inheritable: the owner's other children do not keep it open
+        try:
+            self.proc = subprocess.Popen([sys.executable, "-m", "ascsw.testbeds.cluster", "guard", *what], stdin=read,
+                                         stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+        finally:
+            os.close(read)
+
+    def release(self) -> None:
+        """Everything was stopped by its owner: the guard leaves without doing anything."""
+        if self._write is None:
+            return
+        try:
+            os.write(self._write, _CLOSED)
+        except OSError:  # the guard is gone already
+            pass
+        os.close(self._write)
+        self._write = None
+        try:
+            self.proc.wait(10)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+
+
+def _guard_main(what: Sequence[str]) -> int:
+    """The guard: wait until the owner closes the pipe; unless it said it closed everything, take it down."""
+    said = b""
+    while True:
+        chunk = os.read(0, 64)
+        if not chunk:
+            break
+        said += chunk
+    if said == _CLOSED:
+        return 0
+    if what[0] == "teardown":
+        teardown(Path(what[1]))
+    elif what[0] == "killpg":
+        _kill_group(int(what[1]))
+        shutil.rmtree(what[2], ignore_errors=True)
+    return 0
+
+
+def _kill_group(pgid: int, grace_s: float = 3.0) -> None:
+    for sig in (signal.SIGTERM, signal.SIGKILL):
+        try:
+            os.killpg(pgid, sig)
+        except ProcessLookupError:
+            return
+        deadline = time.monotonic() + grace_s
+        while time.monotonic() < deadline:
+            try:
+                os.killpg(pgid, 0)
+            except ProcessLookupError:
+                return
+            time.sleep(0.1)
+
+
 class NamespacedCluster:
     """``head``, ``w1`` ... ``wN`` and ``driver`` as hosts; Ray started on each (the driver's with no CPUs, as a
     submitting machine joins a cluster), all with one random RAY_AUTH_TOKEN."""
 
     def __init__(self, workdir: Path, workers: int = 2, cpus_per_worker: int = 1, object_store_mb: int = 128,
-                 env: Optional[Dict[str, str]] = None, start: bool = True):
+                 env: Optional[Dict[str, str]] = None, start: bool = True, guard: bool = True):
         problem = available()
         if problem:
             raise AscswError(f"namespaced test bed: {problem}")
@@ -130,6 +198,8 @@ class NamespacedCluster:
         self.bin = Path(sys.executable).parent
         self.namespaces: List[str] = []
         self.ray_root = Path(_short_dir())  # Ray's socket paths must stay under 108 bytes
+        # left running on purpose (scripts/cluster_testbed.py up): no guard, `down` takes it down
+        self.guard = Guard("teardown", str(self.workdir)) if guard else None
         try:
             self._build_network()
             if start:
@@ -163,7 +233,7 @@ class NamespacedCluster:
         bed.workdir, bed.prefix, bed.token = state.parent, s["prefix"], s["token"]
         bed.addresses, bed.workers, bed.namespaces = s["addresses"], s["workers"], s["namespaces"]
         bed.cpus_per_worker, bed.object_store_mb, bed.extra_env = s["cpus_per_worker"], s["object_store_mb"], s["env"]
-        bed.ray_root, bed.bin = Path(s["ray_root"]), Path(sys.executable).parent
+        bed.ray_root, bed.bin, bed.guard = Path(s["ray_root"]), Path(sys.executable).parent, None
         return bed
 
     def _add_namespace(self, name: str) -> None:
@@ -263,6 +333,16 @@ class NamespacedCluster:
             if self.netns(host) in self.namespaces:
                 _kill_namespace(self.netns(host), grace_s=2.0)
 
+    def revive(self) -> None:
+        """Every lost host back: the head lost, a fresh cluster (its nodes cannot rejoin another head); else each
+        lost worker or driver host joins again. Nothing is restarted that still runs."""
+        if not self.pids("head"):
+            self.restart()
+            return
+        for host in self.workers + ["driver"]:
+            if not self.pids(host):
+                self.start(host)
+
     def restart(self) -> None:
         """A fresh cluster on the same hosts (after the head was lost: its nodes cannot rejoin another head)."""
         self.stop_all()
@@ -294,6 +374,8 @@ class NamespacedCluster:
             self.namespaces = []
             (self.workdir / STATE_FILE).unlink(missing_ok=True)
             shutil.rmtree(self.ray_root, ignore_errors=True)
+            if self.guard is not None:
+                self.guard.release()
 
     def __enter__(self) -> "NamespacedCluster":
         return self
@@ -324,6 +406,7 @@ class LocalHead:
                 f"--temp-dir={self.ray_root}", "--object-store-memory=100000000"]
         self.proc = subprocess.Popen(argv, env=self.env, stdout=open(self.log, "wb"), stderr=subprocess.STDOUT,
                                      start_new_session=True)
+        self.guard = Guard("killpg", str(self.proc.pid), str(self.ray_root))
         deadline = time.monotonic() + start_timeout
         while b"Ray runtime started" not in self.log.read_bytes():
             if self.proc.poll() is not None or time.monotonic() > deadline:
@@ -333,21 +416,25 @@ class LocalHead:
 
     def close(self) -> None:
         try:
-            for sig, wait in ((signal.SIGTERM, 3), (signal.SIGKILL, 10)):
-                try:
-                    os.killpg(self.proc.pid, sig)
-                except ProcessLookupError:
-                    return
-                try:
-                    self.proc.wait(wait)
-                    os.killpg(self.proc.pid, signal.SIGKILL)  # what the group's leader leaves behind
-                except subprocess.TimeoutExpired:
-                    continue
-                except ProcessLookupError:
-                    pass
-                return
+            self._stop()
         finally:
             shutil.rmtree(self.ray_root, ignore_errors=True)
+            self.guard.release()
+
+    def _stop(self) -> None:
+        for sig, wait in ((signal.SIGTERM, 3), (signal.SIGKILL, 10)):
+            try:
+                os.killpg(self.proc.pid, sig)
+            except ProcessLookupError:
+                return
+            try:
+                self.proc.wait(wait)
+                os.killpg(self.proc.pid, signal.SIGKILL)  # what the group's leader leaves behind
+            except subprocess.TimeoutExpired:
+                continue
+            except ProcessLookupError:
+                pass
+            return
 
     def __enter__(self) -> "LocalHead":
         return self
@@ -355,3 +442,9 @@ class LocalHead:
     def __exit__(self, *exc) -> None:
         self.close()
 
+
+if __name__ == "__main__":
+    if sys.argv[1:2] == ["guard"] and len(sys.argv) > 3:
+        raise SystemExit(_guard_main(sys.argv[2:]))
+    raise SystemExit("usage: python -m ascsw.testbeds.cluster guard teardown WORKDIR | killpg PGID RAY_ROOT "
+                     "(started by the test bed itself)")

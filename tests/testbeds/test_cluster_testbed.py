@@ -70,6 +70,42 @@ def wait_for(proc, condition, timeout=300):
     return False
 
 
+OWNER = r"""
+import json, sys, time
+from pathlib import Path
+from ascsw.testbeds.cluster import NamespacedCluster
+bed = NamespacedCluster(Path(sys.argv[1]), start=False)
+bed.popen("w1", ["sleep", "600"], Path(sys.argv[1]) / "sleep.log")  # stands for a host's Ray processes
+print(json.dumps(bed.namespaces), flush=True)
+time.sleep(600)
+"""
+
+
+def test_a_testbed_whose_owner_is_killed_is_taken_down_by_its_guard(tmp_path):
+    """SIGKILL runs no cleanup: the guard, outside the owner and the test bed, takes the test bed down."""
+    problem = available()
+    if problem:
+        pytest.skip(f"no namespaced hosts here: {problem}")
+    owner = subprocess.Popen([sys.executable, "-c", OWNER, str(tmp_path / "bed")], stdout=subprocess.PIPE, text=True)
+    try:
+        namespaces = json.loads(owner.stdout.readline())
+        listed = subprocess.run(["ip", "netns", "list"], capture_output=True, text=True).stdout
+        w1 = next(n for n in namespaces if n.endswith("-w1"))
+        assert all(n in listed for n in namespaces)
+        assert subprocess.run(["ip", "netns", "pids", w1], capture_output=True, text=True).stdout.split()
+    finally:
+        owner.kill()
+        owner.wait()
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline:
+        listed = subprocess.run(["ip", "netns", "list"], capture_output=True, text=True).stdout
+        if not any(n in listed for n in namespaces):
+            break
+        time.sleep(0.2)
+    assert not any(n in listed for n in namespaces), f"left behind: {namespaces}"
+    assert not (tmp_path / "bed" / "testbed.json").exists()
+
+
 def test_the_testbed_hosts_are_separate_and_stay_inside(bed):
     """Four hosts with their own addresses, Ray on each, none of it in the machine's own network namespace."""
     names = subprocess.run(["ip", "netns", "list"], capture_output=True, text=True).stdout
@@ -89,8 +125,10 @@ def test_a_corpus_across_hosts_gives_the_local_figures_and_a_lost_host_costs_onl
         bed, corpus, lively_bundle, local_report, tmp_path):
     out = tmp_path / "ray"
     proc = bed.popen("driver", eval_argv(corpus, lively_bundle, out, "--ray", bed.address), tmp_path / "driver.log")
-    # strike while w2 works on a recording and another recording is already done
-    struck = wait_for(proc, lambda: in_flight(bed, "w2") and any(e["event"] == "end" for e in bed.unit_logs()))
+    # strike while w2 works on a recording after finishing one: what it finished must not run again
+    w2 = bed.addresses["w2"]
+    struck = wait_for(proc, lambda: in_flight(bed, "w2") and any(e["event"] == "end" and e["ip"] == w2
+                                                                   for e in bed.unit_logs()))
     assert struck, "the corpus finished before w2 could be killed"
     victims = in_flight(bed, "w2")
     assert bed.kill_host("w2") > 0 and not bed.pids("w2")
@@ -123,7 +161,7 @@ def test_a_corpus_across_hosts_gives_the_local_figures_and_a_lost_host_costs_onl
 
 def test_the_head_lost_stops_the_driver_with_one_message_and_a_rerun_resumes(
         bed, corpus, lively_bundle, local_report, tmp_path):
-    bed.restart()  # a fresh cluster: every host back, w2 included
+    bed.revive()  # every host back: w2, killed in the corpus test, joins again
     out = tmp_path / "ray"
     argv = eval_argv(corpus, lively_bundle, out, "--ray", bed.address)
     proc = bed.popen("driver", argv, tmp_path / "driver.log", env={"ASCSW_RAY_HEAD_TIMEOUT_S": "1"})
@@ -149,7 +187,7 @@ def test_the_head_lost_stops_the_driver_with_one_message_and_a_rerun_resumes(
 def test_sweep_and_frontier_on_the_cluster_give_the_local_figures(bed, corpus, lively_bundle, tmp_path):
     from ascsw.data.io import write_oblique
 
-    bed.restart()
+    bed.revive()
     env = {**os.environ, "ASCSW_CACHE": str(tmp_path / "local-cache")}
     sweep = [str(BIN / "ascsw-eval"), "--data", str(corpus / "seq_000"), "--bundle", str(lively_bundle), "--backend",
              "onnxruntime", "--sweep", "--sw", "off", "--format", "json", "-q"]
@@ -172,11 +210,17 @@ def test_sweep_and_frontier_on_the_cluster_give_the_local_figures(bed, corpus, l
     frontier = [str(BIN / "ascsw-frontier"), str(ckpt), "--data", str(data / "test"), "--val-data", str(data / "val"),
                 "--sizes", "48x64", "--resize", "stretch", "--duration", "0.05", "--frames", "0", "--backend",
                 "onnxruntime", "--threads", "1", "-q"]
-    local = subprocess.run(frontier + ["-o", str(tmp_path / "fr-local"), "--workers", "1"], env=env,
-                           capture_output=True, text=True)
-    assert local.returncode == 0, local.stderr
     ray = bed.run("driver", frontier + ["-o", str(tmp_path / "fr-ray"), "--ray", bed.address])
     assert ray.returncode == 0, ray.stderr
+    # the local run in the driver's cache: it scores and measures on its own, on the export the cluster made
+    # (one export for both: what is compared is where the work ran, and a later local run reuses the export)
+    exports = bed.host_dir("driver") / "cache" / "frontier" / "exports"
+    made = {p: p.stat().st_mtime_ns for p in exports.rglob("*")}
+    assert made and not (bed.host_dir("driver") / "cache" / "frontier" / "masks").exists()
+    local = subprocess.run(frontier + ["-o", str(tmp_path / "fr-local"), "--workers", "1"], capture_output=True,
+                           text=True, env={**os.environ, "ASCSW_CACHE": str(bed.host_dir("driver") / "cache")})
+    assert local.returncode == 0, local.stderr
+    assert {p: p.stat().st_mtime_ns for p in exports.rglob("*")} == made  # reused, not made again
     a, b = (json.loads((tmp_path / f"fr-{k}.json").read_text()) for k in ("local", "ray"))
     timing = ("latency_ms", "device_latency_ms", "fps", "bundle", "pareto", "pareto_validation")
     assert len(a["rows"]) == len(b["rows"]) == 4
