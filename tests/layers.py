@@ -25,7 +25,7 @@ LAYERS: Dict[str, int] = {
     "ascsw.models": 3, "ascsw.weights": 3, "ascsw.checkpoint": 3, "ascsw.training": 3, "ascsw.export": 3,
     "ascsw.checkpoints": 3,
     "ascsw.bench": 4, "ascsw.frontier": 4, "ascsw.corpus": 4, "ascsw.evaluation": 4, "ascsw.bundles": 4,
-    "ascsw.testbeds": 4,
+    "ascsw.testbeds": 4, "ascsw.cluster": 4,
     "ascsw.cli": 5,
 }
 RUNTIME_RANK, CLI_RANK = 1, 5
@@ -33,8 +33,9 @@ TORCH_SIDE = ("torch", "torchvision", "onnx", "onnxscript", "onnxslim", "safeten
 
 # what runs on the robot (Python 3.8, no extras): module prefixes
 ROBOT_SIDE = ("ascsw.runtime", "ascsw.profiles", "ascsw.errors", "ascsw.fsutil", "ascsw.progress", "ascsw.data",
-              "ascsw.bench", "ascsw.corpus", "ascsw.evaluation", "ascsw.bundles", "ascsw.cli._common",
-              "ascsw.cli._options", "ascsw.cli._corpus", "ascsw.cli.bench", "ascsw.cli.run", "ascsw.cli.eval", "ascsw.cli.export",
+              "ascsw.bench", "ascsw.corpus", "ascsw.evaluation", "ascsw.bundles", "ascsw.cluster", "ascsw.cli._common",
+              "ascsw.cli._options", "ascsw.cli._corpus", "ascsw.cli.bench", "ascsw.cli.run", "ascsw.cli.eval",
+              "ascsw.cli.export",
               "ascsw.cli.info", "ascsw.cli.node", "ascsw.export.verify", "ascsw.export.parity", "ascsw.export.runners")
 ROBOT_SIDE_EXACT = ("ascsw", "ascsw.cli")  # ascsw/__init__.py and ascsw/cli/__init__.py themselves
 

@@ -53,7 +53,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--recording-timeout", type=float, metavar="SECONDS",
                    help="with --corpus: a recording taking longer is stopped and reported failed (default: none)")
     p.add_argument("--ray", metavar="ADDRESS", help="with --corpus: run each recording as a Ray task on the cluster at "
-                   "HOST:PORT ('auto': the one this machine joined); needs the [cluster] extra")
+                   "HOST:PORT ('auto': the one this machine joined); with --sweep: the sweep's points, in chunks; "
+                   "needs the [cluster] extra")
     opt.add_format(p)
     p.add_argument("-o", "--out", help="write the report here (the sweep plot goes beside it)")
     p.add_argument("--force", action="store_true")
@@ -63,15 +64,18 @@ def build_parser() -> argparse.ArgumentParser:
 
 def evaluate_command(argv: Optional[List[str]]) -> int:
     from ascsw.cli._corpus import corpus_main
+    from ascsw.errors import AscswError
     from ascsw.evaluation.job import EvalOptions, run_evaluation
     from ascsw.evaluation.report import markdown
     from ascsw.fsutil import atomic_file, check_writable
 
     args = build_parser().parse_args(argv)
     check_bounds(args, {"workers": workers_bound(), "recording_timeout": seconds_bound()})
-    if args.corpus or args.ray:
+    if args.corpus:
         one_bundle = args.bundle[0] if len(args.bundle) == 1 else None
         return corpus_main("eval", args, opt.corpus_sw(one_bundle, args, paper=args.paper_sw))
+    if args.ray and not args.sweep:
+        raise AscswError("--ray goes with --corpus SPEC ... or --sweep")
     if args.out:
         check_writable(args.out, args.force, inputs=[args.data, *args.bundle, *args.checkpoint])
     objective = _objective(args)
@@ -81,7 +85,8 @@ def evaluate_command(argv: Optional[List[str]]) -> int:
                        sweep=args.sweep, sweep_match_distances=args.sweep_match_distance, workers=args.workers,
                        sweep_kernels=_kernels(args.sweep_kernels), sweep_windows=args.sweep_windows,
                        sweep_tolerances=args.sweep_tolerances, objective=objective, obstacles=args.obstacles == "on",
-                       plot_stem=Path(args.out).with_suffix("") if args.out else None, quiet=args.quiet)
+                       ray_address=args.ray, plot_stem=Path(args.out).with_suffix("") if args.out else None,
+                       quiet=args.quiet)
     report = run_evaluation(opts)
     text = json.dumps(report, indent=2) if args.format == "json" else markdown(report)
     if args.out:

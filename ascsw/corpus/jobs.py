@@ -120,8 +120,14 @@ def _run_locked(recordings, skipped, job: Job, out_dir: Path, workers: int, ray_
     t0 = time.perf_counter()
     cluster = None
     if ray_address:
+        from ascsw.cluster import HeadLost
+
         files = bundle.snapshot()  # checked bytes, shipped once
-        cluster = execute.run_ray(ray_address, todo, job, files, keep, timeout_s=timeout_s)
+        try:
+            cluster = execute.run_ray(ray_address, todo, job, files, keep, timeout_s=timeout_s)
+        except HeadLost as exc:
+            raise AscswError(f"{exc}; {len(done)} of {len(recordings)} recordings are stored in {results_dir}: run the "
+                             "same command again against a running cluster to do the rest") from None
     else:
         execute.run_local(todo, job, workers, keep, timeout_s=timeout_s)
     wall = time.perf_counter() - t0

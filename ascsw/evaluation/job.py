@@ -32,6 +32,7 @@ class EvalOptions:
     sweep_windows: Optional[Sequence[int]] = None
     sweep_tolerances: Optional[Sequence[int]] = None
     workers: int = 1
+    ray_address: Optional[str] = None  # the sweep as Ray tasks on this cluster (the [cluster] extra)
     plot_stem: Optional[Path] = None  # sweep plots go to STEM_NAME_sweep.png, obstacle pictures beside them
     quiet: bool = False
     obstacles: bool = True  # obstacle metrics where the data allow (depth, intrinsics)
@@ -81,7 +82,7 @@ def run_evaluation(opts: EvalOptions) -> Dict[str, Any]:
         raise AscswError("no model to evaluate: pass --bundle or --checkpoint")
     total = sum(len(s) for s in sequences)
     rows: List[Dict[str, Any]] = []
-    effects, sweeps, raw_miou, choices, notes, pictures = [], {}, {}, {}, [], []
+    effects, sweeps, raw_miou, choices, notes, pictures, sweep_execution = [], {}, {}, {}, [], [], {}
     for m in models:
         base = PAPER_SW if opts.paper_sw else (m.sw or PAPER_SW)
         sw_cfg = base.replace(**opts.sw_overrides).filter_options()
@@ -131,9 +132,11 @@ def run_evaluation(opts: EvalOptions) -> Dict[str, Any]:
             n = len(grid["kernels"]) * len(grid["windows"]) * len(grid["tolerances"]) * len(distances)
             robot = objective.kind == "robot" and truths is not None
             with progress_bar(n, f"SW sweep {m.name}", disable=opts.quiet) as bar:
+                sweep_execution[m.name] = {}
                 sweeps[m.name] = sw_sweep.sweep(masks, match_distances=distances, progress=bar.update,
                                                 workers=max(1, opts.workers), truths=truths if robot else None,
-                                                obstacle_settings=settings, **grid)
+                                                obstacle_settings=settings, ray_address=opts.ray_address,
+                                                execution=sweep_execution[m.name], **grid)
             without = next((r for r in own if not r["sw"]), None)
             if without is None:
                 without = {"model": m.name, **score(masks, None, per_sequence=True),
@@ -159,7 +162,8 @@ def run_evaluation(opts: EvalOptions) -> Dict[str, Any]:
             p = sw_sweep.plot_sweep(sw_rows, raw_miou[name], f"{stem}_{name}_sweep.png", f"SW sweep, {name}")
             plots.append(p or "matplotlib not installed: no plot (pip install 'ascsw[plot]')")
     return {"data": data, "sequences": len(sequences), "frames": total, "rows": rows, "sw_effect": effects,
-            "sweep": sweeps, "sweep_choice": choices, "objective": objective.to_dict(), "obstacle_notes": notes,
+            "sweep": sweeps, **({"sweep_execution": sweep_execution} if opts.ray_address else {}),
+            "sweep_choice": choices, "objective": objective.to_dict(), "obstacle_notes": notes,
             "plots": plots + pictures, "paper_mean_iou_is_most_likely": "mean_frame_cable_iou"}
 
 

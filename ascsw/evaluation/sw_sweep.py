@@ -52,15 +52,21 @@ def _sweep_point(sw: Dict[str, Any]) -> Dict[str, Any]:
 
 def sweep(masks, kernels: Sequence[tuple] = SWEEP_KERNELS, windows: Sequence[int] = SWEEP_WINDOWS,
           tolerances: Sequence[int] = SWEEP_TOLERANCES, match_distances: Sequence[Optional[float]] = (None,),
-          progress=None, workers: int = 1, truths=None, obstacle_settings=None) -> List[Dict[str, Any]]:
+          progress=None, workers: int = 1, truths=None, obstacle_settings=None, ray_address: Optional[str] = None,
+          execution: Optional[Dict[str, Any]] = None) -> List[Dict[str, Any]]:
     """Score every (kernel, window, tolerance, match distance); ``None`` is the filter's default distance.
-    With ``workers`` > 1 the points run in parallel processes, each holding its own unpacked copy of the masks.
-    With ``truths`` (ascsw.evaluation.ground_truth) and ``obstacle_settings``, each row also carries its
-    ``obstacles`` scores."""
+    With ``workers`` > 1 the points run in parallel processes, each holding its own unpacked copy of the masks;
+    with ``ray_address``, as Ray tasks on that cluster (ascsw.evaluation.on_ray; ``execution`` receives where
+    they ran). The rows are the same either way. With ``truths`` (ascsw.evaluation.ground_truth) and
+    ``obstacle_settings``, each row also carries its ``obstacles`` scores."""
     truth = [truths, obstacle_settings] if truths is not None and any(t is not None for t in truths) else None
     points = [{"kernel": tuple(k), "window": w, "tolerance": t, **({} if d is None else {"match_distance": d})}
               for d in match_distances for k in kernels for w in windows for t in tolerances]
-    if workers > 1 and len(points) > 1:
+    if ray_address:
+        from ascsw.evaluation.on_ray import sweep_on_ray
+
+        results = sweep_on_ray(ray_address, masks, points, progress, execution, truth)
+    elif workers > 1 and len(points) > 1:
         from concurrent.futures import ProcessPoolExecutor
         from concurrent.futures.process import BrokenProcessPool
 

@@ -40,7 +40,7 @@ class Variant:
         return f"{self.input_size[0]}x{self.input_size[1]}-{self.resize}"
 
 
-def parse_size(text: str, option: str = "--sizes") -> Tuple[int, int]:
+def parse_size(text: str, option: str = "--input-size") -> Tuple[int, int]:
     from ascsw.runtime.limits import MAX_NETWORK_SIDE
     from ascsw.runtime.sizes import parse_hw
 
