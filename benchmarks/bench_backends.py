@@ -10,7 +10,6 @@ Writes benchmarks/results/backends.md and .json.
 import datetime
 import json
 import sys
-from pathlib import Path
 
 import numpy as np
 
@@ -18,21 +17,21 @@ from ascsw.bench.device import host_info
 from ascsw.bench.measure import measure_pipelines, synthetic_frames
 from ascsw.runtime.agreement import iou
 from ascsw.runtime import DepthProjector, Pipeline
+from benchmarks.common import default_bundle, results_dir, sized
 
-OUT = Path(__file__).resolve().parent / "results"
 CONFIGS = [("onnxruntime", "fp32", "auto"), ("onnxruntime", "int8", "auto"), ("openvino", "fp32", "f32"),
            ("openvino", "fp32", "bf16"), ("openvino", "int8", "auto")]
 
 
 def main():
-    from ascsw.bundles import default_bundle
-
     bundles = sys.argv[1:] or [str(default_bundle())]
-    frames, k = synthetic_frames(24, 640, 480)
-    protocol = {"warmup_s": 1.0, "duration_s": 4.0, "min_iterations": 60}
+    frames, k = synthetic_frames(sized(24, 3), 640, 480)
+    protocol = sized({"warmup_s": 1.0, "duration_s": 4.0, "min_iterations": 60},
+                     {"warmup_s": 0.0, "duration_s": 0.0, "min_iterations": 2})
+    out = results_dir()
     rows = []
     for bundle in bundles:
-        for threads in (1, 2):
+        for threads in sized((1, 2), (1,)):
             pipes, labels = [], []
             for backend, precision, hint in CONFIGS:
                 pipes.append(Pipeline.from_bundle(bundle, precision=precision, backend=backend, threads=threads,
@@ -52,7 +51,7 @@ def main():
                              "mask_iou_vs_ort_fp32": iou(np.stack(masks), np.stack(ref))})
     record = {"date": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"), "host": host_info(),
               "protocol": protocol, "rows": rows}
-    (OUT / "backends.json").write_text(json.dumps(record, indent=2))
+    (out / "backends.json").write_text(json.dumps(record, indent=2))
     lines = [f"# Backends on this CPU ({record['host']['cpu']}, {record['host']['cores']} cores), {record['date']}\n",
              "Every pipeline of one bundle and thread count interleaved frame by frame (640x480 frames, SW and projection "
              "on). `python -m benchmarks.bench_backends`.\n",
@@ -66,7 +65,7 @@ def main():
                      f"{r['fps']:.1f} | {base['int8']['pipeline_ms']['median'] / r['pipeline_ms']['median']:.2f}x | "
                      f"{base['fp32']['pipeline_ms']['median'] / r['pipeline_ms']['median']:.2f}x | "
                      f"{r['mask_iou_vs_ort_fp32']:.4f} |")
-    (OUT / "backends.md").write_text("\n".join(lines) + "\n")
+    (out / "backends.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
 
 

@@ -17,21 +17,20 @@ import tempfile
 from pathlib import Path
 
 from ascsw.bench.device import host_info
-
-OUT = Path(__file__).resolve().parent / "results"
+from benchmarks.common import default_bundle, results_dir, sized
 
 
 def main():
-    from ascsw.bundles import default_bundle
     from ascsw.corpus.jobs import run_corpus
     from ascsw.corpus.units import Job
     from ascsw.data.io import write_oblique
     from ascsw.runtime.bundle import Bundle
 
-    n, frames = (int(sys.argv[1]), int(sys.argv[2])) if len(sys.argv) > 2 else (8, 40)
+    n, frames = (int(sys.argv[1]), int(sys.argv[2])) if len(sys.argv) > 2 else sized((8, 40), (2, 3))
+    out_dir = results_dir()
     work = Path(tempfile.mkdtemp())
     write_oblique(work / "corpus", n, frames, seed=61, workers=os.cpu_count() or 1)
-    bundle = default_bundle(quiet=True)
+    bundle = default_bundle()
     sha = Bundle(bundle).manifest_sha256
     rows = []
     for label, workers, address in (("local, 1 process", 1, None), ("local, 2 processes", 2, None),
@@ -61,14 +60,14 @@ def main():
     record = {"date": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"), "host": host_info(),
               "corpus": {"sequences": n, "frames_each": frames, "resolution": "640x480"}, "rows": rows,
               "identical_pooled_miou": same}
-    (OUT / "corpus.json").write_text(json.dumps(record, indent=2))
+    (out_dir / "corpus.json").write_text(json.dumps(record, indent=2))
     lines = [f"# Corpus evaluation throughput ({record['host']['cpu']}, {record['host']['cores']} cores), {record['date']}\n",
              f"{n} synthetic sequences x {frames} frames at 640x480, default export int8 on onnxruntime, SW on and off. "
              "`python -m benchmarks.bench_corpus`.\n", "| run | recordings | frames | wall (s) | frames/s |", "|---|---|---|---|---|"]
     for x in rows:
         lines.append(f"| {x['run']} | {x['recordings']} | {x['frames']} | {x['wall_s']:.1f} | {x['frames_per_s']:.1f} |")
     lines.append(f"\nPooled mIoU with SW identical in every run: {same}.")
-    (OUT / "corpus.md").write_text("\n".join(lines) + "\n")
+    (out_dir / "corpus.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
     shutil.rmtree(work, ignore_errors=True)
 

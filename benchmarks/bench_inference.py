@@ -12,9 +12,9 @@ import torch
 from ascsw import checkpoint
 from ascsw.runtime.bundle import Bundle
 from ascsw.runtime.sessions import create_session
-from benchmarks.common import machine, save, stats
+from benchmarks.common import machine, save, sized, stats
 
-THREADS, ROUNDS = 2, 300
+THREADS, ROUNDS = 2, sized(300, 3)
 
 
 def main():
@@ -33,7 +33,7 @@ def main():
     x = b.reference()["x"][:1]
     samples = {k: [] for k in runners}
     with torch.no_grad():
-        for _ in range(20):
+        for _ in range(sized(20, 1)):
             for f in runners.values():
                 f(x)
         for _ in range(ROUNDS):  # interleaved: one call of each per round

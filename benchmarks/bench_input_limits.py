@@ -13,9 +13,10 @@ import time
 import cv2
 import numpy as np
 
-from benchmarks.common import machine, save, stats
+from benchmarks.common import default_bundle, machine, save, sized, stats
 
-ROUNDS = 200
+ROUNDS = sized(200, 3)
+LONG_RECORDING = sized(20000, 300)  # frames in the long recording's sequence.json
 
 
 def interleaved(a, b, rounds=ROUNDS):
@@ -44,19 +45,14 @@ def main(argv):
     from ascsw.runtime.documents import load_json
     from ascsw.runtime.io.images import decode_encoded
 
-    if argv:
-        bundle = argv[0]
-    else:
-        from ascsw.bench.run import default_bundle
-
-        bundle = str(default_bundle(True))
+    bundle = argv[0] if argv else str(default_bundle())
     manifest = open(f"{bundle}/manifest.json", "rb").read()
     docs = {"manifest.json ({:.0f} kB)".format(len(manifest) / 1e3): manifest,
             "sequence.json, 150 frames": sequence_json(150).encode(),
-            "sequence.json, 20,000 frames": sequence_json(20000).encode()}
+            f"sequence.json, {LONG_RECORDING:,} frames": sequence_json(LONG_RECORDING).encode()}
     rows = []
     for name, data in docs.items():
-        rounds = 20 if len(data) > 1e6 else ROUNDS
+        rounds = min(20, ROUNDS) if len(data) > 1e6 else ROUNDS
         plain, limited = interleaved(lambda: json.loads(data), lambda: load_json(data, name, max_bytes=1 << 30),
                                      rounds)
         rows.append({"input": name, "bytes": len(data), "baseline": "json.loads", "baseline_ms": plain,

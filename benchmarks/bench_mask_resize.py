@@ -12,7 +12,7 @@ import time
 import cv2
 import numpy as np
 
-from benchmarks.common import machine, save, stats
+from benchmarks.common import machine, save, sized, stats
 
 
 def main():
@@ -26,8 +26,8 @@ def main():
     seg = Segmenter(bundle, precision="fp32", backend="onnxruntime", threads=2)
     h, w = seg.metadata.input_size
     agree, ious, t_bil, t_near, bil_all, near_all, gts = [], [], [], [], [], [], []
-    for s in range(3):
-        for f in render_sequence(2026, s, frames=30):
+    for s in range(sized(3, 1)):
+        for f in render_sequence(2026, s, frames=sized(30, 2)):
             score = cable_score(seg.infer(seg.preprocess(f.rgb)), seg.cable_channel)
             hw = f.rgb.shape[:2]
             t0 = time.perf_counter()

@@ -8,7 +8,9 @@ import sys
 from ascsw.data.oblique import render_sequence
 from ascsw.runtime import DepthProjector, Pipeline, SlidingWindowFilter
 from ascsw.runtime.segmenter import Segmenter
-from benchmarks.common import machine, save
+from benchmarks.common import machine, save, sized
+
+WARMUP = sized(1000, 0)  # frames before the resident size is expected to settle
 
 
 def rss_mb():
@@ -20,8 +22,8 @@ def rss_mb():
 
 def main():
     bundle = sys.argv[1] if len(sys.argv) > 1 else "out/bundle"
-    n = int(sys.argv[2]) if len(sys.argv) > 2 else 20000
-    seq = render_sequence(5, 0, frames=40)
+    n = int(sys.argv[2]) if len(sys.argv) > 2 else sized(20000, 10)
+    seq = render_sequence(5, 0, frames=sized(40, 3))
     frames, k = list(seq), seq.info["intrinsics"]
     seg = Segmenter(bundle, precision="int8", threads=2)  # backend "auto": OpenVINO on a CPU where installed
     pipe = Pipeline(seg, SlidingWindowFilter(), DepthProjector(k["fx"], k["fy"], k["cx"], k["cy"]))
@@ -32,7 +34,7 @@ def main():
         if i % 500 == 0:
             trace.append((i, rss_mb()))
     trace.append((n, rss_mb()))
-    after_warmup = [r for i, r in trace if i >= 1000]
+    after_warmup = [r for i, r in trace if i >= WARMUP]
     h, w = seg.metadata.input_size
     payload = {"machine": machine(), "frames": n, "segmenter": seg.describe(), "network_input": [h, w], "rss_mb": trace,
                "growth_after_1000_frames_mb": max(after_warmup) - min(after_warmup)}

@@ -26,7 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
-from benchmarks.common import RESULTS, machine, save, stats
+from benchmarks.common import default_bundle, machine, results_dir, save, sized, stats
 
 VARIANTS = ("bare", "score", "process")
 THREADS = 2
@@ -154,23 +154,22 @@ def plot(payload, path):
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("bundle", nargs="?", default=None)
-    ap.add_argument("--iterations", type=int, default=150)
+    ap.add_argument("--iterations", type=int, default=sized(150, 3))
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--precisions", nargs="+", default=["int8", "fp32"])
     ap.add_argument("--backends", nargs="+", default=["openvino", "onnxruntime"])
-    ap.add_argument("--app-seconds", type=int, default=15)
+    ap.add_argument("--app-seconds", type=int, default=sized(15, 1))
     ap.add_argument("--out", default="overhead", help="results name under benchmarks/results/")
     ap.add_argument("--code-label", default=None, help="which runtime code ran (e.g. a commit before the change)")
     args = ap.parse_args()
     global THREADS
     THREADS = args.threads
-    from ascsw.bundles import default_bundle
     from ascsw.data.oblique import render_sequence
     from ascsw.runtime import DepthProjector, Pipeline
     from ascsw.runtime.sessions import openvino_available
 
     bundle = Path(args.bundle) if args.bundle else default_bundle()
-    seq = render_sequence(42, 0, frames=60)
+    seq = render_sequence(42, 0, frames=sized(60, 3))
     frames, k = list(seq), seq.info["intrinsics"]
     runs = []
     for backend in args.backends:
@@ -179,7 +178,7 @@ def main():
         for precision in args.precisions:
             pipe = Pipeline.from_bundle(bundle, precision=precision, backend=backend, threads=args.threads,
                                         projector=DepthProjector(k["fx"], k["fy"], k["cx"], k["cy"]))
-            r = measure(pipe, frames, args.iterations)
+            r = measure(pipe, frames, args.iterations, warmup=sized(10, 1))
             r.update(backend=backend, precision=precision, model_file=pipe.segmenter.model_file)
             runs.append(r)
             print(f"{backend} {precision}: bare {r['variants']['bare']['p50']:.2f} ms, score "
@@ -242,7 +241,7 @@ def main():
                   "noisy masks: sw_noisy.md. The same benchmark on the code before this change: overhead_before.md."]
     save(args.out, payload, "\n".join(lines) + "\n")
     if runs:
-        plot(payload, RESULTS / f"{args.out}.png")
+        plot(payload, results_dir() / f"{args.out}.png")
 
 
 if __name__ == "__main__":

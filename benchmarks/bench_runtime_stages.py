@@ -16,7 +16,7 @@ import numpy as np
 from ascsw.data.oblique import render_sequence
 from ascsw.runtime import DepthProjector, Pipeline, SlidingWindowFilter
 from ascsw.runtime.segmenter import Segmenter
-from benchmarks.common import machine, save, stats
+from benchmarks.common import machine, save, sized, stats
 
 
 class PaperSW:
@@ -63,7 +63,7 @@ def naive_projection(mask, depth, fx, fy, cx, cy, voxel=0.02):
 
 def main():
     bundle = sys.argv[1] if len(sys.argv) > 1 else "out/bundle"
-    seq = render_sequence(42, 0, frames=60)
+    seq = render_sequence(42, 0, frames=sized(60, 3))
     frames, k = list(seq), seq.info["intrinsics"]
     segs = {p: Segmenter(bundle, precision=p, threads=2, backend="onnxruntime") for p in ("fp32", "int8")}
     from ascsw.runtime.sessions import openvino_available
@@ -79,7 +79,7 @@ def main():
              "projection_voxel", "projection_naive_baseline", "end_to_end_int8"]
     names += ["inference_int8_openvino", "end_to_end_int8_openvino"] if ov is not None else []
     t = {name: [] for name in names}
-    for rnd in range(6):
+    for rnd in range(sized(6, 1)):
         for f, m in zip(frames, masks):
             s = time.perf_counter(); x = segs["int8"].preprocess(f.rgb); t["preprocess"].append(time.perf_counter() - s)
             s = time.perf_counter(); segs["fp32"].infer(x); t["inference_fp32"].append(time.perf_counter() - s)

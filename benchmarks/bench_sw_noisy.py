@@ -15,7 +15,7 @@ import time
 
 import numpy as np
 
-from benchmarks.common import RESULTS, machine, save, stats
+from benchmarks.common import machine, results_dir, save, sized, stats
 
 H, W = 480, 640
 
@@ -124,8 +124,8 @@ def main():
     before = load_before(args.before) if args.before else None
     paper = PAPER_SW.filter_options()
     rows = []
-    for n, frames, dense in ((100, 30, True), (1000, 20, True), (3000, 8, True), (10000, 12, False),
-                             (30000, 6, False)):
+    for n, frames, dense in sized(((100, 30, True), (1000, 20, True), (3000, 8, True), (10000, 12, False),
+                                   (30000, 6, False)), ((100, 3, True), (1000, 3, False))):
         run_pair(noisy_frames(n, 2, n + 1), paper, False)  # warm-up: the first call imports scipy
         noisy = noisy_frames(n, frames, n)
         # the earlier filter is quadratic in time and memory: only up to 1000 components
@@ -145,7 +145,7 @@ def main():
         from ascsw.runtime.bundle import Bundle
 
         seg = Segmenter(bundle, precision="int8", backend="onnxruntime", threads=2)
-        masks = [seg.segment(f.rgb) for f in render_sequence(2026, 0, frames=60)]
+        masks = [seg.segment(f.rgb) for f in render_sequence(2026, 0, frames=sized(60, 3))]
         settings = Bundle(bundle).manifest.metadata.sw_settings.filter_options()
         runs = {}
         for name, s in (("bundle's setting", settings), ("paper's setting", paper)):
@@ -183,7 +183,7 @@ def main():
             lines.append(f"| {name} | {r['filter_ms']['p50']:.3f} / {r['filter_ms']['p99']:.3f} | "
                          f"{r['full_scan_ms']['p50']:.3f} / {r['full_scan_ms']['p99']:.3f} | {old} |")
     save("sw_noisy", payload, "\n".join(lines) + "\n")
-    plot(payload, RESULTS / "sw_noisy.png")
+    plot(payload, results_dir() / "sw_noisy.png")
 
 
 if __name__ == "__main__":

@@ -17,7 +17,9 @@ from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
-FRAMES = 600
+from benchmarks.common import sized
+
+FRAMES = sized(600, 6)
 
 
 def profile_ops(bundle):
@@ -32,7 +34,7 @@ def profile_ops(bundle):
     h, w = b.manifest.metadata.input_size
     x = np.random.default_rng(0).random((1, 3, h, w), np.float32)
     name = sess.get_inputs()[0].name
-    runs = 50
+    runs = sized(50, 2)
     for _ in range(runs):
         sess.run(None, {name: x})
     trace = sess.end_profiling()
@@ -53,14 +55,14 @@ def run_mode(bundle, mode):
     from ascsw.runtime import DepthProjector, Pipeline, SlidingWindowFilter
     from ascsw.runtime.segmenter import Segmenter
 
-    seq = render_sequence(42, 0, frames=60)
+    seq = render_sequence(42, 0, frames=sized(60, 3))
     frames, k = list(seq), seq.info["intrinsics"]
     proj = DepthProjector(k["fx"], k["fy"], k["cx"], k["cy"], voxel_size=0.02)
     sw = SlidingWindowFilter()
     latencies = []
     if mode in ("latency", "latency_spin"):
         pipe = Pipeline(Segmenter(bundle, precision="int8", threads=2, spin=mode == "latency_spin", backend="onnxruntime"), sw, proj)
-        for f in frames[:10]:
+        for f in frames[:sized(10, 1)]:
             pipe.process(f.rgb, f.depth)
         t0 = time.perf_counter()
         for i in range(FRAMES):
@@ -101,7 +103,7 @@ def main():
     bundle = sys.argv[1] if len(sys.argv) > 1 else "out/bundle"
     prof = profile_ops(bundle)
     modes = {m: [] for m in ("latency", "latency_spin", "two_sessions")}
-    for _ in range(2):  # alternate the modes twice: the machine's load drifts
+    for _ in range(sized(2, 1)):  # alternate the modes twice: the machine's load drifts
         for m in modes:
             out = subprocess.run([sys.executable, "-m", "benchmarks.bench_threading", "--mode", m, bundle],
                                  check=True, capture_output=True, text=True).stdout

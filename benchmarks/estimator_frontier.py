@@ -18,8 +18,7 @@ from pathlib import Path
 from ascsw.bench import estimate
 from ascsw.frontier.recommend import PREVIOUS_RULE, RULE, previous_rule, recommend, upper_edge
 from ascsw.profiles import load_profile
-
-RESULTS = Path(__file__).resolve().parent / "results"
+from benchmarks.common import RESULTS, quick, results_dir
 
 
 def ascnet_nodes(size):
@@ -42,7 +41,10 @@ def main(argv=None):
         run = json.loads(args.run.read_text())
         counts = {r["label"]: r["validation"].get("sequence_counts") for r in run["rows"]}
     graphs, rows = {}, []
-    for r in recorded["rows"]:
+    measured = recorded["rows"]
+    if quick():  # one input size: each size costs an export of ASCNet's graph
+        measured = [r for r in measured if r["input_size"] == measured[0]["input_size"]]
+    for r in measured:
         size = tuple(r["input_size"])
         if size not in graphs:
             graphs[size] = ascnet_nodes(size)
@@ -62,7 +64,8 @@ def main(argv=None):
            "counts_from": str(args.run) if args.run else None, "budget_ms": budget, "rule": RULE,
            "recommended": {k: v for k, v in rec.items() if k != "row"},
            "previous_rule_on_recorded_estimates": old["label"] if old else None, "rows": rows}
-    (RESULTS / "estimator_frontier_orin-nano.json").write_text(json.dumps(out, indent=1, default=str))
+    folder = results_dir()
+    (folder / "estimator_frontier_orin-nano.json").write_text(json.dumps(out, indent=1, default=str))
     lines = ["# The recorded Orin Nano frontier under the current estimator and recommendation rule\n",
              f"{date}. `python -m benchmarks.estimator_frontier" + (f" --with {args.run}" if args.run else "") + "`: "
              f"the rows of {args.recorded} (run {recorded['date']}; accuracy as recorded, validation for choosing, "
@@ -91,7 +94,7 @@ def main(argv=None):
                      f"{d['recorded_median']:.1f} | {d['median']:.1f} | "
                      f"{'-' if edge is None else f'{edge:.1f}'}{' (nearest)' if kind == 'nearest' else ''} | {band} | "
                      f"{noise} |")
-    (RESULTS / "estimator_frontier_orin-nano.md").write_text("\n".join(lines) + "\n")
+    (folder / "estimator_frontier_orin-nano.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
 
 

@@ -11,14 +11,13 @@ Run: python -m benchmarks.estimator_loo   (writes benchmarks/results/estimator_l
 """
 import datetime
 import json
-from pathlib import Path
 
 import numpy as np
 
 from ascsw.bench import estimate
 from ascsw.profiles import load_profile
+from benchmarks.common import quick, results_dir, shipped, sized
 
-OUT = Path(__file__).resolve().parent / "results"
 TARGETS = {"depthwise": {"points": 8, "sources": 2, "median": 15.0, "max": 35.0}, "dense": {"median": 10.0}}
 
 
@@ -115,9 +114,11 @@ def plot(rows, path):
 
 def main():
     profile = load_profile("orin-nano")
-    cal = estimate.Calibration(profile)
+    # quick: the held-out tables of every third point (each leave-one-out fit takes a while)
+    cal = estimate.Calibration(profile, estimate.published()["points"][::3] if quick() else None)
     rows = {by: cal.held_out(by) for by in ("point", "source", "family")}
     # the shipped fit ascsw-bench and ascsw-frontier use while these inputs hold
+    estimate.FIT_CACHE = shipped(estimate.FIT_CACHE)
     estimate.write_calibration_cache([profile])
     est = estimate.Estimator(profile)
     est.calibrate()
@@ -141,7 +142,7 @@ def main():
             parts.append({"id": pid, "published_ms": points[k]["latency_ms"],
                           **cal.terms[k].parts(*est.tensorrt[points[k]["precision"]])})
     ascnet = {}
-    for size in ((224, 224), (480, 640)):
+    for size in sized(((224, 224), (480, 640)), ((224, 224),)):
         nodes = ascnet_graph(size)
         key = f"{size[0]}x{size[1]}"
         io = estimate.io_bytes_of(size)
@@ -158,8 +159,9 @@ def main():
               "spread": spread, "parts": parts, "ascnet_maxn_super": ascnet,
               "likeness_rule": {"measure": "share of convolutions that are depthwise",
                                 "depthwise": estimate.DEPTHWISE_FAMILY_SHARE, "dense_below": estimate.DENSE_FAMILY_SHARE}}
-    (OUT / "estimator_loo.json").write_text(json.dumps(record, indent=1))
-    plot([r for by in ("point", "source") for r in rows[by]], OUT / "estimator_loo.png")
+    out = results_dir()
+    (out / "estimator_loo.json").write_text(json.dumps(record, indent=1))
+    plot([r for by in ("point", "source") for r in rows[by]], out / "estimator_loo.png")
     lines = ["# TensorRT estimator on Jetson Orin: held out by point, by source, by family\n",
              f"{record['date']}. `python -m benchmarks.estimator_loo`: ascsw/bench/estimate.py on the {len(points)} "
              "points of ascsw/bench/published_points.json (Orin Nano 8 GB and AGX Orin, each predicted at its own "
@@ -224,7 +226,7 @@ def main():
             lines.append(f"  - {p} {v[p]['ms']:.2f} ms ({estimate.describe_band(v[p]['band'])}); dense math "
                          f"{q['math']:.2f}, depthwise {q['depthwise']:.2f}, other kernels {q['memory']:.2f}, overhead "
                          f"{q['overhead']:.2f} ({q['kernels']} kernels), copies {q['copies']:.2f}")
-    (OUT / "estimator_loo.md").write_text("\n".join(lines) + "\n")
+    (out / "estimator_loo.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
 
 

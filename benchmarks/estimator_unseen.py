@@ -8,12 +8,11 @@ Run: python -m benchmarks.estimator_unseen   (writes benchmarks/results/estimato
 """
 import datetime
 import json
-from pathlib import Path
 
 from ascsw.bench import estimate
 from ascsw.profiles import load_profile
+from benchmarks.common import results_dir
 
-OUT = Path(__file__).resolve().parent / "results"
 EFFICIENTVIT_SEG = ("github mit-han-lab/efficientvit applications/efficientvit_seg/README.md, EfficientViT B series "
                     "tables, 'Jetson Orin (bs1)': 'measured on NVIDIA Jetson AGX Orin with TensorRT, fp16. Data "
                     "transfer time is included.' Power mode, JetPack and TensorRT not stated (assumed MAXN, 1.3 GHz)")
@@ -56,7 +55,8 @@ def main():
                      "bandwidth_gbs": bandwidth, "predicted_ms": pred, "error_pct": err, "band": band,
                      "inside_band": bool(band.get("points")) and abs(err) <= band["max_abs_pct"]})
     date = datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds")
-    (OUT / "estimator_unseen.json").write_text(json.dumps({"date": date, "rows": rows}, indent=1))
+    out = results_dir()
+    (out / "estimator_unseen.json").write_text(json.dumps({"date": date, "rows": rows}, indent=1))
     lines = ["# The estimator on published points it was not fitted on\n",
              f"{date}. `python -m benchmarks.estimator_unseen` (each as `python -m benchmarks.predict_point --model M "
              "--size HxW --precision fp16 --device D --timed host --published MS` predicts it): the fit of all of "
@@ -77,7 +77,7 @@ def main():
     lines.append("Sources:\n")
     for src in dict.fromkeys(r["source"] for r in rows):
         lines.append(f"- {src}")
-    (OUT / "estimator_unseen.md").write_text("\n".join(lines) + "\n")
+    (out / "estimator_unseen.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
 
 

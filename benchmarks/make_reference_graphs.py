@@ -18,6 +18,7 @@ from ascsw.export.fuse import fold_batchnorm
 from ascsw.export.graph_cost import node_costs
 from ascsw.export.onnx_export import export_onnx, reduce_mean_to_global_pool, simplify
 from ascsw.models import create_model
+from benchmarks.common import shipped, sized
 from benchmarks.reference_models import REFERENCES
 
 OUT = Path(__file__).resolve().parents[1] / "ascsw" / "bench" / "reference_graphs.json"
@@ -84,7 +85,7 @@ def check_published(name: str, ref, costs=None) -> dict:
 
 
 def main(argv=None):
-    only = set(argv if argv is not None else sys.argv[1:])
+    only = set(argv if argv is not None else sys.argv[1:]) or sized(set(), {"ascnet", "mobilenetv3_small"})
     graphs = json.loads(OUT.read_text()) if only and OUT.is_file() else {}
     for name in ("deeplabv3plus_mobilenetv2", "ascnet"):
         if only and name not in only:
@@ -104,8 +105,9 @@ def main(argv=None):
                         "nodes": [{k: c[k] for k in KEEP} for c in costs]}
         print(f"{name}: {len(costs)} nodes, {found.get('gflops', float('nan')):.3f} GFLOPs (published {ref.gflops}), "
               f"{found['params_m']:.3f}M parameters (published {ref.params_m})", flush=True)
-    OUT.write_text(json.dumps(graphs, separators=(",", ":"), sort_keys=True))
-    print("wrote", OUT)
+    out = shipped(OUT)
+    out.write_text(json.dumps(graphs, separators=(",", ":"), sort_keys=True))
+    print("wrote", out)
 
 
 if __name__ == "__main__":

@@ -15,7 +15,7 @@ from pathlib import Path
 
 from ascsw.bench import estimate
 from ascsw.bench import report as rep
-from ascsw.bench.stats import fps
+from ascsw.runtime.stats import fps
 from ascsw.errors import AscswError
 from ascsw.fsutil import atomic_file
 from ascsw.profiles import load_profile

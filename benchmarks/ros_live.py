@@ -29,6 +29,8 @@ from typing import Any, Dict, List
 
 import numpy as np
 
+from benchmarks.common import results_dir, sized
+
 RATES = ("15", "30", "60", "peak")
 
 
@@ -213,11 +215,11 @@ def plot(result: Dict[str, Any], path: Path) -> None:
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--bundle", required=True)
-    p.add_argument("--rates", nargs="+", default=list(RATES), choices=RATES)
-    p.add_argument("--seconds", type=float, default=20.0)
-    p.add_argument("--frames", type=int, default=60, help="distinct frames, played in a loop")
+    p.add_argument("--rates", nargs="+", default=sized(list(RATES), ["30"]), choices=RATES)
+    p.add_argument("--seconds", type=float, default=sized(20.0, 2.0))
+    p.add_argument("--frames", type=int, default=sized(60, 3), help="distinct frames, played in a loop")
     p.add_argument("--threads", type=int, help="inference threads (default: the backend's)")
-    p.add_argument("-o", "--out", default="benchmarks/results/ros_live")
+    p.add_argument("-o", "--out", default=None, help="results stem (default: ros_live in the results folder)")
     args = p.parse_args(argv)
 
     import rospy
@@ -245,7 +247,7 @@ def main(argv=None) -> int:
               "segmenter": rows[0]["offline"]["segmenter"], "bundle": args.bundle, "seconds": args.seconds,
               "command": "python -m benchmarks.ros_live " + " ".join(argv if argv is not None else sys.argv[1:]),
               "date": time.strftime("%Y-%m-%d %H:%M"), "rates": rows}
-    out = Path(args.out)
+    out = Path(args.out) if args.out else results_dir() / "ros_live"
     out.parent.mkdir(parents=True, exist_ok=True)
     out.with_suffix(".json").write_text(json.dumps(result, indent=2))
     out.with_suffix(".md").write_text(markdown(result))
