@@ -5,4 +5,5 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 source scripts/env.sh
 source scripts/ros_env.sh
-ASCSW_REQUIRE_ROS=1 python -m pytest -q -p no:cacheprovider -m ros tests/runtime/node
+ASCSW_REQUIRE_ROS=1 python -m pytest -q -p no:cacheprovider -m ros tests/runtime/node \
+  tests/benchmarks/test_every_benchmark.py
