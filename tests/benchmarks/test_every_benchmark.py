@@ -132,9 +132,12 @@ RUNS: Dict[str, Run] = {
                     marks=(pytest.mark.ros,), python=ros_python),
 }
 NOT_RUN_HERE: Dict[str, str] = {
-    # on branch cluster: imported here once it is merged; its own tests cover the bed it runs on
+    # its own tests (tests/testbeds) cover the bed it runs on
     "bench_cluster": "needs the namespaced multi-host test bed (ascsw/testbeds/cluster.py: root, network "
                      "namespaces, a Ray cluster of its own) and takes many minutes; no quick mode yet",
+    # tests/evaluation covers what it calls (the obstacle metrics, the objective's choice) on small data
+    "eval_robot": "scores the default bundle on the full validation and test sets (tens of CPU minutes); no quick "
+                  "mode yet",
 }
 # scripts run_all.sh does not run, and why (the rest it must run)
 TOOLS: Dict[str, str] = {
