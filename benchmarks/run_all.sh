@@ -1,6 +1,8 @@
 #!/usr/bin/env bash
 # Regenerate every recorded benchmark table and plot in benchmarks/results/ (about 100 minutes on 2 cores, most of
-# it the two frontier runs; with their exports and masks cached, about 50). Needs the export extra (the
+# it the two frontier runs; with their exports and masks cached, about 50: timed before the estimator scripts,
+# bench_input_limits, bench_overhead, bench_sw_noisy, bench_mask_resize and ros_live joined it, which add several
+# minutes, not timed as a whole since). Quick, on the tiny bundle: about 10 minutes. Needs the export extra (the
 # PyTorch-eager comparison and the default export), [openvino] and [cluster]; ros_live also needs ROS 1 and
 # .venv-ros (bash scripts/ros_env.sh) and is skipped, saying so, without them. Run from anywhere:
 #
