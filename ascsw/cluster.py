@@ -293,6 +293,21 @@ class Cluster:
 
         for i in range(len(items)):
             submit(i)
+        try:
+            self._gather(outcomes, pending, submitted, submit, on_outcome, retries)
+        except BaseException as exc:  # Ctrl-C, SIGTERM, a full disk reported by on_outcome: nothing left running
+            if not isinstance(exc, HeadLost):  # without its head the cluster cannot cancel; its workers go with it
+                for ref in pending:
+                    try:
+                        ray.cancel(ref, force=True)
+                    except Exception:  # finished meanwhile, or the cluster is gone
+                        pass
+            raise
+        return outcomes
+
+    def _gather(self, outcomes: List[Outcome], pending: Dict[Any, int], submitted: Dict[int, float],
+                submit: Callable[[int], None], on_outcome: Optional[Callable[[Outcome], None]], retries: int) -> None:
+        ray = self.ray
         head_silent_since: Optional[float] = None
         head_checked = time.monotonic()
         while pending:
@@ -323,7 +338,6 @@ class Cluster:
             self.outcomes.append(o)
             if on_outcome is not None:
                 on_outcome(o)
-        return outcomes
 
     def run(self, fn: Callable, item: Any, args: Sequence[Any] = (), num_cpus: float = 1,
             label: Optional[str] = None) -> Outcome:

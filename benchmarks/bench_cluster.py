@@ -10,8 +10,14 @@ a head, two one-CPU workers and a driver, each its own host (network namespace) 
   processes, the runs interleaved (local, cluster, local, cluster ...) because the machine is shared.
 * Empty tasks (``abs``): the floor of one task's round trip, one at a time and 40 at once.
 * SW sweep chunks over two recordings' masks (112 points in 4 chunks), cluster against 2 local processes.
+* The scheduler: with autogroup on (Linux's default for desktops and many VMs), CPU time is shared between
+  sessions first; the test bed's hosts each run in a session of their own, a local run's processes in one. On a
+  machine other people load, that alone gives the cluster's workers more CPU than the local run's. Checked by
+  two CPU-bound processes in one session against two in a session each, run side by side.
 The figures are identical between local and cluster runs, checked here on every run. Run (as root):
     python -m benchmarks.bench_cluster [--sequences 12] [--repeats 2]
+    python -m benchmarks.bench_cluster --render    (the report again from cluster.json; adds the scheduler check
+                                                    if the record lacks it, with its own date)
 Writes benchmarks/results/cluster.md, .json and .png.
 """
 from __future__ import annotations
@@ -46,6 +52,55 @@ print(json.dumps({"one_at_a_time": [o.timing["received"] - o.timing["submitted"]
                   "one_at_a_time_units": summarise(one)["units"], "batch_wall_s": wall,
                   "batch_units": summarise(many)["units"]}))
 """
+
+
+BURN = "import os, time\nt = time.time()\nwhile time.time() - t < {s}: pass\nprint(os.times().user)"
+PAIR = r"""
+import subprocess, sys, json
+ps = [subprocess.Popen([sys.executable, "-c", sys.argv[1]], stdout=subprocess.PIPE, text=True) for _ in range(2)]
+print(json.dumps([float(p.communicate()[0]) for p in ps]))
+"""
+
+
+def scheduler_check(seconds: float = 20.0):
+    """CPU seconds each of two busy processes in one session gets, against two in a session each, side by side."""
+    burn = BURN.format(s=seconds)
+    pair = subprocess.Popen([sys.executable, "-c", PAIR, burn], stdout=subprocess.PIPE, text=True,
+                            start_new_session=True)
+    solo = [subprocess.Popen([sys.executable, "-c", burn], stdout=subprocess.PIPE, text=True, start_new_session=True)
+            for _ in range(2)]
+    try:
+        autogroup = Path("/proc/sys/kernel/sched_autogroup_enabled").read_text().strip()
+    except OSError:
+        autogroup = "unknown"
+    return {"date": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"), "seconds": seconds,
+            "sched_autogroup_enabled": autogroup,
+            "one_session_cpu_s": json.loads(pair.communicate()[0]),
+            "own_sessions_cpu_s": [float(p.communicate()[0]) for p in solo]}
+
+
+def load_text(record) -> str:
+    loads = [x["load_average_after"][1] for x in record["runs"] if "load_average_after" in x]
+    if loads:
+        return f"5-minute load average {min(loads):.1f} to {max(loads):.1f} after the runs, on 2 vCPUs"
+    seen = record.get("load_average_seen")
+    if seen:
+        return f"1-minute load average {min(seen['values']):.1f} to {max(seen['values']):.1f} on 2 vCPUs ({seen['how']})"
+    return "load not recorded"
+
+
+def first_units(record):
+    """Per cluster run and host, the unit that started first there (its worker starts; in the first run, the
+    host also fetches the bundle)."""
+    firsts = set()
+    for x in record["runs"]:
+        if x["kind"] != "cluster":
+            continue
+        by_host = {}
+        for i, u in enumerate(x["units"]):  # in start order (ascsw.cluster.summarise)
+            by_host.setdefault(u["host"], (x["repeat"], i))
+        firsts |= set(by_host.values())
+    return firsts
 
 
 def stats(values):
@@ -96,7 +151,17 @@ def main() -> None:
     ap.add_argument("--sequences", type=int, default=12)
     ap.add_argument("--repeats", type=int, default=2)
     ap.add_argument("--empty", type=int, default=40)
+    ap.add_argument("--render", action="store_true", help="only write the report again from cluster.json")
     args = ap.parse_args()
+    if args.render:
+        record = json.loads((OUT / "cluster.json").read_text())
+        if "scheduler_check" not in record:
+            record["scheduler_check"] = scheduler_check()
+            (OUT / "cluster.json").write_text(json.dumps(record, indent=1))
+        (OUT / "cluster.md").write_text(markdown(record))
+        plot(record, OUT / "cluster.png")
+        print(markdown(record))
+        return
     problem = available()
     if problem:
         raise SystemExit(f"bench_cluster needs the namespaced test bed: {problem}")
@@ -131,6 +196,7 @@ def main() -> None:
                     compute = sum(u["compute_s"] for u in ex["units"])
                     entry["idle_or_overhead_s"] = ex["cpus"] * rep["wall_s"] - compute
                     entry["shipped"] = {h: v["shipped_bytes"] for h, v in ex["hosts"].items()}
+                entry["load_average_after"] = list(os.getloadavg())  # 1, 5, 15 minutes
                 record["runs"].append(entry)
                 print(f"{kind} {r}: wall {rep['wall_s']:.1f} s", flush=True)
         empty = bed.run("driver", [sys.executable, "-c", EMPTY_TASKS, bed.address, "20", str(args.empty)], timeout=600)
@@ -156,6 +222,7 @@ def main() -> None:
                            "command_wall_s": {"local_2_processes": t_local, "cluster": t_ray},
                            "execution": b["sweep_execution"]["ascnet"]}
         record["shipped_logs"] = {h: len(v) for h, v in bed.shipped_logs().items()}
+    record["scheduler_check"] = scheduler_check()
     cl = [x for x in record["runs"] if x["kind"] == "cluster"]
     lo = [x for x in record["runs"] if x["kind"] == "local"]
     record["identical"] = all(x["pooled"] == lo[0]["pooled"] and x["per_recording"] == lo[0]["per_recording"]
@@ -189,9 +256,28 @@ def markdown(record) -> str:
                        ("return_s", "result back at the driver"), ("overhead_s", "overhead: dispatch + in task + return")):
         s = stats([u[key] for u in units])
         lines.append(f"| {label} | {s['median']:.3f} | {s['p99']:.3f} | {s['max']:.3f} |")
+    firsts = first_units(record)
+    kinds = {"first": [], "first_fetch": [], "rest": []}
+    for x in cl:
+        for i, u in enumerate(x["units"]):
+            key = "rest" if (x["repeat"], i) not in firsts else "first_fetch" if u["shipping_s"] > 0 else "first"
+            kinds[key].append(u["overhead_share"])
+    split = "; ".join(f"{label}: {len(kinds[k])} recordings, median {100 * stats(kinds[k])['median']:.2f}%, max "
+                      f"{100 * stats(kinds[k])['max']:.2f}%" for k, label in
+                      (("first_fetch", "a host's first recording of the first run (its worker starts, the bundle "
+                                       "is fetched)"),
+                       ("first", "a host's first recording of a later run (its worker starts)"),
+                       ("rest", "every other recording")) if kinds[k])
+    local_compute = stats([t for x in lo for t in x["unit_seconds"]])
     lines += ["", f"Overhead per recording as a share of its compute: median {100 * share['median']:.2f}%, p99 "
-              f"{100 * share['p99']:.2f}%, max {100 * share['max']:.2f}% (the max: a host's first unit, which starts "
-              f"its worker and fetches the bundle); all recordings together {100 * total_share:.2f}%. Target: <= 5%.\n",
+              f"{100 * share['p99']:.2f}%, max {100 * share['max']:.2f}% ({share['n']} recordings); all recordings "
+              f"together {100 * total_share:.2f}%. Target: <= 5%. By kind: {split}. So the target holds for every "
+              "recording except a host's first one with a bundle it has never seen (a one-off per host and bundle: "
+              "the copy is kept, later runs fetch nothing), and for all of them together.\n",
+              f"The compute itself is slow here because the machine was loaded ({load_text(record)}): a recording's "
+              f"compute was {stats([u['compute_s'] for u in units])['median']:.1f} s "
+              "median; the absolute overheads (dispatch, fetch, return) are the figures to carry to another "
+              "machine, the shares only where its compute is similar.\n",
               "## Per run\n", "| run | wall (s) | frames/s | CPUs x wall - compute (s) | per recording (s) | bundle bytes fetched per host |",
               "|---|---|---|---|---|---|"]
     for x in record["runs"]:
@@ -199,7 +285,21 @@ def markdown(record) -> str:
         lines.append(f"| {x['kind']} {x['repeat'] + 1} | {x['wall_s']:.1f} | {x['frames'] / x['wall_s']:.1f} | "
                      f"{x['idle_or_overhead_s']:.1f} | {x['idle_or_overhead_s'] / n:.2f} | {shipped} |")
     ratio = np.median([c["wall_s"] / l["wall_s"] for c, l in zip(cl, lo)])
-    lines += ["", f"Cluster wall time / local (2 processes) wall time, interleaved pairs: median {ratio:.3f}. "
+    sched = record.get("scheduler_check")
+    if sched:
+        one, own = np.mean(sched["one_session_cpu_s"]), np.mean(sched["own_sessions_cpu_s"])
+        why = (f"The scheduler check ({sched['date']}, autogroup {sched['sched_autogroup_enabled']}): in "
+               f"{sched['seconds']:g} s side by side, each of two busy processes in one session got {one:.1f} CPU s, "
+               f"each of two in a session of their own {own:.1f} CPU s. A local run's processes share one session, "
+               "the test bed's worker hosts have one each, so on this loaded machine the cluster's workers simply got "
+               "more of the CPU: ")
+    else:
+        why = ""
+    lines += ["", f"Cluster wall time / local (2 processes) wall time, interleaved pairs: median {ratio:.3f}; a "
+              f"recording's compute: {local_compute['median']:.1f} s median locally, "
+              f"{stats([u['compute_s'] for u in units])['median']:.1f} s on the cluster, for the same code and data. "
+              f"{why}this ratio says nothing about the cluster's cost and is not a speed-up (on an idle machine, 2 "
+              "CPUs are 2 CPUs either way). "
               "CPUs x wall - compute holds everything that is not a unit's compute: connecting, the driver checking "
               "and shipping the bundle, dispatch and return, and the tail where one worker has nothing left; the "
               "local row's compute is each unit's own timer. The bundle is fetched once per host and kept there: a "
@@ -220,7 +320,7 @@ def markdown(record) -> str:
               f"{stats([u['dispatch_s'] for u in su])['median']:.2f} s (the first chunk per worker starts it), return "
               f"{1000 * stats([u['return_s'] for u in su])['median']:.1f} ms; command wall "
               f"{sw['command_wall_s']['cluster']:.1f} s on the cluster against {sw['command_wall_s']['local_2_processes']:.1f} s "
-              "in 2 local processes (both segment the recordings on the driver first).\n",
+              "in 2 local processes (both segment the recordings on the driver first; the same scheduler caveat).\n",
               "Clocks: start and end are the workers' clocks, submit and receive the driver's; here every host shares "
               "the machine's clock, on a real cluster the split holds to the hosts' clock agreement (NTP).\n"]
     return "\n".join(lines)
@@ -247,7 +347,11 @@ def plot(record, path: Path) -> None:
         v = np.array([u[key] for u in units])
         a.bar(idx, v, bottom=bottom, color=colour, label=label)
         bottom += v
-    a.set_xlabel("recording (cluster runs, in start order)")
+    for r in range(1, len(cl)):
+        edge = sum(len(x["units"]) for x in cl[:r]) - 0.5
+        a.axvline(edge, color="grey", linewidth=0.8)
+        b.axvline(edge, color="grey", linewidth=0.8)
+    a.set_xlabel("recording (cluster runs 1, 2, 3 ..., each in start order)")
     a.set_ylabel("seconds")
     a.set_title("per recording: compute and what the cluster adds")
     a.legend(fontsize=8)

@@ -94,6 +94,18 @@ def _raise(item):
     raise ValueError(f"bad item {item}")
 
 
+def _sleep_then_mark(item, folder):
+    """Item 0 returns once the other item's task runs; any other sleeps that long, then leaves a mark."""
+    open(os.path.join(folder, f"{item}.pid"), "w").write(str(os.getpid()))
+    if item == 0:
+        while not any(n.endswith(".pid") and n != "0.pid" for n in os.listdir(folder)):
+            time.sleep(0.05)
+        return item
+    time.sleep(item)
+    open(os.path.join(folder, f"{item}.done"), "w").close()
+    return item
+
+
 @pytest.fixture(scope="module")
 def head(tmp_path_factory):
     pytest.importorskip("ray")
@@ -126,6 +138,31 @@ def test_on_one_node_a_folder_is_fetched_once_and_lost_workers_are_retried(head,
             c.run(_raise, 4)
     log = head.workdir / "tmp" / cluster.SHIPPED_DIR / "materialised.jsonl"
     assert len(log.read_text().splitlines()) == 1  # the host's own record of the fetch
+
+
+@pytest.mark.slow
+def test_a_run_stopped_by_the_driver_leaves_no_task_running(head, tmp_path, monkeypatch):
+    """What stops the driver (here on_outcome raising, as a full disk does; Ctrl-C alike) cancels what is left."""
+    for k, v in head.env.items():
+        monkeypatch.setenv(k, v)
+
+    def stop(o):
+        raise OSError(28, "No space left on device")
+
+    with cluster.Cluster(head.address) as c:
+        with pytest.raises(OSError, match="No space left"):
+            c.map(_sleep_then_mark, [0, 120], args=(str(tmp_path),), on_outcome=stop)
+        pid = int((tmp_path / "120.pid").read_text())  # it runs: item 0 returned only once it did
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline:
+            try:
+                os.kill(pid, 0)
+            except ProcessLookupError:
+                break
+            time.sleep(0.2)
+        with pytest.raises(ProcessLookupError):
+            os.kill(pid, 0)
+    assert not (tmp_path / "120.done").exists()
 
 
 HEAD_OWNER = r"""
