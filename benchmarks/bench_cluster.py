@@ -233,6 +233,7 @@ def main() -> None:
 
 
 def markdown(record) -> str:
+    cl = [x for x in record["runs"] if x["kind"] == "cluster"]
     lo = [x for x in record["runs"] if x["kind"] == "local"]
     units = [u for x in cl for u in x["units"]]
     share = stats([u["overhead_share"] for u in units])
@@ -332,6 +333,7 @@ def plot(record, path: Path) -> None:
         import matplotlib.pyplot as plt
     except ImportError:
         return
+    cl = [x for x in record["runs"] if x["kind"] == "cluster"]
     units = [u for x in cl for u in x["units"]]
     fig, (a, b) = plt.subplots(1, 2, figsize=(11, 3.8), gridspec_kw={"width_ratios": [3, 1.2]})
     idx = np.arange(len(units))
