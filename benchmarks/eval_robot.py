@@ -16,7 +16,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from benchmarks.common import RESULTS, machine, save
+from benchmarks.common import RESULTS, machine
 
 SWEEP_KEYS = ("near_recall", "recall_by_band", "voxel_precision", "voxel_recall", "phantom_cells_per_frame",
               "phantom_obstacles_per_frame", "phantom_frame_rate", "phantom_frame_rate_near", "phantom_events")
@@ -58,113 +58,137 @@ def evaluate(bundle, data, workers, plot_stem, sw=None, sweep=False):
     return report
 
 
+def _f(v, digits=3, sign=False):
+    return "-" if v is None else format(v, f"{'+' if sign else ''}.{digits}f")
+
+
 def effect_table(effect):
     lines = ["| obstacle metric | SW off | with SW | pooled change | mean per-sequence change [95% interval] | "
              "sequences lower / higher |", "|---|---|---|---|---|---|"]
     for key, label in TARGET_METRICS:
         e = effect["obstacles"][key]
         lo, hi = e["interval_95"]
-        lines.append(f"| {label} | {e['without']:.3f} | {e['with']:.3f} | {e['pooled_delta']:+.3f} | "
-                     f"{e['mean_sequence_delta']:+.3f} [{lo:+.3f}, {hi:+.3f}] | {e['sequences_lower']} / "
-                     f"{e['sequences_improved']} of {e['sequences']} |")
+        lines.append(f"| {label} | {_f(e['without'])} | {_f(e['with'])} | {_f(e['pooled_delta'], sign=True)} | "
+                     f"{_f(e['mean_sequence_delta'], sign=True)} [{_f(lo, sign=True)}, {_f(hi, sign=True)}] | "
+                     f"{e['sequences_lower']} / {e['sequences_improved']} of {e['sequences']} |")
     lo, hi = effect["interval_95"]
-    lines.append(f"| (2-class mIoU) | | | {effect['delta_miou']:+.4f} | {effect['mean_sequence_delta']:+.4f} "
-                 f"[{lo:+.4f}, {hi:+.4f}] | {effect['sequences'] - effect['sequences_improved']} / "
-                 f"{effect['sequences_improved']} of {effect['sequences']} (not lower / higher) |")
+    lines.append(f"\n2-class mIoU: {effect['delta_miou']:+.4f} pooled, mean per-sequence change "
+                 f"{effect['mean_sequence_delta']:+.4f} [{lo:+.4f}, {hi:+.4f}], better on {effect['sequences_improved']} "
+                 f"of {effect['sequences']}; the morphology alone {effect['morphology_only_delta_miou']:+.4f}.")
     return lines
 
 
 def row_table(rows):
     bands = list(rows[0][1]["obstacles"]["recall_by_band"])
-    lines = ["| test sequences | cable IoU | 2-class mIoU | " + " | ".join(f"recall {b}" for b in bands) +
-             " | recall within 2 m | voxel precision | voxel recall | phantom cells / frame | phantom obstacles / frame | "
+    lines = ["| test sequences | cable IoU | 2-class mIoU | " + " | ".join(f"recall {b} (n)" for b in bands) +
+             " | recall within 2 m (n) | voxel precision | voxel recall | phantom cells / frame | phantom obstacles / frame | "
              "frames with a phantom | ... within 2 m | phantom events | median / max duration (frames) |",
              "|" + "---|" * (len(bands) + 12)]
     for label, r in rows:
         o = r["obstacles"]
         lines.append(f"| {label} | {r['cable_iou']:.4f} | {r['miou']:.4f} | " +
-                     " | ".join(f"{o['recall_by_band'][b]:.3f}" for b in bands) +
-                     f" | {o['near_recall']:.3f} | {o['voxel_precision']:.3f} | {o['voxel_recall']:.3f} | "
-                     f"{o['phantom_cells_per_frame']:.1f} | {o['phantom_obstacles_per_frame']:.2f} | "
-                     f"{o['phantom_frame_rate']:.3f} | {o['phantom_frame_rate_near']:.3f} | {o['phantom_events']} | "
-                     f"{o['phantom_duration_median']:g} / {o['phantom_duration_max']} |")
+                     " | ".join(f"{_f(o['recall_by_band'][b])} ({o['in_view_by_band'][b]})" for b in bands) +
+                     f" | {_f(o['near_recall'])} ({o['near_in_view']}) | {_f(o['voxel_precision'])} | "
+                     f"{_f(o['voxel_recall'])} | {_f(o['phantom_cells_per_frame'], 1)} | "
+                     f"{_f(o['phantom_obstacles_per_frame'], 2)} | {_f(o['phantom_frame_rate'])} | "
+                     f"{_f(o['phantom_frame_rate_near'])} | {o['phantom_events']} | "
+                     f"{_f(o['phantom_duration_median'], 0)} / {o['phantom_duration_max']} |")
     return lines
 
 
-def main():
+def run(args):
+    """Both evaluations; the payload is written before any report is made from it."""
     from ascsw.bundles import default_bundle
     from ascsw.data.cache import default_oblique
-    from ascsw.evaluation import robot_plots
     from ascsw.evaluation.objective import Objective
     from ascsw.evaluation.report import describe_sw
     from ascsw.frontier.run import VALIDATION_SEED
+    from ascsw.fsutil import atomic_file
     from ascsw.profiles import load_profile
 
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--bundle", help="default: the default export (bundled ascnet, host operating point)")
-    ap.add_argument("--workers", type=int, default=2)
-    args = ap.parse_args()
     bundle = Path(args.bundle) if args.bundle else default_bundle()
     val, test = default_oblique(seed=VALIDATION_SEED), default_oblique()
     objective = Objective.from_profile(load_profile("host"))
-
     with tempfile.TemporaryDirectory() as scratch:  # the validation run's pictures are not kept
         v = evaluate(bundle, val, args.workers, Path(scratch) / "val", sweep=True)
     (name, choice), = v["sweep_choice"].items()
-    off_v, rec_v = (next(r for r in v["rows"] if r["sw"] is s) for s in (False, True))
-    recommended = rec_v["sw_params"]
+    off_v = next(r for r in v["rows"] if not r["sw"])
+    recommended = next(r for r in v["rows"] if r["sw"])["sw_params"]
     t_rec = evaluate(bundle, test, args.workers, RESULTS / "eval_robot_test_recommended")
     t_chosen = None
     if choice["sw"] is not None and describe_sw(choice["sw"]) != describe_sw(recommended):
         t_chosen = evaluate(bundle, test, args.workers, RESULTS / "eval_robot_test_chosen", sw=choice["sw"])
+    payload = {"machine": machine(), "bundle": str(bundle), "objective": objective.to_dict(),
+               "validation_seed": VALIDATION_SEED,
+               "validation": {k: v[k] for k in ("data", "sequences", "frames", "rows", "sw_effect", "obstacle_notes",
+                                                "seconds")},
+               "validation_sweep": brief_sweep(v["sweep"][name], off_v, objective),
+               "choice": {k: choice[k] for k in ("sw", "note", "rule", "eligible", "considered")},
+               "test_recommended": t_rec, "test_chosen": t_chosen,
+               "command": "python -m benchmarks.eval_robot" + (f" --bundle {args.bundle}" if args.bundle else "")}
+    RESULTS.mkdir(exist_ok=True)
+    with atomic_file(RESULTS / "eval_robot.json", force=True) as tmp:
+        tmp.write_text(json.dumps(payload, indent=2))
+    return payload
 
+
+def report(payload):
+    """The markdown report and the pictures comparing the settings, from the payload alone."""
+    from ascsw.evaluation import robot_plots
+    from ascsw.evaluation.report import describe_sw, markdown
+
+    v, choice, t_rec, t_chosen = (payload[k] for k in ("validation", "choice", "test_recommended", "test_chosen"))
     off_t, rec_t = (next(r for r in t_rec["rows"] if r["sw"] is s) for s in (False, True))
-    rows = [("SW off", off_t), (f"bundle's recommended SW {describe_sw(recommended)} (surest mIoU gain)", rec_t)]
+    rows = [("SW off", off_t), (f"the bundle's recommended SW {describe_sw(rec_t['sw_params'])} (surest mIoU gain)",
+                                rec_t)]
     effects = [("the bundle's recommended SW", t_rec["sw_effect"][0])]
     if t_chosen is not None:
         ch_t = next(r for r in t_chosen["rows"] if r["sw"])
-        rows.append((f"robot objective's SW {describe_sw(ch_t['sw_params'])}", ch_t))
+        rows.append((f"the robot objective's SW {describe_sw(ch_t['sw_params'])}", ch_t))
         effects.append(("the robot objective's SW", t_chosen["sw_effect"][0]))
-    pictures = [robot_plots.plot_recall_by_band([(label.split(" (")[0], r["obstacles"]) for label, r in rows],
-                                                str(RESULTS / "eval_robot_recall_by_band.png"),
+    short = [(label.split(" (")[0].replace("the bundle's ", "").replace("the robot objective's ", "robot "),
+              r["obstacles"]) for label, r in rows]
+    pictures = [robot_plots.plot_recall_by_band(short, str(RESULTS / "eval_robot_recall_by_band.png"),
                                                 "default bundle, test sequences: cable recall by distance band"),
-                robot_plots.plot_persistence([(label.split(" (")[0], r["obstacles"]) for label, r in rows],
-                                             str(RESULTS / "eval_robot_phantom_persistence.png"),
+                robot_plots.plot_persistence(short, str(RESULTS / "eval_robot_phantom_persistence.png"),
                                              "default bundle, test sequences: how long phantom obstacles last")]
-    eligible = [r for r in brief_sweep(v["sweep"][name], off_v, objective) if r["eligible"]]
-
-    md = [f"# The default bundle by what the robot needs (#23)\n",
-          f"Bundle {bundle} ({next(iter(v['rows']))['artifact']}); objective (host profile): {objective.describe()}.\n",
-          f"Machine: {machine()['cpu']} (shared with other jobs; accuracy only, no timing recorded).\n",
+    eligible = [r for r in payload["validation_sweep"] if r["eligible"]]
+    meets = v["sw_effect"][0].get("meets_objective") or {}
+    m = payload["machine"]
+    md = ["# The default bundle by what the robot needs (#23)\n",
+          f"`{payload['command']}`, {m['date']}; bundle {payload['bundle']} ({off_t['artifact']}). Machine: {m['cpu']}, "
+          f"{m['cores']} cores, shared with other jobs (accuracy only: no timing is recorded here).\n",
+          f"Objective (host profile `[objective]`): {payload['objective']['rule']}.\n",
           f"## Chosen on the validation sequences ({v['sequences']} x {v['frames'] // v['sequences']} frames, seed "
-          f"{VALIDATION_SEED}; {choice['considered']} SW settings that vote)\n",
+          f"{payload['validation_seed']}; {choice['considered']} SW settings that vote, the frontier's grid)\n",
           f"{choice['note']}.\n",
           f"Eligible: {len(eligible)} of {choice['considered']}"
-          + (": " + ", ".join(describe_sw(r) for r in eligible) if eligible else "") + ".\n",
-          "The bundle's recommended SW on validation: " +
-          ("meets the objective" if v["sw_effect"][0].get("meets_objective", {}).get("eligible") else
-           "does not meet it: " + "; ".join(v["sw_effect"][0].get("meets_objective", {}).get("reasons", []))) + ".\n",
+          + (": " + ", ".join(describe_sw(r) for r in eligible) if eligible else "") + ". The bundle's recommended SW "
+          f"on validation: " + ("meets the objective" if meets.get("eligible") else
+                                "does not meet it: " + "; ".join(meets.get("reasons", []))) + ".\n",
           f"## Test sequences ({t_rec['sequences']} x {t_rec['frames'] // t_rec['sequences']} frames, seed 2026), "
           "scored once\n"] + row_table(rows)
     for label, e in effects:
         md += [f"\nSW effect of {label} on the test sequences:\n"] + effect_table(e)
         if e.get("meets_objective") is not None:
-            m = e["meets_objective"]
-            md.append("\nAgainst the robot objective: " + ("meets it" if m["eligible"] else
-                                                           "does not meet it: " + "; ".join(m["reasons"])))
-    md += ["", f"Pictures: {', '.join(Path(p).name for p in pictures if p)}; the test run's own: "
-           + ", ".join(Path(p).name for p in t_rec["plots"] + (t_chosen["plots"] if t_chosen else []) if p.endswith(".png")),
-           "", "## The test run's full report (the bundle's recommended SW)\n",
-           __import__("ascsw.evaluation.report", fromlist=["markdown"]).markdown(t_rec)]
-    payload = {"machine": machine(), "bundle": str(bundle), "objective": objective.to_dict(),
-               "validation": {k: v[k] for k in ("data", "sequences", "frames", "rows", "sw_effect", "obstacle_notes",
-                                                "seconds")},
-               "validation_sweep": brief_sweep(v["sweep"][name], off_v, objective),
-               "choice": {k: choice[k] for k in ("sw", "note", "rule", "eligible", "considered")},
-               "test_recommended": t_rec, "test_chosen": t_chosen, "pictures": [p for p in pictures if p],
-               "command": "python -m benchmarks.eval_robot" + (f" --bundle {args.bundle}" if args.bundle else "")}
-    json.dumps(payload)  # everything serialisable before anything is written
-    save("eval_robot", payload, "\n".join(md) + "\n")
+            mo = e["meets_objective"]
+            md.append("Against the robot objective: " + ("meets it" if mo["eligible"] else
+                                                          "does not meet it: " + "; ".join(mo["reasons"])) + ".")
+    own = [p for p in t_rec["plots"] + (t_chosen["plots"] if t_chosen else []) if p.endswith(".png")]
+    md += ["", "Pictures: " + ", ".join(Path(p).name for p in pictures + own if p), "",
+           "## The test run's full report (SW off and the bundle's recommended SW)\n", markdown(t_rec)]
+    (RESULTS / "eval_robot.md").write_text("\n".join(md) + "\n")
+    print("\n".join(md[:40]))
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--bundle", help="default: the default export (bundled ascnet, host operating point)")
+    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--report-only", action="store_true", help="remake the markdown and pictures from eval_robot.json")
+    args = ap.parse_args()
+    payload = json.loads((RESULTS / "eval_robot.json").read_text()) if args.report_only else run(args)
+    report(payload)
 
 
 if __name__ == "__main__":

@@ -78,8 +78,9 @@ def test_a_hand_made_frame_by_its_definitions():
 
 
 def test_min_points_and_band_edges():
-    s = ObstacleSettings(min_points=3)
-    truth = {1: [(0.99, 0, 0), (1.0, 0, 0), (1.01, 0, 0), (1.02, 0, 0)]}  # 1 point in 0-1 m, 3 in 1-2 m
+    s = ObstacleSettings(min_points=2)
+    # 1 point in 0-1 m, 3 in 1-2 m: a point at 1.0 m exactly is in 1-2 m (bands are [lo, hi)), else 0-1 m had 2
+    truth = {1: [(0.99, 0, 0), (1.0, 0, 0), (1.01, 0, 0), (1.02, 0, 0)]}
     m = check_against_brute_force([(0.895, 0.0, 0.0)], truth, s)  # 9.5 cm from 0.99, 10.5 from 1.0
     assert m.in_view["0-1 m"] == [] and m.in_view["1-2 m"] == [1] and m.detected["1-2 m"] == []
     assert m.detected["within 2 m"] == [1]  # the near range counts the whole cable part within 2 m
