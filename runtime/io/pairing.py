@@ -93,12 +93,16 @@ class StampPairer:
         gaps = sorted(b - a for a, b in zip(stamps, stamps[1:]) if 0 < b - a <= self.jump)
         return gaps[len(gaps) // 2] if gaps else None
 
-    def _nearest(self, stamp: float) -> Optional[List[Any]]:
-        best, best_d = None, math.inf
+    def _nearest(self, stamp: float, arrival: Optional[float] = None) -> Optional[List[Any]]:
+        """The secondary nearest in stamp; among equally near ones (a driver that repeats stamps, a clock not yet
+        set), one no primary has taken yet, and of those the one that arrived nearest the primary (``arrival``):
+        the first in the buffer would hand every frame the first depth of the run of equal stamps."""
+        best, best_key = None, None
         for entry in self._buffer:
             d = abs(entry[0] - stamp)
-            if d <= self.tolerance and d < best_d:
-                best, best_d = entry, d
+            key = (d, entry[3] > 0, abs(entry[1] - arrival) if arrival is not None else 0.0)
+            if d <= self.tolerance and (best_key is None or key < best_key):
+                best, best_key = entry, key
         return best
 
     def _ready(self, stamp: Optional[float], arrival: float, now: float) -> bool:
@@ -113,10 +117,10 @@ class StampPairer:
         return period is not None and stamp - best[0] <= period / 4  # safe with jitter up to half a period
 
     def _decide(self, waiting: Tuple[Optional[float], float, Any]) -> Pairing:
-        stamp, _, item = waiting
+        stamp, arrival, item = waiting
         if stamp is None:
             return Pairing(item, None, None, None)
-        best = self._nearest(stamp)
+        best = self._nearest(stamp, arrival)
         if best is None:
             self.stats["unpaired"] += 1
             return Pairing(item, None, stamp, None)

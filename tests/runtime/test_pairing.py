@@ -124,3 +124,21 @@ def test_a_waiting_frame_is_decided_within_max_wait_of_arrival_time():
     assert p.advance(10.1) == []
     (r,) = p.advance(10.2)
     assert r.primary == "a" and r.secondary is None
+
+
+@pytest.mark.parametrize("depth_first", [True, False])
+def test_repeated_stamps_give_each_frame_its_own_depth_not_the_first_of_the_run(depth_first):
+    """A clock not yet set (or a driver repeating stamps): all 60 frames and depths carry one stamp. The oldest
+    equal depth would be handed to every frame; each frame must get the one that came with it."""
+    p = StampPairer(TOL)
+    got = []
+    for i in range(60):
+        t = i / 30
+        events = [("d", t - 0.001), ("c", t)] if depth_first else [("c", t), ("d", t + 0.001)]
+        for kind, arrival in events:
+            out = p.add_secondary(5.0, arrival, f"depth {i}") if kind == "d" else p.add_primary(5.0, arrival, i)
+            got += [(r.primary, r.secondary) for r in out]
+    got += [(r.primary, r.secondary) for r in p.flush()]
+    assert [g[0] for g in got] == list(range(60))
+    wrong = [(i, d) for i, d in got if d != f"depth {i}"]
+    assert len(wrong) <= 1, wrong  # at most the very first decision, before its own depth can have arrived
