@@ -21,6 +21,8 @@ from ascsw.runtime.geometry import extrinsic_from_height_pitch
 
 DEPTH_DTYPES = (np.dtype(np.uint16), np.dtype(np.float32), np.dtype(np.float64))
 
+MIN_FOCAL_PX, MAX_FOCAL_PX = 1.0, 1e6  # pixels: below a pixel or beyond a 1000 mm lens on 1 um pixels
+
 
 class DepthProjector:
     def __init__(self, fx: float, fy: float, cx: float, cy: float, depth_scale: float = 0.001,
@@ -36,8 +38,11 @@ class DepthProjector:
                         ("constant_z", constant_z)):
             if v is not None and not finite(v):
                 raise AscswError(f"{name} must be a finite number, got {v!r}")
-        if fx <= 0 or fy <= 0:
-            raise AscswError(f"focal lengths must be positive, got fx={fx}, fy={fy}")
+        if not (MIN_FOCAL_PX <= fx <= MAX_FOCAL_PX and MIN_FOCAL_PX <= fy <= MAX_FOCAL_PX):
+            # a focal length below a pixel, or beyond any lens on any sensor, is a broken camera_info: x = (u - cx)
+            # * z / fx would overflow to inf/NaN points in the costmap
+            raise AscswError(f"focal lengths must be {MIN_FOCAL_PX:g} to {MAX_FOCAL_PX:g} pixels, got fx={fx}, "
+                             f"fy={fy}; check the camera_info (K) or --intrinsics")
         if depth_scale <= 0 or voxel_size < 0:
             raise AscswError(f"depth_scale must be > 0 and voxel_size >= 0, got {depth_scale} and {voxel_size}")
         if len(z_range) != 2 or not all(finite(v) for v in z_range) or not 0 <= z_range[0] < z_range[1]:

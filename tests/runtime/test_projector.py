@@ -122,3 +122,12 @@ def test_pointcloud2_layout_round_trips():
     assert msg["point_step"] == 12 and msg["row_step"] == 60 and msg["width"] == 5 and len(msg["data"]) == 60
     assert [f[:3] for f in msg["fields"]] == [("x", 0, 7), ("y", 4, 7), ("z", 8, 7)] and msg["is_dense"]
     np.testing.assert_array_equal(points_from_pointcloud2(msg["data"]), pts)
+
+
+@pytest.mark.parametrize("fx", [1e-300, 0.5, 1e9])
+def test_a_focal_length_no_camera_has_is_refused_not_projected_to_nan(fx):
+    from ascsw.errors import AscswError
+    from ascsw.runtime import DepthProjector
+
+    with pytest.raises(AscswError, match="focal lengths must be 1 to 1e\\+06 pixels"):
+        DepthProjector(fx, fx, 80, 60)
