@@ -23,7 +23,7 @@ SWEEP_KEYS = ("near_recall", "recall_by_band", "voxel_precision", "voxel_recall"
 TARGET_METRICS = (("near_recall", "recall within 2 m"), ("phantom_frame_rate", "frames with a phantom obstacle"),
                   ("phantom_frame_rate_near", "frames with a phantom within 2 m"),
                   ("phantom_cells_per_frame", "phantom cells / frame"),
-                  ("phantom_obstacles_per_frame", "phantom obstacles / frame"))
+                  ("phantom_obstacles_per_frame", "phantom obstacles / frame"), ("voxel_precision", "voxel precision"))
 
 
 def brief_sweep(rows, off, objective):
@@ -36,7 +36,10 @@ def brief_sweep(rows, off, objective):
         v = verdict(off["obstacles"], r["obstacles"], objective)
         out.append({"kernel": r["kernel"], "window": r["window"], "tolerance": r["tolerance"],
                     "match_distance": r["match_distance"], "miou": r["miou"], "cable_iou": r["cable_iou"],
-                    "votes": votes(r), "eligible": v["eligible"], "reasons": v["reasons"],
+                    # the erosion alone (a vote that cannot drop anything) is not SW and never chosen, but whether it
+                    # would meet the objective's criteria is worth knowing
+                    "votes": votes(r), "meets_criteria": v["eligible"], "eligible": votes(r) and v["eligible"],
+                    "reasons": v["reasons"],
                     "near_recall_change": v["near_recall"], objective.phantom_metric + "_change": v[objective.phantom_metric],
                     "obstacles": {k: r["obstacles"][k] for k in SWEEP_KEYS}})
     return out
@@ -64,13 +67,15 @@ def _f(v, digits=3, sign=False):
 
 def effect_table(effect):
     lines = ["| obstacle metric | SW off | with SW | pooled change | mean per-sequence change [95% interval] | "
-             "sequences lower / higher |", "|---|---|---|---|---|---|"]
+             "sequences lower / higher | the erosion alone: pooled change, [95% interval] |", "|---|---|---|---|---|---|---|"]
     for key, label in TARGET_METRICS:
-        e = effect["obstacles"][key]
+        e, m = effect["obstacles"][key], effect["obstacles_morphology_only"][key]
         lo, hi = e["interval_95"]
         lines.append(f"| {label} | {_f(e['without'])} | {_f(e['with'])} | {_f(e['pooled_delta'], sign=True)} | "
                      f"{_f(e['mean_sequence_delta'], sign=True)} [{_f(lo, sign=True)}, {_f(hi, sign=True)}] | "
-                     f"{e['sequences_lower']} / {e['sequences_improved']} of {e['sequences']} |")
+                     f"{e['sequences_lower']} / {e['sequences_improved']} of {e['sequences']} | "
+                     f"{_f(m['pooled_delta'], sign=True)}, [{_f(m['interval_95'][0], sign=True)}, "
+                     f"{_f(m['interval_95'][1], sign=True)}] |")
     lo, hi = effect["interval_95"]
     lines.append(f"\n2-class mIoU: {effect['delta_miou']:+.4f} pooled, mean per-sequence change "
                  f"{effect['mean_sequence_delta']:+.4f} [{lo:+.4f}, {hi:+.4f}], better on {effect['sequences_improved']} "
@@ -153,6 +158,7 @@ def report(payload):
                 robot_plots.plot_persistence(short, str(RESULTS / "eval_robot_phantom_persistence.png"),
                                              "default bundle, test sequences: how long phantom obstacles last")]
     eligible = [r for r in payload["validation_sweep"] if r["eligible"]]
+    erosion = [r for r in payload["validation_sweep"] if not r["votes"] and r["meets_criteria"]]
     meets = v["sw_effect"][0].get("meets_objective") or {}
     m = payload["machine"]
     md = ["# The default bundle by what the robot needs (#23)\n",
@@ -166,6 +172,10 @@ def report(payload):
           + (": " + ", ".join(describe_sw(r) for r in eligible) if eligible else "") + ". The bundle's recommended SW "
           f"on validation: " + ("meets the objective" if meets.get("eligible") else
                                 "does not meet it: " + "; ".join(meets.get("reasons", []))) + ".\n",
+          "Settings whose vote cannot drop anything (tolerance >= window - 1: the erosion alone, not SW, never chosen) "
+          "that would meet the criteria: " + (", ".join(f"{describe_sw(r)} (recall within 2 m "
+                                                      f"{r['near_recall_change']['pooled_delta']:+.4f})" for r in erosion)
+                                              if erosion else "none") + ".\n",
           f"## Test sequences ({t_rec['sequences']} x {t_rec['frames'] // t_rec['sequences']} frames, seed 2026), "
           "scored once\n"] + row_table(rows)
     for label, e in effects:

@@ -119,9 +119,11 @@ def obstacle_lines(report: Dict[str, Any]) -> List[str]:
         c = r["obstacles"].get("cables") or {}
         if c.get("tracked"):
             sw = "with SW" if r["sw"] else "without SW"
+            seconds = (f"; {_f(c['median_delay_s_after_entering'], 2)} s median, {_f(c['max_delay_s_after_entering'], 2)} s max"
+                       if c.get("median_delay_s_after_entering") is not None else "")
             entered = (f"{c['entered_view']} came into view during a sequence, first detected after a median "
                        f"{_f(c.get('median_delay_frames_after_entering'), 1)} frames (max "
-                       f"{c.get('max_delay_frames_after_entering')})") if c.get("entered_and_detected") else \
+                       f"{c.get('max_delay_frames_after_entering')}{seconds})") if c.get("entered_and_detected") else \
                 f"{c['entered_view']} came into view during a sequence" + (", none of them detected" if c["entered_view"] else "")
             lines.append(f"\nCables, {r['model']} {sw}: {c['detected']} of {c['tracked']} detected while in view; {entered}"
                          + (f"; missed: {', '.join(str(m['cable']) for m in c['missed'][:6])}" if c["missed"] else ""))
