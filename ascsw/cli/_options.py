@@ -25,18 +25,21 @@ SW_MODES = {"on": [True], "off": [False], "both": [False, True]}
 
 class Several(argparse.Action):
     """One or more values, space or comma separated (``--precision fp32,int8`` or ``fp32 int8``), each checked
-    against ``allowed``; ``auto`` alone means "not given" (the command's default)."""
+    against ``allowed`` (one AscswError naming the option, the value and the valid ones: the CLI's one message);
+    ``auto`` alone means "not given" (the command's default)."""
 
-    def __init__(self, option_strings, dest, allowed: Sequence[str] = (), **kwargs):
-        self.allowed = tuple(allowed)
+    def __init__(self, option_strings, dest, allowed: Sequence[str] = (), noun: str = "value", **kwargs):
+        self.allowed, self.noun = tuple(allowed), noun
         super().__init__(option_strings, dest, **kwargs)
 
     def __call__(self, parser, namespace, values, option_string=None):
+        from ascsw.errors import AscswError
+
         items = [v for value in values for v in value.split(",") if v]
         bad = [v for v in items if v not in self.allowed]
         if bad or not items:
-            parser.error(f"argument {option_string}: {', '.join(bad) or 'nothing'} is not one of "
-                         f"{', '.join(self.allowed)}")
+            raise AscswError(f"{option_string} {','.join(bad) or '(nothing)'} is not a {self.noun}; valid: "
+                             f"{', '.join(self.allowed)}")
         setattr(namespace, self.dest, None if items == [AUTO] else list(dict.fromkeys(items)))
 
 
@@ -71,7 +74,7 @@ def deprecated(p: argparse.ArgumentParser, old: str, dest: str, instead: str, co
 def add_precision(p: argparse.ArgumentParser, several: bool, default_help: str) -> None:
     """``--precision``: several (None = the command's default) or one (default auto)."""
     if several:
-        p.add_argument("--precision", nargs="+", action=Several, allowed=PRECISION_CHOICES, metavar="PRECISION",
+        p.add_argument("--precision", nargs="+", action=Several, allowed=PRECISION_CHOICES, noun="precision", metavar="PRECISION",
                        help=f"{', '.join(PRECISIONS)}, space or comma separated (default: {default_help})")
     else:
         p.add_argument("--precision", default=AUTO, choices=PRECISION_CHOICES,
@@ -81,7 +84,7 @@ def add_precision(p: argparse.ArgumentParser, several: bool, default_help: str) 
 def add_backend(p: argparse.ArgumentParser, several: bool, default_help: str) -> None:
     """``--backend``: several (None = the command's default) or one (default auto)."""
     if several:
-        p.add_argument("--backend", nargs="+", action=Several, allowed=BACKEND_CHOICES, metavar="BACKEND",
+        p.add_argument("--backend", nargs="+", action=Several, allowed=BACKEND_CHOICES, noun="backend", metavar="BACKEND",
                        help=f"{', '.join(BACKENDS)}, space or comma separated (default: {default_help})")
     else:
         p.add_argument("--backend", default=AUTO, choices=BACKEND_CHOICES,

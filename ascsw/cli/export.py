@@ -31,7 +31,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--expect-sha256", metavar="SHA256", help="with --verify: the manifest.json sha256 the bundle must "
                    "have (what your robot's config pins); anything else fails")
     p.add_argument("--profile", default="host", help="device profile (host, orin-nano, orin-nano-4gb, tx1) or .toml")
-    p.add_argument("--formats", nargs="+", action=opt.Several, allowed=FORMATS, metavar="FORMAT",
+    p.add_argument("--formats", nargs="+", action=opt.Several, allowed=FORMATS, noun="format", metavar="FORMAT",
                    help=f"{', '.join(FORMATS)}, space or comma separated (default: the profile's)")
     opt.add_precision(p, several=True, default_help="the profile's")
     p.add_argument("--opset", type=int, help="ONNX opset (default: the profile's highest, 18 with the new exporter)")

@@ -70,7 +70,9 @@ def test_several_values_space_or_comma_separated_and_auto_means_the_default():
     assert p.parse_args(["--precision", "fp32,int8", "fp16"]).precision == ["fp32", "int8", "fp16"]
     assert p.parse_args(["--precision", "auto"]).precision is None
     assert p.parse_args(["--backend", "openvino"]).backend == ["openvino"]
-    with pytest.raises(SystemExit):
+    from ascsw.errors import AscswError
+
+    with pytest.raises(AscswError, match="--precision fp64 is not a precision; valid: auto, fp32, fp16, int8"):
         p.parse_args(["--precision", "fp64"])
 
 

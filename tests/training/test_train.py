@@ -45,7 +45,8 @@ def test_train_writes_a_checkpoint_with_provenance_and_resumes(tiny_data, tmp_pa
 def test_cli_rejects_unknown_model_before_work(tiny_data, tmp_path, capsys):
     assert train_cli.main([str(tiny_data), "-m", "ascnett", "-o", str(tmp_path / "x.safetensors")]) == 1
     assert "available" in capsys.readouterr().err
-    assert train_cli.main([str(tmp_path), "-o", str(tmp_path / "x.safetensors")]) == 1
+    (tmp_path / "empty").mkdir()
+    assert train_cli.main([str(tmp_path / "empty"), "-o", str(tmp_path / "x.safetensors")]) == 1
     assert "images/ and masks/" in capsys.readouterr().err
 
 
