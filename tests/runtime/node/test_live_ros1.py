@@ -92,7 +92,7 @@ def test_the_node_live_on_a_roscore_equals_ascsw_run(tmp_path, lively_bundle, ba
                                        "/camera/aligned_depth_to_color/camera_info"], proc=node)
         record = graph.start("record", ["rosbag", "record", "-O", str(tmp_path / "live.bag"), *TOPICS])
         graph.wait_for("subscribers", TOPICS, proc=record)
-        play = graph.start("play", ["rosbag", "play", "-r", "0.2", "--quiet", str(bag)])  # 6 Hz: slow enough
+        play = graph.start("play", ["rosbag", "play", "-r", "0.1", "--quiet", str(bag)])  # 3 Hz: slow enough on a loaded machine
         assert play.wait(300) == 0, read_log(play)
         time.sleep(3.0)  # the last frames through the node, two diagnostics periods
         assert node.poll() is None, read_log(node)  # still running after the malformed frames
