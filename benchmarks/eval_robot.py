@@ -67,7 +67,7 @@ def _f(v, digits=3, sign=False):
 
 def effect_table(effect):
     lines = ["| obstacle metric | SW off | with SW | pooled change | mean per-sequence change [95% interval] | "
-             "sequences lower / higher | the erosion alone: pooled change, [95% interval] |", "|---|---|---|---|---|---|---|"]
+             "sequences lower / higher | the erosion alone (a 1-frame window): pooled change, mean per-sequence change's 95% interval |", "|---|---|---|---|---|---|---|"]
     for key, label in TARGET_METRICS:
         e, m = effect["obstacles"][key], effect["obstacles_morphology_only"][key]
         lo, hi = e["interval_95"]
