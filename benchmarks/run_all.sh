@@ -24,6 +24,7 @@ ascsw-eval --checkpoint ascnet --checkpoint deeplabv3plus_mobilenetv2 --format j
 ascsw-eval --checkpoint ascnet --checkpoint deeplabv3plus_mobilenetv2 --paper-sw --format json -o "$R/eval_paper_sw.json" --force -q
 ascsw-eval --bundle out/bundle --format json -o "$R/eval_default_bundle.json" --force -q
 ascsw-eval --bundle out/bundle --precision int8 --backend onnxruntime --format json -o "$R/eval_int8.json" --force -q
+python -m benchmarks.eval_robot --bundle out/bundle   # obstacle metrics; SW chosen by the robot objective (#23)
 for p in orin-nano orin-nano-4gb tx1 host; do
   ascsw-bench --profile "$p" --bundle out/bundle --eval-json "$R/eval.json" -o "$R/bench_$p.md" --force -q
 done
