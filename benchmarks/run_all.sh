@@ -65,7 +65,8 @@ if [ "$QUICK" = 1 ]; then
   BENCH=(--duration 0.2)
 fi
 STEPS=28
-[ -n "${ASCSW_BENCH_BUNDLE:-}" ] && STEPS=26  # no exports
+[ "$QUICK" = 1 ] || STEPS=$((STEPS + 1))  # eval_robot: full data sets only
+[ -n "${ASCSW_BENCH_BUNDLE:-}" ] && STEPS=$((STEPS - 2))  # no exports
 n=0
 step() { n=$((n + 1)); echo "[$(date +%H:%M:%S)] run_all $n/$STEPS: $*" >&2; }
 
@@ -103,6 +104,9 @@ step "eval (JSON)"; ascsw-eval "${EVAL_MODELS[@]}" "${DATA[@]}" --format json -o
 step "eval with the paper's SW"
 ascsw-eval "${EVAL_MODELS[@]}" "${DATA[@]}" --paper-sw --format json -o "$R/eval_paper_sw.json" --force -q
 step "eval of the bundle"; ascsw-eval --bundle "$B" "${DATA[@]}" --format json -o "$R/eval_default_bundle.json" --force -q
+if [ "$QUICK" != 1 ]; then  # obstacle metrics, SW chosen by the robot objective (#23): the full data sets
+  step "eval_robot"; python -m benchmarks.eval_robot --bundle "$B"
+fi
 step "eval of the bundle, int8 on onnxruntime"
 ascsw-eval --bundle "$B" "${DATA[@]}" --precision int8 --backend onnxruntime --format json -o "$R/eval_int8.json" --force -q
 for p in orin-nano orin-nano-4gb tx1 host; do
