@@ -106,3 +106,19 @@ def lively_bundle(tmp_path_factory):
     build(ExportOptions(checkpoint=str(root / "lively.safetensors"), out=str(root / "bundle"), formats=["onnx"],
                         calib_frames=8, quiet=True, command="pytest fixture"))
     return root / "bundle"
+
+
+def ros_python() -> str:
+    """The Python with rospy (.venv-ros, or $ASCSW_ROS_PYTHON) for the live ROS 1 tests: skipped where ROS 1 is not
+    installed, a failure instead where ASCSW_REQUIRE_ROS=1 (CI)."""
+    from pathlib import Path
+
+    from ascsw.testbeds.ros1 import ros1_available
+
+    path = os.environ.get("ASCSW_ROS_PYTHON") or str(Path(__file__).resolve().parents[1] / ".venv-ros" / "bin" / "python")
+    problem = ros1_available() or (None if Path(path).exists() else f"{path} is missing (bash scripts/ros_env.sh)")
+    if problem:
+        if os.environ.get("ASCSW_REQUIRE_ROS") == "1":
+            pytest.fail(f"ROS 1 is required here (ASCSW_REQUIRE_ROS=1): {problem}")
+        pytest.skip(problem)
+    return path

@@ -10,9 +10,10 @@ import threading
 from typing import Any, Dict, List, Optional
 
 from ascsw.errors import AscswError
-from ascsw.runtime.io.ros_messages import image_fields, pointcloud2_fields
-from ascsw.runtime.node.core import ERROR, OK, WARN, NodeCore, Outputs
+from ascsw.runtime.io.ros_messages import pointcloud2_fields
+from ascsw.runtime.node.core import ERROR, OK, WARN, NodeCore
 from ascsw.runtime.node.params import NodeSettings, resolve
+from ascsw.runtime.node.publishing import ImageOutputs
 from ascsw.runtime.node.run import build_pipeline, finish, stop_event, wait
 
 NODE_NAME = "ascsw_node"
@@ -20,7 +21,7 @@ BUFF_SIZE = 1 << 25
 OUT_QUEUE = 10
 
 
-class Ros1Outputs(Outputs):
+class Ros1Outputs(ImageOutputs):
     def __init__(self, settings: NodeSettings, hardware_id: str):
         import rospy
         from diagnostic_msgs.msg import DiagnosticArray
@@ -31,18 +32,6 @@ class Ros1Outputs(Outputs):
         self.points_pub = rospy.Publisher(settings.points_topic, PointCloud2, queue_size=OUT_QUEUE)
         self.overlay_pub = rospy.Publisher(settings.overlay_topic, Image, queue_size=OUT_QUEUE) if settings.overlay else None
         self.diag_pub = rospy.Publisher("/diagnostics", DiagnosticArray, queue_size=OUT_QUEUE)
-
-    def _image(self, header, array):
-        from sensor_msgs.msg import Image
-
-        h, w, encoding, step, data = image_fields(array)
-        return Image(header=header, height=h, width=w, encoding=encoding, is_bigendian=0, step=step, data=data)
-
-    def mask(self, colour_msg, mask) -> None:
-        self.mask_pub.publish(self._image(colour_msg.header, mask))
-
-    def overlay(self, colour_msg, rgb) -> None:
-        self.overlay_pub.publish(self._image(colour_msg.header, rgb))
 
     def points(self, colour_msg, frame_id: str, points) -> None:
         from sensor_msgs.msg import PointCloud2, PointField

@@ -28,6 +28,8 @@ from typing import Callable, Dict, List, Optional, Sequence, Tuple
 import numpy as np
 import pytest
 
+from tests.conftest import ros_python
+
 REPO = Path(__file__).resolve().parents[2]
 BENCHMARKS = REPO / "benchmarks"
 # what a quick run must leave alone: the recorded figures, and the files make_reference_graphs and estimator_loo
@@ -57,18 +59,6 @@ class Run:
     check: Optional[Callable[[Bench, List[str]], None]] = None
     marks: Tuple = ()
     python: Optional[Callable[[], str]] = None  # another interpreter (ros_live: the one that has rospy)
-
-
-def ros_python() -> str:
-    from ascsw.testbeds.ros1 import ros1_available
-
-    path = os.environ.get("ASCSW_ROS_PYTHON") or str(REPO / ".venv-ros" / "bin" / "python")
-    problem = ros1_available() or (None if Path(path).exists() else f"{path} is missing (bash scripts/ros_env.sh)")
-    if problem:
-        if os.environ.get("ASCSW_REQUIRE_ROS") == "1":
-            pytest.fail(f"ROS 1 is required here (ASCSW_REQUIRE_ROS=1): {problem}")
-        pytest.skip(problem)
-    return path
 
 
 def relabelled_report(b: Bench) -> Path:

@@ -5,7 +5,6 @@ Needs Debian's ROS 1 packages and .venv-ros (scripts/ros_env.sh); run by `bash s
 them the tests skip, unless ASCSW_REQUIRE_ROS=1 (CI sets it), where a missing part fails instead.
 """
 import json
-import os
 import signal
 import time
 from pathlib import Path
@@ -19,22 +18,13 @@ rosbags = pytest.importorskip("rosbags")
 
 from ascsw.data.oblique import render_sequence  # noqa: E402
 from ascsw.data.rosbag import write_realsense_bag  # noqa: E402
-from ascsw.testbeds.ros1 import Ros1Graph, read_log, ros1_available  # noqa: E402
+from ascsw.testbeds.ros1 import Ros1Graph, read_log  # noqa: E402
+from tests.conftest import ros_python  # noqa: E402
 
 N = 24
 MALFORMED_COLOUR = {5: {"height": 0}, 11: {"encoding": "yuv422"}, 17: {"data": np.zeros(10, np.uint8)}}
 MALFORMED_DEPTH = {8: {"step": 3}}
 TOPICS = ("/ascsw/cable_mask", "/ascsw/cable_points", "/diagnostics")
-
-
-def ros_python():
-    path = os.environ.get("ASCSW_ROS_PYTHON") or str(Path(__file__).resolve().parents[3] / ".venv-ros" / "bin" / "python")
-    problem = ros1_available() or (None if Path(path).exists() else f"{path} is missing (bash scripts/ros_env.sh)")
-    if problem:
-        if os.environ.get("ASCSW_REQUIRE_ROS") == "1":
-            pytest.fail(f"ROS 1 is required here (ASCSW_REQUIRE_ROS=1): {problem}")
-        pytest.skip(problem)
-    return path
 
 
 @pytest.fixture(scope="module")
