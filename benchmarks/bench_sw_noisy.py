@@ -6,7 +6,9 @@ persists, every component competes for the previous frame's centroids. Each N ru
 the filter as it is (the k-d tree path above runtime.filter.DENSE_PAIRS pairs) and, up to a few thousand
 components, through the full distance-table scan (the matching the filter keeps for small frames, as it matched
 before this change; the window bookkeeping is the new one in both), in the same process, alternating frame by
-frame; the two must give the same masks (checked).
+frame; the two must give the same masks (checked). Both run the spec exactly (max_matched=None); the filter with
+its default bound (runtime.filter.MAX_MATCHED: above it the smallest components start new ids unmatched) is timed
+beside them, its masks checked equal to the exact ones wherever a frame is under the bound.
 Then the default bundle's own masks (int8, onnxruntime) of a test sequence, through both, for "no slower than
 before where the model's masks are". Run: python -m benchmarks.bench_sw_noisy [BUNDLE];
 writes benchmarks/results/sw_noisy.{json,md,png}.
@@ -44,13 +46,15 @@ def load_before(path):
 def run_pair(frames, settings, dense, before=None):
     """Per-frame seconds of the filter as it is, of the full-table scan (when ``dense``) and of an earlier filter
     class (``before``), interleaved frame by frame; all must give the same masks. The filter's CPU seconds go in
-    ``run_pair.cpu``, the earlier filter's seconds in ``run_pair.before``."""
+    ``run_pair.cpu``, the earlier filter's seconds in ``run_pair.before``, the bounded filter's (the default
+    max_matched) in ``run_pair.bounded`` and ``run_pair.bounded_cpu``."""
     from ascsw.runtime import SlidingWindowFilter
     from ascsw.runtime import filter as sw
 
-    fast, slow = SlidingWindowFilter(**settings), SlidingWindowFilter(**settings)
+    fast, slow = SlidingWindowFilter(**settings, max_matched=None), SlidingWindowFilter(**settings, max_matched=None)
+    bounded = SlidingWindowFilter(**settings)
     old = before(**settings) if before is not None else None
-    t_fast, t_slow, cpu, t_old = [], [], [], []
+    t_fast, t_slow, cpu, t_old, t_bounded, cpu_bounded = [], [], [], [], [], []
     limit = sw.DENSE_PAIRS
     for i, m in enumerate(frames):
         out = {}
@@ -75,14 +79,24 @@ def run_pair(frames, settings, dense, before=None):
             out["old"] = old.update(m)
             t_old.append(time.perf_counter() - t0)
 
-        calls = [run_fast] + ([run_slow] if dense else []) + ([run_old] if old is not None else [])
+        def run_bounded():
+            c0, t0 = time.process_time(), time.perf_counter()
+            over = bounded.frames_over_bound
+            out["bounded"] = bounded.update(m)
+            t_bounded.append(time.perf_counter() - t0)
+            cpu_bounded.append(time.process_time() - c0)
+            out["bounded_exact"] = bounded.frames_over_bound == over == 0  # never over the bound so far
+
+        calls = [run_fast, run_bounded] + ([run_slow] if dense else []) + ([run_old] if old is not None else [])
         for k in range(len(calls)):  # the order rotates frame by frame: whoever runs first pays the cold cache
             calls[(i + k) % len(calls)]()
         if "slow" in out and not np.array_equal(out["fast"], out["slow"]):
             raise SystemExit("the k-d tree path and the full scan disagree: the benchmark is void")
         if "old" in out and not np.array_equal(out["fast"], out["old"]):
             raise SystemExit("the earlier filter and this one disagree: the benchmark is void")
-    run_pair.cpu, run_pair.before = cpu, t_old
+        if out["bounded_exact"] and not np.array_equal(out["fast"], out["bounded"]):
+            raise SystemExit("the bounded filter differs from the exact one under its bound: the benchmark is void")
+    run_pair.cpu, run_pair.before, run_pair.bounded, run_pair.bounded_cpu = cpu, t_old, t_bounded, cpu_bounded
     return t_fast, t_slow
 
 
@@ -95,8 +109,10 @@ def plot(payload, path):
     rows = payload["noisy"]
     fig, ax = plt.subplots(figsize=(6, 3.6))
     n = [r["components"] for r in rows]
-    ax.loglog(n, [r["filter_ms"]["p50"] for r in rows], "o-", label="SlidingWindowFilter (k-d tree above "
+    ax.loglog(n, [r["filter_ms"]["p50"] for r in rows], "o-", label="exact, the spec (k-d tree above "
                                                                      f"{payload['dense_pairs']} pairs)")
+    ax.loglog(n, [r["bounded_ms"]["p50"] for r in rows], "^-", label=f"default: at most {payload['max_matched']} "
+                                                                      "matched")
     d = [r for r in rows if r.get("full_scan_ms")]
     ax.loglog([r["components"] for r in d], [r["full_scan_ms"]["p50"] for r in d], "s--", label="full-table scan")
     ax.axhline(50, color="grey", lw=0.8, ls=":")
@@ -119,19 +135,22 @@ def main():
     ap.add_argument("bundle", nargs="?", default=None)
     ap.add_argument("--before", default=None, help="an earlier runtime/filter.py to time beside this one")
     ap.add_argument("--before-label", default="before")
+    ap.add_argument("--before-up-to", type=int, default=1000,
+                    help="components per frame up to which the earlier filter runs (a quadratic one: 1000)")
     args = ap.parse_args()
     bundle = args.bundle
     before = load_before(args.before) if args.before else None
     paper = PAPER_SW.filter_options()
     rows = []
     for n, frames, dense in sized(((100, 30, True), (1000, 20, True), (3000, 8, True), (10000, 12, False),
-                                   (30000, 6, False)), ((100, 3, True), (1000, 3, False))):
+                                   (30000, 6, False), (76800, 4, False)), ((100, 3, True), (1000, 3, False))):
         run_pair(noisy_frames(n, 2, n + 1), paper, False)  # warm-up: the first call imports scipy
         noisy = noisy_frames(n, frames, n)
-        # the earlier filter is quadratic in time and memory: only up to 1000 components
-        t_fast, t_slow = run_pair(noisy, paper, dense, before if n <= 1000 else None)
+        # an earlier quadratic filter takes seconds and gigabytes above 1000 components: --before-up-to
+        t_fast, t_slow = run_pair(noisy, paper, dense, before if n <= args.before_up_to else None)
         row = {"components": n, "frames": frames, "filter_ms": stats(t_fast[1:]),
-               "filter_cpu_ms": stats(run_pair.cpu[1:])}
+               "filter_cpu_ms": stats(run_pair.cpu[1:]), "bounded_ms": stats(run_pair.bounded[1:]),
+               "bounded_cpu_ms": stats(run_pair.bounded_cpu[1:])}
         if t_slow:
             row["full_scan_ms"] = stats(t_slow[1:])
         if run_pair.before:
@@ -150,7 +169,8 @@ def main():
         runs = {}
         for name, s in (("bundle's setting", settings), ("paper's setting", paper)):
             t_fast, t_slow = run_pair(masks * 3, s, True, before)
-            runs[name] = {"settings": s, "filter_ms": stats(t_fast), "full_scan_ms": stats(t_slow)}
+            runs[name] = {"settings": s, "filter_ms": stats(t_fast), "full_scan_ms": stats(t_slow),
+                          "bounded_ms": stats(run_pair.bounded)}
             if run_pair.before:
                 runs[name]["before_ms"] = stats(run_pair.before)
         comps = [int(__import__("cv2").connectedComponents((m > 0).astype(np.uint8))[0] - 1) for m in masks]
@@ -158,26 +178,32 @@ def main():
                  "runs": runs}
     m = machine()
     payload = {"machine": m, "shared_machine": True, "dense_pairs": sw.DENSE_PAIRS, "neighbours": sw.NEIGHBOURS,
+               "max_matched": sw.MAX_MATCHED,
                "settings": paper, "noisy": rows, "model_masks": model}
     lines = [f"# SW on noisy masks, {m['cpu']} ({m['cores']} cores, shared with other jobs), {m['date']}\n",
              "640x480 masks of N isolated pixels drawn afresh every frame (nothing persists: every component "
              "competes for the previous frame's centroids), the paper's setting (kernel 1x1, window 55, "
-             "tolerance 10, match distance 5% of the diagonal = 40 px). The filter as it is against the "
-             "full-table scan, frame by frame in one process; both give the same masks (checked per frame). "
+             "tolerance 10, match distance 5% of the diagonal = 40 px). The filter run exactly as the spec says "
+             "(max_matched=None) against the full-table scan, frame by frame in one process; both give the same "
+             f"masks (checked per frame). Beside them the filter as the runtime builds it, matching at most "
+             f"{sw.MAX_MATCHED} components a frame (the largest; the rest start new ids): its masks equal the exact "
+             "ones under the bound (checked). 640x480 with 8-connectivity holds at most 76,800 isolated pixels. "
              "`python -m benchmarks.bench_sw_noisy BUNDLE`.\n",
              f"Earlier filter ({args.before_label}): on the same frames, interleaved, its masks checked equal.\n",
-             "| components | frames | filter p50 / p99 ms | filter CPU p50 ms | full-table scan p50 / p99 ms | "
-             f"{args.before_label} p50 / p99 ms |", "|---|---|---|---|---|---|"]
+             "| components | frames | exact p50 / p99 ms | exact CPU p50 ms | bounded (default) p50 / p99 ms | "
+             f"bounded CPU p50 ms | full-table scan p50 / p99 ms | {args.before_label} p50 / p99 ms |",
+             "|---|---|---|---|---|---|---|---|"]
     for r in rows:
         full = f"{r['full_scan_ms']['p50']:.1f} / {r['full_scan_ms']['p99']:.1f}" if "full_scan_ms" in r else "not run (quadratic)"
         old = f"{r['before_ms']['p50']:.1f} / {r['before_ms']['p99']:.1f}" if "before_ms" in r else "not run"
         lines.append(f"| {r['components']} | {r['frames']} | {r['filter_ms']['p50']:.1f} / {r['filter_ms']['p99']:.1f} | "
-                     f"{r['filter_cpu_ms']['p50']:.1f} | {full} | {old} |")
+                     f"{r['filter_cpu_ms']['p50']:.1f} | {r['bounded_ms']['p50']:.1f} / {r['bounded_ms']['p99']:.1f} | "
+                     f"{r['bounded_cpu_ms']['p50']:.1f} | {full} | {old} |")
     if model:
         lines += ["", f"The default bundle's own masks (int8, onnxruntime; test sequence 2026/0, {model['frames']} "
                   f"frames, {model['components_mean']:.1f} components on average, at most {model['components_max']}):", "",
                   f"| setting | filter p50 / p99 ms | full-table scan p50 / p99 ms | {args.before_label} p50 / p99 ms |",
-                  "|---|---|---|---|"]
+                  "|---|---|---|---|"]  # under the bound: the bounded filter is the exact one (checked)
         for name, r in model["runs"].items():
             old = f"{r['before_ms']['p50']:.3f} / {r['before_ms']['p99']:.3f}" if "before_ms" in r else "not run"
             lines.append(f"| {name} | {r['filter_ms']['p50']:.3f} / {r['filter_ms']['p99']:.3f} | "

@@ -18,12 +18,18 @@ Bounded in time and memory whatever the mask holds (a noisy mask can have tens o
   component alone is settled by a scan of the free centroids. Small frames (the usual tens of components) use
   the plain n x m scan, which is cheaper there. Both give the spec's result exactly (tests/runtime/test_filter.py);
   benchmarks/bench_sw_noisy.py times them on noisy masks.
+* The one bound beyond the spec, so that a burst of noise (tens of thousands of specks: a glare, a sensor fault)
+  cannot stall the robot: only the first ``max_matched`` components in the spec's visiting order (the largest)
+  are matched; the rest, the smallest, start new ids as if nothing lay within the match distance. Matching is
+  sequential in that order, so every matched component gets exactly the spec's id (a cable, being large, keeps its
+  id through the burst), and the cost is bounded by ``max_matched``. Frames over it are counted
+  (``frames_over_bound``). ``max_matched=None`` is the spec with no bound.
 """
 from __future__ import annotations
 
 import math
 from collections import deque
-from typing import Deque, Optional, Tuple
+from typing import Deque, Dict, Optional, Tuple
 
 import cv2
 import numpy as np
@@ -33,7 +39,11 @@ from ascsw.runtime.contract import MORPHS, PAPER_SW, SWSettings
 
 # Below this many (current x previous) pairs the full distance scan beats building a k-d tree.
 DENSE_PAIRS = 4096
-NEIGHBOURS = 32  # nearest previous centroids listed per component for the greedy pass (noisy masks need ~30)
+NEIGHBOURS = 16  # nearest previous centroids listed per component for the greedy pass (then the fallback)
+# Components matched per frame, at most (the rest start new ids: see the module docstring). The default model's masks
+# have tens (at most ~100 seen on the test sequences); 4096 single-pixel components match in ~40 ms on the 2-core
+# Xeon this was measured on (benchmarks/results/sw_noisy.md).
+MAX_MATCHED = 4096
 # The k-d tree's distances and the spec's (float64 sqrt of dx*dx + dy*dy) may differ in the last bits: the tree is
 # asked for a little more than needed, and its list is trusted only where the spec's distance is clearly inside it.
 _SLACK = 1e-9
@@ -42,7 +52,8 @@ _SLACK = 1e-9
 class SlidingWindowFilter:
     def __init__(self, kernel: Tuple[int, int] = PAPER_SW.kernel, window: int = PAPER_SW.window,
                  tolerance: int = PAPER_SW.tolerance,
-                 match_distance: Optional[float] = None, morph: str = "erode", connectivity: int = 8):
+                 match_distance: Optional[float] = None, morph: str = "erode", connectivity: int = 8,
+                 max_matched: Optional[int] = MAX_MATCHED):
         kh, kw = (int(kernel[0]), int(kernel[1]))
         if kh < 1 or kw < 1:
             raise AscswError(f"kernel {kernel} must have positive sides (rows, columns)")
@@ -63,6 +74,11 @@ class SlidingWindowFilter:
         self.kernel = s.kernel
         self.window, self.tolerance, self.morph, self.connectivity = s.window, s.tolerance, s.morph, s.connectivity
         self.match_distance = s.match_distance
+        if max_matched is not None and (isinstance(max_matched, bool) or not isinstance(_plain(max_matched), int)
+                                        or max_matched < 1):
+            raise AscswError(f"max_matched must be a whole number of components >= 1 (or None), got {max_matched!r}")
+        self.max_matched = None if max_matched is None else int(max_matched)
+        self.frames_over_bound = 0  # frames whose smallest components started new ids unmatched (max_matched)
         self._element = np.ones(self.kernel, np.uint8)
         self.reset()
 
@@ -146,12 +162,16 @@ class SlidingWindowFilter:
         limit = self.match_distance if self.match_distance is not None else 0.05 * float(np.hypot(*shape))
         by_id = np.argsort(self._prev_ids, kind="stable")  # previous components in id order: index ties = id ties
         prev = self._prev_centroids[by_id]
+        visit = order
+        if self.max_matched is not None and n > self.max_matched:
+            visit = order[:self.max_matched]  # the greedy pass is sequential: the first ones' ids are the spec's
+            self.frames_over_bound += 1
         if len(prev) == 0:
             match = np.full(n, -1, np.int64)
         elif n * len(prev) <= DENSE_PAIRS:
-            match = greedy_match_dense(centroids, prev, order, limit)
+            match = greedy_match_dense(centroids, prev, visit, limit)
         else:
-            match = greedy_match(centroids, prev, order, limit, NEIGHBOURS)
+            match = greedy_match(centroids, prev, visit, limit, NEIGHBOURS)
         matched = match >= 0
         ids = np.empty(n, np.int64)
         ages = np.ones(n, np.int64)
@@ -207,37 +227,39 @@ def greedy_match(cur: np.ndarray, prev: np.ndarray, order: np.ndarray, limit: fl
                  neighbours: int = NEIGHBOURS) -> np.ndarray:
     """The same result as :func:`greedy_match_dense` without the n x m table: O(n log n) to list each
     component's nearest previous centroids, then one step per listed centroid the greedy pass finds taken.
+    Only the components in ``order`` are visited (and listed); the others stay -1.
 
     The lists come from a k-d tree, re-measured with the spec's arithmetic and ordered by (distance, index).
     A list is trusted only as far as it is provably complete: closer than its farthest entry (the tree may have
     left out one at an equal distance) and closer than ``limit``. A component whose trusted entries are all
-    taken short of ``limit`` (on noisy masks, where the pass sweeps a region bare, about one in ten) is
-    settled by one vectorised scan of the free centroids."""
+    taken short of ``limit`` (on noisy masks, where the pass sweeps a region bare, about one in seven) is
+    settled by one vectorised scan of the free centroids near it."""
     from scipy.spatial import cKDTree
 
     m = len(prev)
     tree = cKDTree(prev)
     width = min(neighbours, m)
-    idx, trusted, complete = _choices(tree, cur, prev, width, limit)
+    visiting = cur[order]
+    idx, trusted, complete = _choices(tree, visiting, prev, width, limit)
     rows = [r[:t] for r, t in zip(idx.tolist(), trusted.tolist())]
     finals = complete.tolist()
     taken = bytearray(m)
     taken_np = np.frombuffer(taken, np.uint8)  # the same bytes, for the vectorised fallback
     match = [-1] * len(cur)
     cells: Optional[_Cells] = None
-    for c in order.tolist():
-        for j in rows[c]:
+    for p, c in enumerate(order.tolist()):
+        for j in rows[p]:
             if not taken[j]:
                 taken[j] = 1
                 match[c] = j
                 break
         else:
-            if finals[c]:
+            if finals[p]:
                 continue  # nothing free within limit
             if cells is None:
                 cells = _Cells(prev, limit)
-            j = _nearest_free(cur[c], prev, taken_np, cells.near(cur[c]))  # all trusted entries are taken
-            if j >= 0 and _distances(cur[c], prev[j]) < limit:
+            j = cells.nearest_free(visiting[p], taken_np)  # all trusted entries are taken
+            if j >= 0:
                 taken[j] = 1
                 match[c] = j
     return np.asarray(match, np.int64)
@@ -245,37 +267,49 @@ def greedy_match(cur: np.ndarray, prev: np.ndarray, order: np.ndarray, limit: fl
 
 class _Cells:
     """Previous centroids bucketed in square cells at least ``limit`` wide: every centroid closer than ``limit``
-    to a point lies in the 3 x 3 cells around the point's own, so the exhaustive fallback looks only there."""
+    to a point lies in the 3 x 3 cells around the point's own, so the exhaustive fallback looks only there. Each
+    cell's 3 x 3 neighbourhood (indices ascending, x, y) is gathered once, when first asked for."""
 
     def __init__(self, prev: np.ndarray, limit: float):
         lo = prev.min(0)
         span = prev.max(0) - lo
+        self.limit = float(limit)
         self.size = max(float(limit), float(span.max()) / 512 + 1e-9)  # at most ~512 x 512 cells
         self.lo = lo
+        self.prev = prev
         cell = np.floor((prev - lo) / self.size).astype(np.int64)
         self.nx, self.ny = int(cell[:, 0].max()) + 1, int(cell[:, 1].max()) + 1
         key = cell[:, 1] * self.nx + cell[:, 0]
         self.order = np.argsort(key, kind="stable")
         self.starts = np.searchsorted(key[self.order], np.arange(self.nx * self.ny + 1))
+        self._near: Dict[Tuple[int, int], Tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
 
-    def near(self, point: np.ndarray) -> np.ndarray:
-        """Indices of the previous centroids in the 3 x 3 cells around ``point``."""
+    def near(self, point: np.ndarray) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Indices (ascending), x and y of the previous centroids in the 3 x 3 cells around ``point``."""
         cx, cy = np.floor((point - self.lo) / self.size).astype(np.int64).tolist()
-        parts = []
-        for y in range(max(cy - 1, 0), min(cy + 2, self.ny)):
-            x0, x1 = max(cx - 1, 0), min(cx + 2, self.nx)
-            if x0 < x1:
-                parts.append(self.order[self.starts[y * self.nx + x0]:self.starts[y * self.nx + x1]])
-        return np.concatenate(parts) if parts else np.zeros(0, np.int64)
+        got = self._near.get((cx, cy))
+        if got is None:
+            parts = []
+            for y in range(max(cy - 1, 0), min(cy + 2, self.ny)):
+                x0, x1 = max(cx - 1, 0), min(cx + 2, self.nx)
+                if x0 < x1:
+                    parts.append(self.order[self.starts[y * self.nx + x0]:self.starts[y * self.nx + x1]])
+            ids = np.sort(np.concatenate(parts)) if parts else np.zeros(0, np.int64)
+            got = self._near[(cx, cy)] = (ids, self.prev[ids, 0], self.prev[ids, 1])
+        return got
 
-
-def _nearest_free(point: np.ndarray, prev: np.ndarray, taken: np.ndarray, candidates: np.ndarray) -> int:
-    """Index of the nearest free previous centroid among ``candidates`` (ties: the smaller index), -1 for none."""
-    free = candidates[taken[candidates] == 0]
-    if len(free) == 0:
-        return -1
-    d = _distances(point[None, :], prev[free])
-    return int(free[d == d.min()].min())
+    def nearest_free(self, point: np.ndarray, taken: np.ndarray) -> int:
+        """Index of the nearest free previous centroid strictly closer than ``limit`` (ties: the smaller index),
+        -1 for none, with the spec's arithmetic, over the 3 x 3 cells around ``point``."""
+        ids, xs, ys = self.near(point)
+        free = taken[ids] == 0
+        dx = point[0] - xs[free]
+        dy = point[1] - ys[free]
+        d = np.sqrt(dx * dx + dy * dy)  # as _distances computes it
+        if len(d) == 0:
+            return -1
+        best = int(d.argmin())  # ids ascend: the first minimum is the smallest index among equal distances
+        return int(ids[free][best]) if d[best] < self.limit else -1
 
 
 def _choices(tree, points: np.ndarray, prev: np.ndarray, k: int, limit: float):

@@ -109,6 +109,11 @@ def _run(source, pipeline, bag_dir: Path, save_masks: bool, save_overlays: bool,
         notes.append(f"the container says {source.count} frames, {frames} were decoded: "
                      f"{abs(source.count - frames)} {'missing' if frames < source.count else 'extra'}")
     notes += pairing_notes(source.stats)
+    over = getattr(pipeline.sw, "frames_over_bound", 0)
+    if over:
+        notes.append(f"{over} frames had more than {pipeline.sw.max_matched} mask components (noise, not cables): SW "
+                     "matched the largest that many, the smaller started new ids (the runtime's one bound beyond SW.md: "
+                     "runtime/filter.py MAX_MATCHED)")
     lost = miscounted or source.stats.get("unpaired", 0) or source.stats.get("depth_secondary_unmatched", 0)
     processed = frames - len(failed)
     total_ms = sum(stages.get("total", [0.0]))

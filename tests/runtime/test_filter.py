@@ -210,7 +210,7 @@ def test_the_k_d_tree_path_is_exercised():
     from ascsw.runtime import filter as sw_module
 
     calls = {"tree": 0, "fallback": 0}
-    tree, nearest = sw_module.greedy_match, sw_module._nearest_free
+    tree, nearest = sw_module.greedy_match, sw_module._Cells.nearest_free
 
     def counting_tree(*a, **k):
         calls["tree"] += 1
@@ -225,7 +225,7 @@ def test_the_k_d_tree_path_is_exercised():
         mp.setattr(sw_module, "DENSE_PAIRS", 0)
         mp.setattr(sw_module, "NEIGHBOURS", 1)
         mp.setattr(sw_module, "greedy_match", counting_tree)
-        mp.setattr(sw_module, "_nearest_free", counting_fallback)
+        mp.setattr(sw_module._Cells, "nearest_free", counting_fallback)
         f = SlidingWindowFilter(window=4, tolerance=1)
         for m in noisy_sequence(1, 3, (40, 50), 300):
             f.update(m)
@@ -286,3 +286,41 @@ def test_a_kernel_larger_than_the_frame_is_refused_not_a_blank_mask():
     with pytest.raises(AscswError, match="kernel 3x40 .* larger than the 20x30 mask"):
         f.update(np.full((20, 30), 255, np.uint8))
     f.update(np.full((40, 40), 255, np.uint8))  # a frame it fits is filtered
+
+
+def test_over_the_bound_the_largest_components_keep_the_specs_ids_and_the_rest_start_new_ones():
+    """max_matched bounds the work a noise burst costs: the first components in the spec's visiting order (the
+    largest: a cable) are matched exactly as the spec matches them, the smallest start new ids unmatched."""
+    frames = noisy_sequence(11, 6, (60, 80), 400)  # ~400 specks and three drifting blobs a frame
+    bounded = SlidingWindowFilter(window=4, tolerance=1, max_matched=3)
+    exact = SlidingWindowFilter(window=4, tolerance=1, max_matched=None)
+    for m in frames:
+        bounded.update(m)
+        exact.update(m)
+        big = np.argsort(-_areas(m), kind="stable")[:3]  # the blobs: the three largest components
+        assert np.array_equal(bounded._prev_ids[big] >= 0, exact._prev_ids[big] >= 0)
+        # the blobs' ages (the frames they have held their id) are the spec's: matched through every burst
+        assert np.array_equal(bounded._prev_ages[big], exact._prev_ages[big])
+        rest = np.setdiff1d(np.arange(len(bounded._prev_ages)), big)
+        assert (bounded._prev_ages[rest] == 1).all()  # unmatched: every speck is a new id
+    assert bounded.frames_over_bound == len(frames) and exact.frames_over_bound == 0
+    assert exact._prev_ages.max() >= 2 and (exact._prev_ages[rest] > 1).any()  # the spec did match specks
+
+
+def _areas(m):
+    n, labels = cv2.connectedComponents((m != 0).view(np.uint8), connectivity=8)
+    return np.bincount(labels.ravel(), minlength=n)[1:]
+
+
+def test_under_the_bound_nothing_changes():
+    frames = noisy_sequence(12, 5, (60, 80), 300)
+    a, b = SlidingWindowFilter(window=4, tolerance=1), SlidingWindowFilter(window=4, tolerance=1, max_matched=None)
+    for i, m in enumerate(frames):
+        assert np.array_equal(a.update(m), b.update(m)), f"frame {i} differs"
+    assert a.frames_over_bound == 0
+
+
+@pytest.mark.parametrize("bad", [0, -1, 2.5, True, "10"])
+def test_a_bad_bound_is_refused(bad):
+    with pytest.raises(AscswError, match="max_matched must be a whole number"):
+        SlidingWindowFilter(max_matched=bad)
