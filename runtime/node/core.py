@@ -266,12 +266,15 @@ class NodeCore:
             self.pipeline.reset()  # a new camera mode: SW state does not carry over
             self.out.log(WARN, f"{s.colour_topic} changed resolution to {rgb.shape[1]}x{rgb.shape[0]}: SW reset")
         self._shape = rgb.shape
+        over = getattr(self.pipeline.sw, "frames_over_bound", 0)
         try:
             result = self.pipeline.process(rgb, depth, frame.stamp)
         except Exception as exc:  # noqa: BLE001 - one bad frame must not end the node
             reason = str(exc) if isinstance(exc, AscswError) else f"{type(exc).__name__}: {exc}"
             self.stats.fail("processing", reason)
             return
+        if getattr(self.pipeline.sw, "frames_over_bound", 0) > over:
+            self.stats.count("sw_over_bound")
         try:
             self.out.mask(frame.colour, result.filtered_mask)
             if result.points is not None:

@@ -38,6 +38,7 @@ class NodeStats:
         self.last_error: Dict[str, str] = {}
         self.masks_only = 0  # processed without depth
         self.stamp_off_clock = 0
+        self.sw_over_bound = 0  # frames whose mask had more components than SW matches (runtime/filter.py)
         self.latency_stamp: Deque[float] = deque(maxlen=window)  # ms, stamp -> publication
         self.latency_arrival: Deque[float] = deque(maxlen=window)  # ms, arrival -> publication
         self.stages: Dict[str, Deque[float]] = {}
@@ -110,7 +111,7 @@ class NodeStats:
                 "depth_received": self.depth_received, "camera_info_received": self.info_received,
                 "latency_stamp_ms": percentiles(self.latency_stamp),
                 "latency_arrival_ms": percentiles(self.latency_arrival),
-                "stamp_off_clock": self.stamp_off_clock,
+                "stamp_off_clock": self.stamp_off_clock, "sw_over_bound": self.sw_over_bound,
                 "stages_ms": {k: percentiles(v, (50, 99)) for k, v in self.stages.items()},
                 "elapsed_s": elapsed, "output_hz_mean": self.processed / elapsed,
                 "cpu_percent_mean": 100.0 * (cpu_seconds() - self._cpu0) / elapsed,
@@ -129,6 +130,8 @@ def summary_line(s: Dict[str, object]) -> str:
                         f"failed {s['failed']}" + (f" ({reasons(s['failed_by_reason'])})" if s["failed"] else "")]
     if s["masks_only"]:
         parts.append(f"{s['masks_only']} masks only (no usable depth)")
+    if s["sw_over_bound"]:
+        parts.append(f"{s['sw_over_bound']} noisy masks over SW's component bound (their smallest components unmatched)")
     if lat:
         parts.append(f"latency {which} -> publish p50 {lat['p50']:.1f} / p90 {lat['p90']:.1f} / p99 {lat['p99']:.1f} ms")
     parts.append(f"{s['output_hz_mean']:.1f} Hz out, CPU {s['cpu_percent_mean']:.0f}% of a core")
@@ -146,6 +149,8 @@ def diagnostic_values(s: Dict[str, object], period: Dict[str, float]) -> List[Tu
             out.append((f"{label} {q} (ms)", f"{v:.2f}"))
     if s["stamp_off_clock"]:
         out.append(("stamps off the node's clock", s["stamp_off_clock"]))
+    if s["sw_over_bound"]:
+        out.append(("SW frames over the component bound", s["sw_over_bound"]))
     for group in ("dropped_by_reason", "failed_by_reason", "depth_failed_by_reason"):
         for reason, n in sorted(s[group].items()):
             out.append((f"{group.split('_by_')[0]}: {reason}", n))

@@ -75,7 +75,7 @@ class HeldPipeline:
         import threading
 
         self.pipe, self.delay = pipe, delay
-        self.segmenter = pipe.segmenter
+        self.segmenter, self.sw = pipe.segmenter, pipe.sw
         self.calls = 0
         self.entered = threading.Event()
         self.go = threading.Event()
@@ -283,3 +283,24 @@ def test_stop_counts_what_was_still_waiting(tiny_bundle, sequence):
     assert snap["dropped_by_reason"].get("shutdown", 0) + snap["dropped_by_reason"].get("replaced by a newer frame", 0) \
         == 3 - snap["processed"]
     assert "received 3 colour frames" in core.summary()
+
+
+def test_frames_over_the_sw_component_bound_are_counted_and_reported(tiny_bundle, sequence):
+    """A noise burst bounded by SW (runtime/filter.py max_matched) is visible to the operator, not silent."""
+    from ascsw.runtime import SlidingWindowFilter
+
+    class EveryFrameOverTheBound(SlidingWindowFilter):  # the filter's own bound is tested in test_filter.py
+        def update(self, mask):
+            self.frames_over_bound += 1
+            return super().update(mask)
+
+    frames, k = sequence
+    pipe = build_pipeline(settings(tiny_bundle))
+    pipe.sw = EveryFrameOverTheBound()
+    core, rec = core_for(tiny_bundle, pipeline=pipe)
+    feed(core, frames[:3], k, [T0 + i / 30 for i in range(3)])
+    core.publish_diagnostics()
+    values = rec.diag[-1][2]
+    snap = core.stop()
+    assert snap["sw_over_bound"] == 3 and values["SW frames over the component bound"] == "3"
+    assert "3 noisy masks over SW's component bound" in core.summary()
