@@ -21,6 +21,7 @@ from typing import List, Sequence, Tuple
 from ascsw.errors import AscswError
 
 LIST_SUFFIXES = (".txt", ".list")
+MAX_GLOB_MATCHES = 100_000  # paths one corpus glob may expand to (a corpus is thousands of recordings, not millions)
 
 
 def recording_kind(path: Path) -> str:
@@ -53,11 +54,40 @@ def _entries(spec: str) -> List[Path]:
             line = line.split("#", 1)[0].strip()
             if line:
                 target = line if Path(line).is_absolute() else str(p.parent / line)
-                out += [Path(x) for x in sorted(glob.glob(target, recursive=True))] or [Path(target)]
+                out += (expand(target, f"{p}: {line}") if _is_glob(target) else []) or [Path(target)]
         return out
-    if any(c in spec for c in "*?["):
-        return [Path(x) for x in sorted(glob.glob(spec, recursive=True))]
+    if _is_glob(spec):
+        return expand(spec, spec)
     return [p]
+
+
+def _is_glob(spec: str) -> bool:
+    return any(c in spec for c in "*?[")
+
+
+def expand(pattern: str, entry: str) -> List[Path]:
+    """The paths a glob matches, sorted. ``**`` descends into real folders only, never through a symbolic link to
+    a folder: data trees hold links like ``latest -> .``, and glob.glob follows them (three such links made a
+    corpus discover for ever). Hidden names match only a pattern that names them, as with glob. At most
+    MAX_GLOB_MATCHES paths."""
+    if "**" not in pattern:
+        found = glob.glob(pattern)
+    else:
+        parts = Path(pattern).parts
+        first = next(i for i, part in enumerate(parts) if _is_glob(part))
+        anchors = [Path(*parts[:first])] if first else [Path(".")]
+        rest = str(Path(*parts[first:]))
+        found = []
+        for anchor in anchors:
+            for hit in anchor.glob(rest):  # pathlib's ** does not follow folder links
+                if not any(q.startswith(".") for q in hit.relative_to(anchor).parts):
+                    found.append(str(hit))
+                if len(found) > MAX_GLOB_MATCHES:
+                    break
+    if len(found) > MAX_GLOB_MATCHES:
+        raise AscswError(f"corpus entry {entry}: the glob matches more than {MAX_GLOB_MATCHES:,} paths; "
+                         "name the recordings more narrowly (a folder, a list file, a tighter pattern)")
+    return [Path(x) for x in sorted(found)]
 
 
 def find_recordings(specs: Sequence[str]) -> Tuple[List[Path], List[Tuple[str, str]]]:
