@@ -78,6 +78,7 @@ def evaluate_command(argv: Optional[List[str]]) -> int:
         raise AscswError("--ray goes with --corpus SPEC ... or --sweep")
     if args.out:
         check_writable(args.out, args.force, inputs=[args.data, *args.bundle, *args.checkpoint])
+    _check_sweep_size(args)
     objective = _objective(args)
     opts = EvalOptions(data=args.data, bundles=args.bundle, checkpoints=args.checkpoint, precision=args.precision,
                        backend=args.backend, mask_topic=args.label_topic, colour_topic=args.colour_topic,
@@ -94,6 +95,30 @@ def evaluate_command(argv: Optional[List[str]]) -> int:
             tmp.write_text(text)
     print(text)
     return 0
+
+
+MAX_SWEEP_POINTS = 5000  # SW settings one sweep may score (the default grid: 112); each costs a pass over the data
+
+
+def _check_sweep_size(args) -> None:
+    """Each sweep value is range-checked by the filter; their product is bounded here, before any work (a grid of
+    640,000 settings ran for minutes and grew past a gigabyte)."""
+    from ascsw.errors import AscswError
+    from ascsw.evaluation.sw_sweep import SWEEP_KERNELS, SWEEP_TOLERANCES, SWEEP_WINDOWS
+
+    if not args.sweep:
+        return
+    sizes = {"--sweep-kernels": len(args.sweep_kernels or ()) // 2 or len(SWEEP_KERNELS),
+             "--sweep-windows": len(set(args.sweep_windows or SWEEP_WINDOWS)),
+             "--sweep-tolerances": len(set(args.sweep_tolerances or SWEEP_TOLERANCES)),
+             "--sweep-match-distance": len(set(args.sweep_match_distance or [None]))}
+    points = 1
+    for n in sizes.values():
+        points *= n
+    if points > MAX_SWEEP_POINTS:
+        given = " x ".join(f"{n} ({name})" for name, n in sizes.items() if n > 1)
+        raise AscswError(f"the sweep would score {points:,} SW settings ({given}); at most {MAX_SWEEP_POINTS:,}: "
+                         "give fewer --sweep-windows / --sweep-tolerances / --sweep-kernels values")
 
 
 def _kernels(values: Optional[List[int]]):
