@@ -3,6 +3,8 @@
 Each kind of input is bounded where it enters, by one rule:
 * images (files, compressed and raw messages, video frames) are sized from their header before any pixel is
   decoded, and refused above ``MAX_IMAGE_PIXELS`` (ascsw.runtime.io.images);
+* bags: an mcap chunk or record is sized from what it declares before it is read or inflated, and refused above
+  ``MAX_BAG_CHUNK_BYTES``; a chunk is inflated through a bounded decompressor (ascsw.runtime.io.mcap_chunks);
 * JSON and TOML documents are refused above a size for their kind and above ``MAX_DOCUMENT_DEPTH`` levels of
   nesting, before the parser recurses (ascsw.runtime.documents);
 * numbers that make threads, processes, seconds of work or frames are bounded above and below, NaN and inf
@@ -21,6 +23,9 @@ from ascsw.errors import AscswError
 MAX_IMAGE_PIXELS = 1 << 25  # 33.5 Mpx (8192 x 4096): 4x a 4K camera; at most 268 MB decoded (16-bit RGBA)
 MAX_IMAGE_SIDE = 1 << 15  # 32768 px: larger than any camera; a header claiming more is corrupt
 MAX_ENCODED_IMAGE_BYTES = 256 << 20  # an image file larger than this is not a camera frame
+# a bag's chunk once inflated, and any one record of it: rosbag2 writes chunks of ~1-4 MiB, a larger message alone
+# in its own; the largest raw image the decoders take (MAX_IMAGE_PIXELS x 4 bytes, 134 MB) fits with room
+MAX_BAG_CHUNK_BYTES = 256 << 20
 MAX_NETWORK_SIDE = 4096  # a network input side: 4096 x 4096 is ~2 TFLOPs a frame for ASCNet, far past any use
 
 MAX_DOCUMENT_DEPTH = 64  # ascsw's own documents nest at most 8 levels; Python's parsers recurse per level

@@ -18,7 +18,7 @@ import numpy as np
 
 from ascsw.errors import AscswError
 from ascsw.runtime.io.frames import CameraFrame, Source
-from ascsw.runtime.io.images import decode_image
+from ascsw.runtime.io.images import decode_image, decode_label
 from ascsw.runtime.io.ros_messages import header_stamp
 
 COLOUR_TOPICS = ("/camera/camera/color/image_raw", "/camera/color/image_raw",
@@ -30,6 +30,14 @@ INFO_TOPICS = ("/camera/camera/aligned_depth_to_color/camera_info", "/camera/ali
 BAG_SUFFIXES = (".bag", ".mcap", ".db3")
 
 Message = Tuple[str, int, Callable[[], Any]]  # topic, log time (ns), decode() -> message (may raise)
+
+
+def reason(exc: BaseException) -> str:
+    """An exception as words for a message: some (MemoryError, many struct errors) have none of their own, and
+    "cannot read bag x.mcap: ; ..." said nothing."""
+    if isinstance(exc, MemoryError):
+        return "ran out of memory reading it"
+    return str(exc).strip() or type(exc).__name__
 
 
 class RosbagsReader:
@@ -46,7 +54,7 @@ class RosbagsReader:
             self.reader = AnyReader([path])
             self.reader.open()
         except Exception as exc:  # rosbags raises several types for damaged files
-            raise AscswError(f"cannot read bag {path}: {exc}; the file is truncated, corrupt or not a bag") from None
+            raise AscswError(f"cannot read bag {path}: {reason(exc)}; the file is truncated, corrupt or not a bag") from None
         self.topics = {c.topic: c.msgtype for c in self.reader.connections}
         self.counts: Dict[str, Optional[int]] = {}
         for c in self.reader.connections:
@@ -58,7 +66,7 @@ class RosbagsReader:
             for conn, log_time, raw in self.reader.messages(connections=conns):
                 yield conn.topic, log_time, (lambda raw=raw, t=conn.msgtype: self.reader.deserialize(raw, t))
         except Exception as exc:
-            raise AscswError(f"cannot read bag {self.path}: {exc}; the file is truncated or corrupt") from None
+            raise AscswError(f"cannot read bag {self.path}: {reason(exc)}; the file is truncated or corrupt") from None
 
     def close(self) -> None:
         self.reader.close()
@@ -68,23 +76,20 @@ class McapReader:
     """ROS 2 bags in mcap (a .mcap file, or a bag folder of them), through the mcap libraries."""
 
     def __init__(self, path: Path):
-        from mcap.reader import make_reader
+        from ascsw.runtime.io.mcap_chunks import open_summary
 
         self.path = path
         self.files = sorted(path.glob("*.mcap")) if path.is_dir() else [path]
         self.topics: Dict[str, str] = {}
         self.counts: Dict[str, Optional[int]] = {}
         self._streams = []
-        self._readers = []
+        self._summaries = []
         try:
             for f in self.files:
                 stream = open(f, "rb")
                 self._streams.append(stream)
-                reader = make_reader(stream)
-                summary = reader.get_summary()
-                if summary is None:
-                    raise ValueError("no summary section (the recording did not finish)")
-                self._readers.append(reader)
+                summary = open_summary(stream, f)  # every chunk and record sized before it is read
+                self._summaries.append(summary)
                 counts = summary.statistics.channel_message_counts if summary.statistics else {}
                 for cid, ch in summary.channels.items():
                     schema = summary.schemas.get(ch.schema_id)
@@ -95,16 +100,19 @@ class McapReader:
             raise
         except Exception as exc:  # mcap raises its own types, struct and value errors for damaged files
             self.close()
-            raise AscswError(f"cannot read bag {path}: {exc}; the file is truncated, corrupt or not an mcap bag") from None
+            raise AscswError(f"cannot read bag {path}: {reason(exc)}; the file is truncated, corrupt or not an mcap "
+                             "bag") from None
 
     def messages(self, topics: List[str]) -> Iterator[Message]:
         from mcap_ros2.decoder import DecoderFactory
 
+        from ascsw.runtime.io.mcap_chunks import iter_messages
+
         factory = DecoderFactory()
         decoders: Dict[int, Any] = {}
         try:
-            for reader in self._readers:
-                for schema, channel, message in reader.iter_messages(topics=topics, log_time_order=True):
+            for f, stream, summary in zip(self.files, self._streams, self._summaries):
+                for schema, channel, message in iter_messages(stream, summary, topics, f):
                     if channel.id not in decoders:
                         decoders[channel.id] = factory.decoder_for(channel.message_encoding, schema)
                     decode = decoders[channel.id]
@@ -115,7 +123,7 @@ class McapReader:
         except AscswError:
             raise
         except Exception as exc:
-            raise AscswError(f"cannot read bag {self.path}: {exc}; the file is truncated or corrupt") from None
+            raise AscswError(f"cannot read bag {self.path}: {reason(exc)}; the file is truncated or corrupt") from None
 
     def close(self) -> None:
         for s in self._streams:
@@ -180,7 +188,7 @@ class BagSource(Source):
             try:
                 return decode()
             except Exception as exc:
-                raise AscswError(f"{self.path}: cannot decode the camera_info on {self.info_topic}: {exc}") from None
+                raise AscswError(f"{self.path}: cannot decode the camera_info on {self.info_topic}: {reason(exc)}") from None
         return None
 
     def frames(self) -> Iterator[CameraFrame]:
@@ -230,12 +238,12 @@ class BagSource(Source):
         try:
             msg = decode()
         except Exception as exc:
-            return CameraFrame(index, 0.0, (0, 0), log_time, "", None, error=f"cannot deserialise: {exc}")
+            return CameraFrame(index, 0.0, (0, 0), log_time, "", None, error=f"cannot deserialise: {reason(exc)}")
         try:
             stamp, stamp_ns = header_stamp(msg)
             frame_id = str(msg.header.frame_id)
         except Exception as exc:
-            return CameraFrame(index, 0.0, (0, 0), log_time, "", None, error=f"malformed header: {exc}")
+            return CameraFrame(index, 0.0, (0, 0), log_time, "", None, error=f"malformed header: {reason(exc)}")
         try:
             rgb, error = decode_image(msg, self.colour_topic, expect="colour"), None
         except AscswError as exc:
@@ -246,9 +254,10 @@ class BagSource(Source):
         for name, pairing in pairings.items():
             if frame.error is not None or pairing.secondary is None:
                 continue
-            try:
-                value = decode_image(pairing.secondary, getattr(self, f"{name}_topic"),
-                                     expect="depth" if name == "depth" else None)
+            topic = getattr(self, f"{name}_topic")
+            try:  # a label is read by the one label rule (nonzero = cable) as it is from a folder
+                value = decode_image(pairing.secondary, topic, expect="depth") if name == "depth" else \
+                    decode_label(pairing.secondary, topic)
                 error = None
             except AscswError as exc:
                 value, error = None, str(exc)
