@@ -6,6 +6,9 @@ Oblique set:   DIR/seq_NNN/{rgb,mask,depth,instance,distractor}/NNNNNN.png, DIR/
                instance/ holds each cable pixel's instance id (uint8, 0 = no cable, the same id for a cable in
                every frame), distractor/ the distractor pixels visible in the frame (uint8 ids; the legend is
                in sequence.json, scene.distractors).
+Masks, here and on a bag's label topic: cable where the value is nonzero, 8- or 16-bit, read unchanged (0/1,
+0/255 and 0/1000 masks alike; a colour mask is cable where any channel is nonzero; masks with alpha and JPEG
+masks are refused by name).
 A user's labelled sequence needs only rgb/ and mask/ (or images/ and masks/); depth/, instance/ and
 sequence.json are optional (obstacle-level evaluation needs depth/ and the intrinsics; without instance/ it
 takes each frame's connected components of the mask as the cables).
@@ -21,7 +24,7 @@ import numpy as np
 
 from ascsw.errors import AscswError
 from ascsw.runtime.io.frames import LabelledFrame
-from ascsw.runtime.io.images import read_image_file
+from ascsw.runtime.io.images import read_image_file, read_label_file
 from ascsw.runtime.io.sources import IMAGE_EXTS, read_sequence_json
 
 IMAGE_DIRS, MASK_DIRS = ("images", "rgb"), ("masks", "mask")
@@ -43,9 +46,11 @@ def read_rgb(path: Path | str) -> np.ndarray:
 
 
 def read_mask(path: Path | str) -> np.ndarray:
+    """A label mask as bool, by the one rule for every label source: cable where the value is nonzero, read
+    unchanged (0/1, 0/255, 16-bit); see ascsw.runtime.io.images.label_mask."""
     if not Path(path).is_file():
-        raise AscswError(f"cannot read mask {path}")
-    return read_image_file(path, cv2.IMREAD_GRAYSCALE) > 127
+        raise AscswError(f"cannot read mask {path}: missing or not a regular file")
+    return read_label_file(path)
 
 
 def find_pairs(root: Path | str) -> List[Tuple[Path, Path]]:

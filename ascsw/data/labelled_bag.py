@@ -1,6 +1,7 @@
 """A labelled recording as an evaluation sequence: colour frames from a bag, ground truth on a mask topic.
 
-Label masks are images (mono8, rgb8 or compressed; nonzero = cable) paired with the colour frames by header
+Label masks are images (mono8, mono16, rgb8 or compressed PNG; nonzero = cable, the rule of every label source:
+ascsw.runtime.io.images.label_mask) paired with the colour frames by header
 stamp, as depth is for `ascsw-run`. Recordings are often labelled sparsely: a colour frame with no mask
 still goes through SW, so the filter sees the real frame rate, but is not scored. A colour frame that cannot
 be decoded cannot be scored or filtered: it is counted in ``skipped`` and reported.
@@ -39,9 +40,7 @@ class LabelledBag:
             if frame.error:
                 self.skipped += 1
                 continue
-            label = frame.label
-            gt = None if label is None else (label.max(axis=-1) if label.ndim == 3 else label) > 0
-            yield LabelledFrame(frame.rgb, gt, None)
+            yield LabelledFrame(frame.rgb, frame.label, None)  # bool already: the one label rule, in the source
 
     def close(self) -> None:
         self.source.close()

@@ -25,7 +25,7 @@ class CameraFrame:
     depth: Optional[np.ndarray] = None  # uint16 mm or float32 m, aligned to colour; None when absent or unpaired
     error: Optional[str] = None  # why the colour image is unusable
     depth_error: Optional[str] = None  # why the paired depth is unusable
-    label: Optional[np.ndarray] = None  # a labelled recording's mask (nonzero = cable)
+    label: Optional[np.ndarray] = None  # a labelled recording's mask, bool (images.label_mask: nonzero = cable)
     label_error: Optional[str] = None
 
 

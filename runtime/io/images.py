@@ -115,6 +115,64 @@ def read_image_file(path: Union[Path, str], flags: int = cv2.IMREAD_UNCHANGED) -
     return decode_encoded(data, str(p), flags)
 
 
+LABEL_RULE = "a label mask is cable where its value is nonzero (8- or 16-bit, one channel or colour)"
+
+
+def label_mask(img: np.ndarray, what: str) -> np.ndarray:
+    """The one rule for label masks from every source (a folder's mask/ files, a bag's label topic): a pixel is
+    cable where its value is nonzero, read unchanged, so 0/1, 0/255 and 16-bit 0/1000 masks all mean what they
+    say; a colour (or palette) mask is cable where any channel is nonzero. Masks the rule cannot read with one
+    meaning are refused, naming ``what``: an alpha channel (is a transparent pixel background, or is the alpha
+    the label?) and anything but 8- or 16-bit integers."""
+    if img.dtype not in (np.uint8, np.uint16, np.int8, np.int16):
+        raise AscswError(f"{what}: a label mask of {img.dtype} values; {LABEL_RULE}: save it as an 8- or 16-bit "
+                         "image")
+    if img.ndim == 2:
+        return img != 0
+    if img.ndim == 3 and img.shape[2] == 3:
+        return (img != 0).any(axis=2)
+    channels = img.shape[2] if img.ndim == 3 else img.ndim
+    raise AscswError(f"{what}: a label mask with {channels} channels{' (an alpha channel)' if channels in (2, 4) else ''}; "
+                     f"{LABEL_RULE}: save it without alpha, 0 where there is no cable")
+
+
+def _label_image(data: Union[bytes, np.ndarray], what: str) -> np.ndarray:
+    """An encoded label image decoded unchanged; lossy formats refused (JPEG noise around every edge would read
+    as cable under the nonzero rule)."""
+    buf = data if isinstance(data, np.ndarray) else np.frombuffer(data, np.uint8)
+    if encoded_size(buf[:1 << 20])[0] == "JPEG":
+        raise AscswError(f"{what}: a JPEG label mask; {LABEL_RULE}, and JPEG's compression noise would turn into "
+                         "cable pixels: save the mask as PNG")
+    return decode_encoded(buf, what, cv2.IMREAD_UNCHANGED)
+
+
+def read_label_file(path: Union[Path, str]) -> np.ndarray:
+    """A label mask file (PNG or BMP) as a bool mask, by :func:`label_mask`'s rule; sized before decoding."""
+    from ascsw.runtime.documents import read_limited
+
+    p = Path(path)
+    img = _label_image(read_limited(p, MAX_ENCODED_IMAGE_BYTES, "image", "it is not a label mask"), str(p))
+    return label_mask(img, str(p))
+
+
+def decode_label(msg: Any, topic: str) -> np.ndarray:
+    """A label topic's Image or CompressedImage as a bool mask, by :func:`label_mask`'s rule."""
+    if hasattr(msg, "format") and not hasattr(msg, "encoding"):
+        buf = _buffer(msg)
+        if not buf.size:
+            raise AscswError(f"{topic}: cannot decode a label: no data")
+        return label_mask(_label_image(buf, f"{topic}: CompressedImage ({str(msg.format)!r})"), topic)
+    enc = str(getattr(msg, "encoding", ""))
+    if enc in ("rgba8", "bgra8"):  # the colour decoder drops alpha; for a label its meaning is unclear
+        raise AscswError(f"{topic}: label masks in {enc} (an alpha channel); {LABEL_RULE}: publish mono8 or mono16")
+    if enc == "32FC1":
+        raise AscswError(f"{topic}: label masks in 32FC1; {LABEL_RULE}: publish mono8 or mono16")
+    img = _decode(msg, topic)
+    if enc == "mono8":
+        img = img[..., 0]  # the colour decoder repeats mono8 into three channels
+    return label_mask(img, topic)
+
+
 def write_png(path: Union[Path, str], image: np.ndarray) -> None:
     """Encode and write a PNG, every failure raised: cv2.imwrite returns False (and libpng prints one line) on a
     full disk, which lost 38 of 40 overlays without a word. OSError (ENOSPC and friends) propagates."""
