@@ -30,6 +30,7 @@ from pathlib import PurePosixPath, PureWindowsPath
 from typing import Any, Dict, FrozenSet, List, Optional, Sequence, Tuple
 
 from ascsw.errors import AscswError
+from ascsw.runtime.limits import MAX_BUNDLE_FILES
 
 FORMAT = "ascsw-bundle"
 FORMAT_VERSION = (2, 0)
@@ -541,6 +542,9 @@ class Manifest:
             raise BundleFormatError(f"{where}: `format` is {fmt!r}, not {FORMAT!r}: not an ascsw bundle manifest")
         version = parse_version(_get(d, "format_version", where), where)
         files_raw = _dict(d, "files", where)
+        if len(files_raw) > MAX_BUNDLE_FILES:  # before any entry is checked or any file looked for
+            raise BundleFormatError(f"{where}: lists {len(files_raw)} files, more than the {MAX_BUNDLE_FILES} a bundle may "
+                                    "hold (ascsw-export writes about 10); the manifest is damaged: re-export the bundle")
         files = {safe_name(name, f"{where}: files"): FileEntry.from_dict(e, f"{where}: files[{name!r}]")
                  for name, e in files_raw.items()}
         arts = _get(d, "artifacts", where)

@@ -17,6 +17,7 @@ from ascsw.cli._common import Bound, check_bounds, require_export_extra, run_cli
 from ascsw.runtime.contract import FORMATS, RESIZE_POLICIES
 from ascsw.runtime.sizes import parse_hw
 
+MAX_LISTED_PROBLEMS = 20  # --verify names the first ones and counts the rest (a damaged manifest can list thousands)
 EXPORT_BOUNDS = {"calib_frames": Bound(1, 1024, why="each frame is held in memory"),
                  "parity_frames": Bound(16, 256, why="the frames are stored in the bundle's parity reference"),
                  "opset": Bound(7, 30)}
@@ -138,8 +139,11 @@ def verify_main(path: str, overrides: dict, expect_sha256: Optional[str]) -> int
         print(f"  {line}")
     for line in report.warnings:
         print(f"  warning: {line}")
-    for msg in report.problems:
+    for msg in report.problems[:MAX_LISTED_PROBLEMS]:
         print(f"  {msg}", file=sys.stderr)
+    if len(report.problems) > MAX_LISTED_PROBLEMS:
+        print(f"  ... and {len(report.problems) - MAX_LISTED_PROBLEMS} more problems ({len(report.problems)} in all)",
+              file=sys.stderr)
     print("verify: " + ("passed" if report.ok else "FAILED"))
     return 0 if report.ok else 1
 

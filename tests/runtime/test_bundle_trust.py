@@ -337,3 +337,34 @@ def test_a_fifo_under_a_listed_name_is_refused_at_once(tiny_bundle, tmp_path, na
             "[b.read_artifact(a) for a in b.artifacts]\n") % str(b)
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
     assert proc.returncode != 0 and "not a regular file" in proc.stderr, proc.stderr[-500:]
+
+
+def test_verify_lists_the_first_problems_and_counts_the_rest(tiny_bundle, tmp_path, capsys):
+    """Issue 21 re-check NEW-11: a manifest listing 400,000 missing files printed all of them (32 MB, 41 s)."""
+    from ascsw.cli import export as export_cli
+
+    b = copy(tiny_bundle, tmp_path)
+    edit_manifest(b, lambda m: m["files"].update({f"x/{i:05d}.bin": {"sha256": "0" * 64, "size": 1}
+                                                  for i in range(500)}))
+    assert export_cli.main(["--verify", str(b)]) == 1
+    err = capsys.readouterr().err.splitlines()
+    missing = [line for line in err if "is missing" in line]
+    assert len(missing) == 20 and "x/00000.bin" in missing[0], len(missing)
+    assert any("and 480 more problems (500 in all)" in line for line in err), err[-3:]
+    assert len(err) <= 22
+
+
+def test_a_manifest_listing_more_files_than_a_bundle_holds_is_refused_before_any_is_read(tiny_bundle, tmp_path, capsys,
+                                                                                     monkeypatch):
+    from ascsw.cli import export as export_cli
+    from ascsw.runtime.limits import MAX_BUNDLE_FILES
+
+    b = copy(tiny_bundle, tmp_path)
+    edit_manifest(b, lambda m: m["files"].update({f"x/{i:06d}.bin": {"sha256": "0" * 64, "size": 1}
+                                                  for i in range(MAX_BUNDLE_FILES)}))
+    read = []
+    monkeypatch.setattr(Bundle, "read", lambda self, name: read.append(name))
+    assert export_cli.main(["--verify", str(b)]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "manifest.json" in err[0] and str(MAX_BUNDLE_FILES) in err[0] and not read, err[:3]
+    assert str(MAX_BUNDLE_FILES + len(json.loads((tiny_bundle / "manifest.json").read_text())["files"])) in err[0]
