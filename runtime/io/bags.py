@@ -132,7 +132,12 @@ class McapReader:
 
 
 def open_reader(path: Path) -> Union[McapReader, RosbagsReader]:
-    """mcap files and folders of them with the mcap libraries, everything else with rosbags."""
+    """mcap files and folders of them with the mcap libraries, everything else with rosbags; a bag folder is
+    checked by the one rule for bag folders first (every file in it regular: a pipe would block the reader)."""
+    if path.is_dir():
+        from ascsw.runtime.io.sources import check_bag_folder
+
+        check_bag_folder(path)
     if path.suffix.lower() == ".mcap" or (path.is_dir() and any(path.glob("*.mcap"))):
         return McapReader(path)
     return RosbagsReader(path)

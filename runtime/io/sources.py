@@ -3,12 +3,15 @@
 :func:`input_kind` decides, once for every tool: a `.bag`, `.mcap` or `.db3` file, or a folder holding
 `metadata.yaml` or such files, is a bag; a file with a video suffix is a video; any other folder is an image
 folder; anything else (an image file, a text file) is refused with the kinds that are accepted, and so is a
-path that is neither a regular file nor a folder (a named pipe called x.mcap would block the reader forever).
+path that is neither a regular file nor a folder (a named pipe called x.mcap would block the reader forever),
+or a bag folder holding one (:func:`check_bag_folder`: its metadata.yaml a pipe blocked rosbags forever).
 Frames are decoded through ascsw.runtime.io.images, which sizes every image before decoding it.
 """
 from __future__ import annotations
 
 import math
+import os
+import stat
 from pathlib import Path
 from typing import Any, Dict, Iterator, Optional, Union
 
@@ -32,11 +35,8 @@ def input_kind(path: Union[Path, str]) -> str:
     if not p.exists():
         raise AscswError(f"input {p} does not exist; give {ACCEPTED}")
     if p.is_dir():
-        if (p / "metadata.yaml").is_file() or any(q.suffix.lower() in (".mcap", ".db3") for q in p.iterdir()):
-            odd = [q.name for q in p.iterdir() if q.suffix.lower() in (".mcap", ".db3") and not q.is_file()]
-            if odd:
-                raise AscswError(f"input {p}: {odd[0]} is not a regular file (a pipe, device or folder); a bag's "
-                                 "files must be files")
+        if os.path.lexists(p / "metadata.yaml") or any(q.suffix.lower() in (".mcap", ".db3") for q in p.iterdir()):
+            check_bag_folder(p)
             return "bag"
         return "folder"
     if not p.is_file():
@@ -48,6 +48,32 @@ def input_kind(path: Union[Path, str]) -> str:
     if suffix in VIDEO_EXTS:
         return "video"
     raise AscswError(f"input {p} is neither a bag nor a video ({suffix or 'no suffix'}); give {ACCEPTED}")
+
+
+def _not_regular(path: Path) -> Optional[str]:
+    """What ``path`` is when it is neither a regular file nor a folder (links followed), else None."""
+    try:
+        mode = os.stat(path).st_mode
+    except FileNotFoundError:
+        return "a broken symbolic link"
+    except OSError as exc:
+        return f"unreadable ({exc.strerror})"
+    if stat.S_ISREG(mode) or stat.S_ISDIR(mode):
+        return None
+    return ("a named pipe" if stat.S_ISFIFO(mode) else "a socket" if stat.S_ISSOCK(mode) else
+            "a device" if stat.S_ISCHR(mode) or stat.S_ISBLK(mode) else "not a regular file")
+
+
+def check_bag_folder(path: Path) -> None:
+    """The one rule for a bag folder: every file in it must be a regular file. Readers open metadata.yaml and
+    whatever it lists (rosbags), or every .mcap file (the mcap reader); a named pipe among them blocks the reader
+    forever, waiting for a writer. Subfolders are opened by no reader and may stay."""
+    for q in sorted(path.iterdir()):
+        what = _not_regular(q)
+        if what is not None:
+            raise AscswError(f"input {path}: {q.name} is {what}, not a regular file; every file in a bag folder must "
+                             "be one (a pipe or device would block the bag reader forever): remove it or copy the "
+                             "bag's files")
 
 
 def _positive(v: Any) -> bool:
