@@ -191,7 +191,28 @@ def _check_target(dest: Path, force: bool, option: str, inputs: Iterable[Optiona
     except OSError as exc:
         raise AscswError(f"cannot create the output folder {parent}: {exc.strerror}") from None
     if not os.access(parent, os.W_OK):
-        raise AscswError(f"cannot write into {parent}: permission denied; choose another output path")
+        why = "a read-only file system" if _read_only(parent) else "permission denied"
+        raise AscswError(f"cannot write into {parent}: {why}; choose another output path")
+
+
+def _read_only(folder: Path) -> bool:
+    """Whether ``folder`` lies on a file system mounted read-only (os.access says only "no" for both)."""
+    try:
+        return bool(os.statvfs(folder).f_flag & os.ST_RDONLY)
+    except (OSError, AttributeError):  # AttributeError: no statvfs (not POSIX)
+        return False
+
+
+@contextlib.contextmanager
+def _naming(dest: Path) -> Iterator[None]:
+    """A write error without a file name (write() on a full disk sets none) named by the output being written,
+    so that the one-line message says where: "cannot write OUT: No space left on device"."""
+    try:
+        yield
+    except OSError as exc:
+        if exc.filename is None:
+            exc.filename = str(dest)
+        raise
 
 
 def check_writable(dest: PathLike, force: bool = False, option: str = "--force",
@@ -223,7 +244,8 @@ def staging(dest: PathLike) -> Iterator[Path]:
     the caller renamed out of it is kept)."""
     tmp = staging_dir(Path(dest))
     try:
-        yield tmp
+        with _naming(Path(dest)):
+            yield tmp
     finally:
         release_staging(tmp)
 
@@ -282,8 +304,9 @@ def atomic_dir(dest: PathLike, force: bool = False, option: str = "--force",
     _check_target(dest, force, option, inputs)
     tmp = staging_dir(dest)
     try:
-        yield tmp
-        replace_with(tmp, dest, force, option)
+        with _naming(dest):
+            yield tmp
+            replace_with(tmp, dest, force, option)
     finally:
         release_staging(tmp)  # after a successful rename there is nothing left to remove but the lock
 
@@ -301,10 +324,11 @@ def atomic_file(dest: PathLike, force: bool = False, option: str = "--force",
     tmp = Path(name)
     _hold(tmp)
     try:
-        yield tmp
-        fsync_file(tmp)
-        os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes 0600; outputs get the usual permissions
-        replace_with(tmp, dest, force, option)
+        with _naming(dest):
+            yield tmp
+            fsync_file(tmp)
+            os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes 0600; outputs get the usual permissions
+            replace_with(tmp, dest, force, option)
     finally:
         if tmp.exists():
             tmp.unlink()
@@ -359,7 +383,7 @@ def sha256_file(path: PathLike, chunk: int = 1 << 20) -> str:
 
 WRITE_ERRNOS = {errno.ENOSPC: "free some space or write elsewhere", errno.EDQUOT: "raise the quota or write elsewhere",
                 errno.EFBIG: "the file is larger than the filesystem allows; write elsewhere",
-                errno.EROFS: "the filesystem is read-only; write elsewhere",
+                errno.EROFS: "the file system is read-only; write elsewhere",
                 errno.EIO: "the device reported an I/O error; check it or write elsewhere",
                 errno.EACCES: "permission denied; write elsewhere"}
 

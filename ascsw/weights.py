@@ -135,10 +135,10 @@ def _read_torch(path: Path) -> Any:
 
 def read_state_dict(path: Path | str, bundled_names: Tuple[str, ...] = ()) -> Tuple[Dict[str, Any], Dict[str, Any]]:
     """(tensors, ascsw metadata or {}) from a safetensors or PyTorch file, never unpickling code."""
-    path = Path(path)
-    if not path.is_file():
-        raise AscswError(f"checkpoint {path} does not exist; give the path to a .safetensors or .pt file"
-                         + (f", or a bundled name ({', '.join(bundled_names)})" if bundled_names else ""))
+    from ascsw.runtime.documents import check_input_file
+
+    path = check_input_file(path, "checkpoint", "give the path to a .safetensors or .pt file"
+                            + (f", or a bundled name ({', '.join(bundled_names)})" if bundled_names else ""))
     size = path.stat().st_size
     if size == 0:
         raise AscswError(f"{path}: empty file (0 bytes); the download or copy did not finish")

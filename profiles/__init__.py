@@ -198,6 +198,8 @@ def load_profile(name_or_path: str) -> Profile:
     path = Path(name_or_path)
     if not path.suffix == ".toml":
         path = PROFILE_DIR / f"{resolve_name(name_or_path)}.toml"
-    elif not path.is_file():
-        raise AscswError(f"profile file {path} does not exist")
+    else:
+        from ascsw.runtime.documents import check_input_file
+
+        check_input_file(path, "profile file")
     return Profile.from_dict(validate(_read(path), path), str(path))

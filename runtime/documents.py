@@ -36,7 +36,8 @@ from ascsw.runtime.limits import (
 
 MAX_DEPTH = MAX_DOCUMENT_DEPTH
 __all__ = ["MAX_DEPTH", "MAX_JSON_BYTES", "MAX_MANIFEST_BYTES", "MAX_METADATA_BYTES", "MAX_TOML_BYTES",
-           "load_json", "read_json", "load_toml", "read_toml", "read_limited", "check_npz"]
+           "load_json", "read_json", "load_toml", "read_toml", "read_limited", "check_npz", "what_is",
+           "check_input_file"]
 
 _JSON_STRING = re.compile(r'"(?:[^"\\]|\\.)*"', re.S)
 # TOML: multi-line strings first, then one-line strings, then comments (a '#' inside a string is not one)
@@ -131,6 +132,35 @@ def load_json(data: Union[bytes, str], where: str, max_bytes: int = MAX_JSON_BYT
         raise _too_deep(where, fix) from None
     except ValueError as exc:
         raise AscswError(f"{where} is not valid JSON ({exc}); {fix}") from None
+
+
+def what_is(path: Union[Path, str]) -> str:
+    """What a path is, links followed, in words for a message: "a regular file", "a folder", "a named pipe",
+    "a socket", "a device", "a broken symbolic link", "unreadable (...)" or "missing"."""
+    try:
+        mode = os.stat(path).st_mode
+    except FileNotFoundError:
+        return "a broken symbolic link" if os.path.islink(path) else "missing"
+    except OSError as exc:
+        return f"unreadable ({exc.strerror})"
+    if stat.S_ISREG(mode):
+        return "a regular file"
+    if stat.S_ISDIR(mode):
+        return "a folder"
+    return ("a named pipe" if stat.S_ISFIFO(mode) else "a socket" if stat.S_ISSOCK(mode) else
+            "a device" if stat.S_ISCHR(mode) or stat.S_ISBLK(mode) else "not a regular file")
+
+
+def check_input_file(path: Union[Path, str], what: str, fix: str = "") -> Path:
+    """An input that must be a regular file: "does not exist" only when nothing is there; a pipe (whose open
+    would wait for a writer), a device or a folder is said for what it is."""
+    p = Path(path)
+    kind = what_is(p)
+    if kind == "missing":
+        raise AscswError(f"{what} {p} does not exist" + (f"; {fix}" if fix else ""))
+    if kind != "a regular file":
+        raise AscswError(f"{what} {p} is {kind}, not a regular file; give the file itself" + (f" ({fix})" if fix else ""))
+    return p
 
 
 def read_limited(path: Union[Path, str], max_bytes: int, what: str = "file", fix: str = "fix or remove it") -> bytes:

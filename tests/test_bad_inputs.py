@@ -96,3 +96,29 @@ def test_a_sequence_json_frame_rate_outside_camera_rates_is_one_message(tmp_path
     path.write_text(json.dumps({"fps": fps}))
     with pytest.raises(AscswError, match="`fps` must be a number from 0.01 to 10000"):
         read_sequence_json(path)
+
+
+@pytest.mark.parametrize("kind", ["fifo", "folder"])
+def test_an_input_file_that_is_a_pipe_or_a_folder_is_said_for_what_it_is(tmp_path, kind, capsys):
+    """The re-check: a FIFO checkpoint, profile or --eval-json was reported as "does not exist"."""
+    import os
+
+    from ascsw.cli import bench as bench_cli
+    from ascsw.profiles import load_profile
+    from ascsw.weights import read_state_dict
+
+    def odd(name):
+        path = tmp_path / name
+        os.mkfifo(path) if kind == "fifo" else path.mkdir()
+        return path
+
+    words = "is a named pipe, not a regular file" if kind == "fifo" else "is a folder, not a regular file"
+    with pytest.raises(AscswError, match=words) as err:
+        read_state_dict(odd("c.safetensors"))
+    assert "checkpoint" in str(err.value)
+    with pytest.raises(AscswError, match=words) as err:
+        load_profile(str(odd("p.toml")))
+    assert "profile" in str(err.value)
+    assert bench_cli.main(["--eval-json", str(odd("e.json")), "-o", str(tmp_path / "r"), "-q"]) == 1
+    err = capsys.readouterr().err
+    assert "--eval-json" in err and words in err and "does not exist" not in err, err

@@ -152,6 +152,54 @@ def test_enospc_anywhere_in_a_command_is_one_message_and_exit_1(capsys):
     assert err.strip().splitlines() == [err.strip()] and "No space left on device" in err and "/data/out/report.md" in err
 
 
+@pytest.mark.parametrize("writer", ["staging", "atomic_dir", "atomic_file"])
+def test_a_full_disk_message_names_the_output(tmp_path, writer, capsys):
+    """write() on a full disk raises ENOSPC with no file name (the re-check: "a write failed: No space left on
+    device"): the output being written is named."""
+    from ascsw.cli._common import run_cli
+
+    dest = tmp_path / "out"
+
+    def body(argv):
+        with getattr(fsutil, writer)(dest):
+            raise OSError(errno.ENOSPC, "No space left on device")
+
+    assert run_cli("ascsw-x", body, []) == 1
+    err = capsys.readouterr().err.strip()
+    assert err.startswith(f"ascsw-x: error: cannot write {dest}: No space left on device") and "\n" not in err, err
+
+
+def test_a_read_only_filesystem_is_said_as_such(tmp_path, monkeypatch):
+    """EROFS was reported as "permission denied": an unwritable folder on a read-only mount says so."""
+    import types
+
+    real = os.statvfs
+    monkeypatch.setattr(os, "access", lambda path, mode: False)
+    monkeypatch.setattr(os, "statvfs", lambda path: types.SimpleNamespace(f_flag=real(path).f_flag | os.ST_RDONLY))
+    with pytest.raises(AscswError, match="read-only file system"):
+        fsutil.check_writable(tmp_path / "out")
+    monkeypatch.setattr(os, "statvfs", lambda path: types.SimpleNamespace(f_flag=real(path).f_flag & ~os.ST_RDONLY))
+    with pytest.raises(AscswError, match="permission denied"):
+        fsutil.check_writable(tmp_path / "out")
+
+
+def test_a_read_only_filesystem_is_found_by_its_mount_flag(tmp_path):
+    """The real check on a real read-only tmpfs, where this process may mount one."""
+    mnt = tmp_path / "ro"
+    mnt.mkdir()
+    if os.geteuid() != 0 or shutil.which("mount") is None:
+        pytest.skip("mounting a read-only tmpfs needs root")
+    made = subprocess.run(["mount", "-t", "tmpfs", "-o", "ro,size=64k", "tmpfs", str(mnt)], capture_output=True)
+    if made.returncode != 0:
+        pytest.skip(f"cannot mount a tmpfs here: {made.stderr.decode().strip()}")
+    try:
+        with pytest.raises(AscswError, match="read-only file system") as err:
+            fsutil.check_writable(mnt / "out")
+        assert str(mnt) in str(err.value)
+    finally:
+        subprocess.run(["umount", "-l", str(mnt)], capture_output=True)
+
+
 def test_atomic_file_syncs_before_it_renames(tmp_path, monkeypatch):
     """Errors a filesystem reports late (NFS, quotas) surface before the output is renamed into place."""
     def failing_fsync(fd):

@@ -108,6 +108,18 @@ def add_sw(p: argparse.ArgumentParser, both: bool, match_distance: bool = False)
                        help="default: the recommended value, else 0.05 x the mask diagonal")
 
 
+def sw_bounds() -> Dict[str, Any]:
+    """The SW options' ranges (the contract's, for SWSettings in a bundle), for check_bounds at a command's start:
+    a bad --sw-kernel is the option's message, not the bundle format's "re-export the bundle or fix the file"."""
+    from ascsw.cli._common import Bound
+    from ascsw.runtime.contract import SW_MAX_KERNEL, SW_MAX_WINDOW
+
+    return {"sw_window": Bound(1, SW_MAX_WINDOW, why="frames of history"),
+            "sw_tolerance": Bound(0, SW_MAX_WINDOW, why="frames of the window"),
+            "sw_kernel": Bound(1, SW_MAX_KERNEL, why="the kernel's rows and columns, each"),
+            "sw_match_distance": Bound(0.0, 1e5, integer=False, low_open=True, unit="pixels")}
+
+
 def sw_overrides(args: argparse.Namespace) -> Dict[str, Any]:
     """The SW options given, as the overrides ``ascsw.runtime.pipeline.sw_settings`` puts on a base setting."""
     given = {"window": args.sw_window, "tolerance": args.sw_tolerance,

@@ -62,11 +62,10 @@ def benchmark_command(argv: Optional[List[str]]) -> int:
                "svg": Path(f"{stem}_stages.svg")}
     for path in outputs.values():
         check_writable(path, args.force, inputs=[args.bundle, args.eval_json])
-    if args.eval_json and not Path(args.eval_json).is_file():
-        raise AscswError(f"--eval-json {args.eval_json} does not exist")
     if args.eval_json:  # a malformed (or hostile: 100,000 levels deep) file fails here, before the measurement
-        from ascsw.runtime.documents import read_json
+        from ascsw.runtime.documents import check_input_file, read_json
 
+        check_input_file(args.eval_json, "--eval-json")
         read_json(args.eval_json, fix="give the JSON that ascsw-eval --format json writes")
     if args.backend and "openvino" in args.backend:
         from ascsw.runtime.sessions import openvino_available

@@ -70,7 +70,7 @@ def evaluate_command(argv: Optional[List[str]]) -> int:
     from ascsw.fsutil import atomic_file, check_writable
 
     args = build_parser().parse_args(argv)
-    check_bounds(args, {"workers": workers_bound(), "recording_timeout": seconds_bound()})
+    check_bounds(args, {"workers": workers_bound(), "recording_timeout": seconds_bound(), **opt.sw_bounds()})
     if args.corpus:
         one_bundle = args.bundle[0] if len(args.bundle) == 1 else None
         return corpus_main("eval", args, opt.corpus_sw(one_bundle, args, paper=args.paper_sw))

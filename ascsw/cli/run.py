@@ -66,7 +66,7 @@ def replay_command(argv: Optional[List[str]]) -> int:
     from ascsw.runtime.replay import replay
 
     args = build_parser().parse_args(argv)
-    check_bounds(args, RUN_BOUNDS)  # every number that makes threads, processes or points, before any work
+    check_bounds(args, {**RUN_BOUNDS, **opt.sw_bounds()})  # every number that makes threads, processes or points
     if args.corpus or args.ray:
         from ascsw.cli._corpus import corpus_main
 
@@ -90,11 +90,10 @@ def replay_command(argv: Optional[List[str]]) -> int:
             camera_info = {"k": [k[0], 0, k[2], 0, k[1], k[3], 0, 0, 1]} if k else source.camera_info()
             if camera_info is None:
                 raise AscswError(f"{args.input}: depth but no camera_info; give --intrinsics FX FY CX CY")
+        projector = _projector(args, source, camera_info)
         pipe = Pipeline.from_bundle(
             args.bundle, precision=args.precision, backend=args.backend, threads=args.threads,
-            expect_sha256=args.expect_sha256, sw=args.sw == "on" and opt.sw_overrides(args),
-            camera_info=camera_info, voxel_size=args.voxel, height=args.height, pitch_deg=args.pitch,
-            constant_z=args.constant_z)
+            expect_sha256=args.expect_sha256, sw=args.sw == "on" and opt.sw_overrides(args), projector=projector)
         s = replay(source, pipe, args.out, force=args.force, save_masks=args.save_masks,
                    save_overlays=args.save_overlays, base_frame=args.output_frame, progress=not args.quiet, notes=notes,
                    inputs=[args.bundle])
@@ -112,6 +111,28 @@ def replay_command(argv: Optional[List[str]]) -> int:
         print("no frame could be processed (see summary.json)")
         return 1
     return 0 if s["complete"] else EXIT_PARTIAL
+
+
+def _projector(args, source, camera_info):
+    """The projector from the intrinsics, a bad one named by where it came from (--intrinsics, or the bag's
+    camera_info topic or the folder's sequence.json): the projector's own message names only the field. The
+    other projector options were checked with the command's bounds, so what it refuses here is the intrinsics."""
+    from ascsw.errors import AscswError
+    from ascsw.runtime import DepthProjector
+
+    if camera_info is None:
+        return None
+    if args.intrinsics:
+        origin, fix = "--intrinsics " + " ".join(f"{v:g}" for v in args.intrinsics), "give the camera's FX FY CX CY"
+    else:
+        topic = getattr(source, "info_topic", None)
+        origin = f"{args.input}: the camera_info on {topic}" if topic else f"{args.input}: the intrinsics in sequence.json"
+        fix = "fix the recording's camera_info or give --intrinsics FX FY CX CY"
+    try:
+        return DepthProjector.from_camera_info(camera_info, voxel_size=args.voxel, height=args.height,
+                                               pitch_deg=args.pitch, constant_z=args.constant_z)
+    except AscswError as exc:
+        raise AscswError(f"{origin}: {exc}; {fix}") from None
 
 
 def main(argv: Optional[List[str]] = None) -> int:

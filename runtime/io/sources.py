@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import math
 import os
-import stat
 from pathlib import Path
 from typing import Any, Dict, Iterator, Optional, Union
 
@@ -50,27 +49,15 @@ def input_kind(path: Union[Path, str]) -> str:
     raise AscswError(f"input {p} is neither a bag nor a video ({suffix or 'no suffix'}); give {ACCEPTED}")
 
 
-def _not_regular(path: Path) -> Optional[str]:
-    """What ``path`` is when it is neither a regular file nor a folder (links followed), else None."""
-    try:
-        mode = os.stat(path).st_mode
-    except FileNotFoundError:
-        return "a broken symbolic link"
-    except OSError as exc:
-        return f"unreadable ({exc.strerror})"
-    if stat.S_ISREG(mode) or stat.S_ISDIR(mode):
-        return None
-    return ("a named pipe" if stat.S_ISFIFO(mode) else "a socket" if stat.S_ISSOCK(mode) else
-            "a device" if stat.S_ISCHR(mode) or stat.S_ISBLK(mode) else "not a regular file")
-
-
 def check_bag_folder(path: Path) -> None:
     """The one rule for a bag folder: every file in it must be a regular file. Readers open metadata.yaml and
     whatever it lists (rosbags), or every .mcap file (the mcap reader); a named pipe among them blocks the reader
     forever, waiting for a writer. Subfolders are opened by no reader and may stay."""
+    from ascsw.runtime.documents import what_is
+
     for q in sorted(path.iterdir()):
-        what = _not_regular(q)
-        if what is not None:
+        what = what_is(q)
+        if what not in ("a regular file", "a folder"):
             raise AscswError(f"input {path}: {q.name} is {what}, not a regular file; every file in a bag folder must "
                              "be one (a pipe or device would block the bag reader forever): remove it or copy the "
                              "bag's files")

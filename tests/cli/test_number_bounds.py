@@ -37,6 +37,16 @@ CASES = [
     ("run", ["IN", "--bundle", "B", "-o", "O", "--height", "0.3", "--pitch", "nan"], "--pitch"),
     ("run", ["IN", "--bundle", "B", "-o", "O", "--height", "0.3", "--constant-z", "nan"], "--constant-z"),
     ("run", ["IN", "--bundle", "B", "-o", "O", "--pair-tolerance", "nan"], "--pair-tolerance"),
+    # the SW options say which option was typed (they had said "SW override: `kernel` ...; re-export the bundle")
+    ("run", ["IN", "--bundle", "B", "-o", "O", "--sw-window", "0"], "--sw-window"),
+    ("run", ["IN", "--bundle", "B", "-o", "O", "--sw-window", "1000000"], "--sw-window"),
+    ("run", ["IN", "--bundle", "B", "-o", "O", "--sw-kernel", "0", "1"], "--sw-kernel"),
+    ("run", ["IN", "--bundle", "B", "-o", "O", "--sw-kernel", "100", "100"], "--sw-kernel"),
+    ("run", ["IN", "--bundle", "B", "-o", "O", "--sw-tolerance", "-1"], "--sw-tolerance"),
+    ("eval", ["--data", "D", "--sw-kernel", "0", "1"], "--sw-kernel"),
+    ("eval", ["--data", "D", "--sw-window", "0"], "--sw-window"),
+    ("eval", ["--data", "D", "--sw-match-distance", "nan"], "--sw-match-distance"),
+    ("run", ["--corpus", "C", "--bundle", "B", "-o", "O", "--sw-kernel", "0", "1"], "--sw-kernel"),
     ("run", ["--corpus", "C", "--bundle", "B", "-o", "O", "--workers", BIG], "--workers"),
     ("run", ["--corpus", "C", "--bundle", "B", "-o", "O", "--workers", "0"], "--workers"),
     ("eval", ["--corpus", "C", "--bundle", "B", "-o", "O", "--workers", BIG], "--workers"),
@@ -73,6 +83,7 @@ def test_resource_numbers_out_of_range_are_one_message_before_any_work(tmp_path,
     rc, out, seconds = run(tool, argv, capsys)
     assert rc == 1, (out.out, out.err)
     assert option in out.err and "Traceback" not in out.err and len(out.err.strip().splitlines()) == 1, out.err
+    assert "re-export the bundle" not in out.err, out.err  # the user typed an option: the fix is the option
     assert not (tmp_path / "O").exists()
 
 

@@ -108,6 +108,23 @@ def test_nan_intrinsics_are_refused(tmp_path, tiny_bundle, capsys):
         assert "sequence.json" in err and "Traceback" not in err and not out.exists()
 
 
+def test_a_bad_camera_info_is_named_by_where_it_came_from(tmp_path, tiny_bundle, frames, capsys):
+    """Issue 21 re-check NEW-12: camera_info K with NaN said "fx must be a finite number, got nan", naming neither
+    the bag and topic nor --intrinsics."""
+    fs, k = frames
+    bag = tmp_path / "nank"
+    write_realsense_bag(bag, fs[:2], {**k, "fx": float("nan")}, ros=2)
+    out = tmp_path / "o"
+    assert run_cli.main([str(bag), "--bundle", str(tiny_bundle), "-o", str(out), "-q"]) == 1
+    err = capsys.readouterr().err.strip()
+    assert "nank" in err and "/camera/camera/aligned_depth_to_color/camera_info" in err and "fx" in err, err
+    assert "--intrinsics" in err and len(err.splitlines()) == 1 and not out.exists()
+    assert run_cli.main([str(bag), "--bundle", str(tiny_bundle), "-o", str(out), "-q",
+                         "--intrinsics", "1e-300", "1e-300", "80", "60"]) == 1
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("ascsw-run: error: --intrinsics 1e-300 1e-300 80 60:") and "focal" in err, err
+
+
 RUN_SLOWLY = """
 import sys, time
 from ascsw.runtime import pipeline
