@@ -31,12 +31,18 @@ def run_cli(prog: str, body: Callable[[Optional[List[str]]], int], argv: Optiona
             raise
         print(f"{prog}: error: {write_failure_message(exc)}", file=sys.stderr)
         return EXIT_USER_ERROR
-    except KeyboardInterrupt:
-        print(f"{prog}: interrupted; nothing was written", file=sys.stderr)
+    except KeyboardInterrupt as exc:
+        print(f"{prog}: interrupted; {_kept(exc)}", file=sys.stderr)
         return 130
-    except Terminated:
-        print(f"{prog}: terminated; nothing was written", file=sys.stderr)
+    except Terminated as exc:
+        print(f"{prog}: terminated; {_kept(exc)}", file=sys.stderr)
         return 143
+
+
+def _kept(stop: BaseException) -> str:
+    """What an interrupted command leaves: nothing (its staging is removed on the way out), unless the command
+    keeps finished work for a resume and said so on the way out (``stop.kept``, set by the corpus driver)."""
+    return getattr(stop, "kept", None) or "nothing was written"
 
 
 @dataclasses.dataclass(frozen=True)

@@ -126,6 +126,7 @@ def test_sigterm_ends_driver_and_workers_without_a_traceback(corpus, tiny_bundle
     os.killpg(proc.pid, signal.SIGTERM)
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 143 and "Traceback" not in err, err
+    assert "2 recording(s) that finished are kept" in err and "run the same command again" in err, err[-400:]
     time.sleep(0.5)
     left = subprocess.run(["pgrep", "-g", str(proc.pid)], capture_output=True, text=True).stdout.split()
     assert not left, f"processes of the run still alive: {left}"
