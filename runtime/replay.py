@@ -4,8 +4,10 @@ Output: OUT/ is a ROS 2 bag (metadata.yaml + mcap) with, per colour frame, one m
 on the colour frame's header stamp and frame id, plus summary.json and optional masks/ and overlays/ PNGs. It
 is staged beside OUT and renamed into place only when the whole input has been read: a run that fails as a
 whole leaves nothing. A frame that cannot be decoded or processed is counted and named with its reason in
-the summary, and the run goes on; so is a colour frame whose depth could not be decoded (its mask is still
-written, its cloud is not). Where the container states how many frames it holds, the decoded count is
+the summary, and the run goes on; so is a colour frame whose depth could not be used (its mask is still
+written, its cloud is not): ``depth_failed`` counts them all, ``depth_undecodable`` those whose depth could not
+be decoded and ``depth_mismatched`` those whose depth decoded but does not match the colour image or the
+intrinsics (points would land in the wrong place); each entry of ``depth_failures`` says its ``kind``. Where the container states how many frames it holds, the decoded count is
 compared with it. A run is complete only when every frame was processed with its depth: frames without
 paired depth and depth that paired with no frame make it incomplete (exit 3), each said in a note.
 """
@@ -72,12 +74,13 @@ def _run(source, pipeline, bag_dir: Path, save_masks: bool, save_overlays: bool,
                 if f.error:
                     failed.append({"index": f.index, "stamp": f.stamp, "error": f.error})
                     continue
+                kind = "undecodable"
                 if f.depth is not None and pipeline.projector is not None:
                     problem = pipeline.projector.geometry_error(f.depth.shape, f.rgb.shape[:2])
                     if problem is not None:  # the mask is still good; points would land in the wrong place
-                        f.depth, f.depth_error = None, problem
+                        f.depth, f.depth_error, kind = None, problem, "geometry"
                 if f.depth_error:
-                    depth_failed.append({"index": f.index, "stamp": f.stamp, "error": f.depth_error})
+                    depth_failed.append({"index": f.index, "stamp": f.stamp, "kind": kind, "error": f.depth_error})
                 try:
                     if shape is not None and f.rgb.shape != shape:
                         pipeline.reset()  # a new camera mode: SW state does not carry over
@@ -114,6 +117,8 @@ def _run(source, pipeline, bag_dir: Path, save_masks: bool, save_overlays: bool,
     total_ms = sum(stages.get("total", [0.0]))
     return {"frames": frames, "container_frames": source.count, "processed": processed, "failed": len(failed),
             "failures": failed[:MAX_LISTED], "depth_failed": len(depth_failed), "depth_failures": depth_failed[:MAX_LISTED],
+            "depth_undecodable": sum(d["kind"] == "undecodable" for d in depth_failed),
+            "depth_mismatched": sum(d["kind"] == "geometry" for d in depth_failed),
             "unpaired": source.stats.get("unpaired", 0), "depth_unmatched": source.stats.get("depth_secondary_unmatched", 0),
             "frames_with_points": with_points, "points": points_total,
             "stages_ms": {k: summarize_ms(v) for k, v in stages.items() if v},

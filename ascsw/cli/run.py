@@ -98,7 +98,8 @@ def replay_command(argv: Optional[List[str]]) -> int:
                    save_overlays=args.save_overlays, base_frame=args.output_frame, progress=not args.quiet, notes=notes,
                    inputs=[args.bundle])
     print(f"wrote {args.out}: {s['frames']} frames, {s['processed']} processed, {s['failed']} failed, "
-          f"{s['unpaired']} without paired depth, {s['depth_failed']} with undecodable depth, "
+          f"{s['unpaired']} without paired depth, {s['depth_undecodable']} with undecodable depth, "
+          f"{s['depth_mismatched']} with depth not matching the colour image or the intrinsics, "
           f"{s['frames_with_points']} clouds ({s['points']} points)")
     for note in s["notes"]:
         print(f"note: {note}")

@@ -50,6 +50,8 @@ def test_malformed_messages_are_counted_and_the_good_frames_replayed(tmp_path, t
     assert "holds mono8 images, not depth" in " ".join(f["error"] for f in s["depth_failures"])
     assert s["frames_with_points"] == 1  # frame 0 only: 6, 7 and 8 lost their depth, the rest their colour
     assert "3 with undecodable depth" in text.out
+    assert s["depth_undecodable"] == 3 and s["depth_mismatched"] == 0
+    assert "0 with depth not matching the colour image or the intrinsics" in text.out
 
 
 def test_video_whose_container_promises_more_frames_than_it_decodes(tmp_path, tiny_bundle, capsys):

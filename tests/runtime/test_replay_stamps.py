@@ -69,3 +69,8 @@ def test_depth_of_another_size_than_colour_is_refused_per_frame(tmp_path, tiny_b
     assert rc == 3
     assert s["processed"] == N and s["frames_with_points"] == 0 and s["depth_failed"] == N
     assert "depth is 80x60 but the intrinsics are for 160x120" in s["depth_failures"][0]["error"]
+    # the re-check: stdout had counted these as "8 with undecodable depth"; the depth decoded, its geometry is wrong
+    assert s["depth_mismatched"] == N and s["depth_undecodable"] == 0
+    assert {f["kind"] for f in s["depth_failures"]} == {"geometry"}
+    assert "0 with undecodable depth" in text.out
+    assert f"{N} with depth not matching the colour image or the intrinsics" in text.out
