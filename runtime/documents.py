@@ -187,8 +187,9 @@ def read_limited(path: Union[Path, str], max_bytes: int, what: str = "file", fix
     return data
 
 
-def read_json(path: Union[Path, str], max_bytes: int = MAX_JSON_BYTES, fix: str = "fix or remove it") -> Any:
-    return load_json(read_limited(path, max_bytes, "JSON document", fix), str(path), max_bytes, fix)
+def read_json(path: Union[Path, str], max_bytes: int = MAX_JSON_BYTES, fix: str = "fix or remove it",
+              what: str = "JSON document") -> Any:
+    return load_json(read_limited(path, max_bytes, what, fix), str(path), max_bytes, fix)
 
 
 def check_npz(data: bytes, where: str, max_bytes: int, fix: str = "the file is damaged") -> None:

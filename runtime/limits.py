@@ -31,7 +31,10 @@ MAX_NETWORK_SIDE = 4096  # a network input side: 4096 x 4096 is ~2 TFLOPs a fram
 MAX_DOCUMENT_DEPTH = 64  # ascsw's own documents nest at most 8 levels; Python's parsers recurse per level
 MAX_MANIFEST_BYTES = 64 << 20  # manifest.json with a large graph's per-node costs is ~1 MB
 MAX_BUNDLE_FILES = 10000  # files a manifest lists: ~10 (a model saved with a weight file per tensor: a few hundred)
-MAX_JSON_BYTES = 256 << 20  # sequence.json of a long recording, a corpus result, a report: ~1-50 MB
+MAX_JSON_BYTES = 256 << 20  # a corpus result, a report, an evaluation's JSON: ~1-50 MB
+# sequence.json: intrinsics and, per frame, a stamp and a pose (ascsw-data writes ~0.45 kB a frame): 32 MiB is
+# ~70,000 frames, 40 minutes at 30 fps; parsing one takes ~4-8x its size in memory
+MAX_SEQUENCE_JSON_BYTES = 32 << 20
 MAX_METADATA_BYTES = 4 << 20  # metadata embedded in an artifact or a checkpoint: a few kB
 MAX_TOML_BYTES = 1 << 20  # a device profile: ~5 kB
 MAX_REFERENCE_BYTES = 1 << 30  # a bundle's parity reference (.npz) decoded: 16 frames at 640x480 are ~30 MB

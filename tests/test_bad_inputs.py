@@ -122,3 +122,24 @@ def test_an_input_file_that_is_a_pipe_or_a_folder_is_said_for_what_it_is(tmp_pat
     assert bench_cli.main(["--eval-json", str(odd("e.json")), "-o", str(tmp_path / "r"), "-q"]) == 1
     err = capsys.readouterr().err
     assert "--eval-json" in err and words in err and "does not exist" not in err, err
+
+
+def test_a_sequence_json_larger_than_its_content_needs_is_refused_naming_it_and_the_cap(tmp_path):
+    """The re-check: a 231 MB sequence.json (33M floats in an extra key) was accepted under the 256 MB cap of any
+    JSON document and took 1.8 GB to parse; a sequence.json holds intrinsics and per-frame stamps and poses."""
+    import json
+
+    from ascsw.runtime.io.sources import read_sequence_json
+    from ascsw.runtime.limits import MAX_SEQUENCE_JSON_BYTES
+
+    assert MAX_SEQUENCE_JSON_BYTES <= 32 << 20
+    path = tmp_path / "sequence.json"
+    path.write_text(json.dumps({"fps": 30, "pad": "x" * (MAX_SEQUENCE_JSON_BYTES + 1)}))
+    with pytest.raises(AscswError, match=f"{path}.*larger than the {MAX_SEQUENCE_JSON_BYTES >> 20} MiB a sequence.json"):
+        read_sequence_json(path)
+    # what ascsw-data writes for 70,000 frames (a stamp and a pose each) fits
+    frame = {"file": "000000.png", "stamp": 0.0, "pose": {"position": [0.1] * 3, "rotation": [[0.123456789] * 3] * 3,
+                                                          "height_m": 0.25025213242665656, "pitch_deg": 56.13751464747,
+                                                          "yaw_deg": 29.036756808386066}}
+    path.write_text(json.dumps({"fps": 30, "frames": [frame] * 70000}, indent=1))
+    assert path.stat().st_size < MAX_SEQUENCE_JSON_BYTES and len(read_sequence_json(path)["frames"]) == 70000

@@ -68,10 +68,13 @@ def _positive(v: Any) -> bool:
 
 
 def read_sequence_json(path: Path) -> Dict[str, Any]:
-    """A sequence folder's sequence.json, with the numbers that reach geometry checked."""
+    """A sequence folder's sequence.json, sized for what it holds (``MAX_SEQUENCE_JSON_BYTES``), with the numbers
+    that reach geometry checked."""
     from ascsw.runtime.documents import read_json
+    from ascsw.runtime.limits import MAX_SEQUENCE_JSON_BYTES
 
-    info = read_json(path)
+    info = read_json(path, MAX_SEQUENCE_JSON_BYTES, "it holds a sequence's intrinsics and per-frame stamps and poses "
+                     "(~0.45 kB a frame): remove what else it carries", what="sequence.json")
     if not isinstance(info, dict):
         raise AscswError(f"{path}: must be a JSON object")
     if "fps" in info and not (_positive(info["fps"]) and MIN_FPS <= info["fps"] <= MAX_FPS):
