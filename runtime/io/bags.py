@@ -55,16 +55,45 @@ class RosbagsReader:
             self.reader.open()
         except Exception as exc:  # rosbags raises several types for damaged files
             raise AscswError(f"cannot read bag {path}: {reason(exc)}; the file is truncated, corrupt or not a bag") from None
+        self._bound_chunks()
         self.topics = {c.topic: c.msgtype for c in self.reader.connections}
         self.counts: Dict[str, Optional[int]] = {}
         for c in self.reader.connections:
             self.counts[c.topic] = (self.counts.get(c.topic) or 0) + c.msgcount
+
+    def _bound_chunks(self) -> None:
+        """ROS 1 chunks inflated with the mcap chunk cap: rosbags inflates a bz2 or lz4 chunk whole, whatever size
+        it turns out to be. Its readers keep each chunk's decompressor beside the chunk's offset (Reader1.chunks);
+        each is replaced by a bounded one. A rosbags without that structure keeps its own (ROS 2 sqlite3 bags
+        have no chunks)."""
+        from functools import partial
+
+        from ascsw.runtime.io.mcap_chunks import bounded_inflate, check_chunk_size
+
+        try:
+            from rosbags.rosbag1.reader import decompressors
+        except ImportError:
+            return
+        names = {id(fn): name for name, fn in decompressors.items()}
+        for reader in getattr(self.reader, "readers", []):
+            chunks = getattr(reader, "chunks", None)
+            if not isinstance(chunks, dict):
+                continue
+            for pos, chunk in chunks.items():
+                compression = names.get(id(getattr(chunk, "decompressor", None)))
+                if compression is None or not hasattr(chunk, "_replace"):
+                    continue
+                check_chunk_size(self.path, int(getattr(chunk, "datasize", 0)))  # its bytes on disk, before a read
+                if compression != "none":
+                    chunks[pos] = chunk._replace(decompressor=partial(bounded_inflate, compression, path=self.path))
 
     def messages(self, topics: List[str]) -> Iterator[Message]:
         conns = [c for c in self.reader.connections if c.topic in topics]
         try:
             for conn, log_time, raw in self.reader.messages(connections=conns):
                 yield conn.topic, log_time, (lambda raw=raw, t=conn.msgtype: self.reader.deserialize(raw, t))
+        except AscswError:  # a chunk refused at the cap names the file itself
+            raise
         except Exception as exc:
             raise AscswError(f"cannot read bag {self.path}: {reason(exc)}; the file is truncated or corrupt") from None
 

@@ -36,7 +36,7 @@ def open_summary(stream: IO[bytes], path: Path) -> Any:
     if summary is None:
         raise AscswError(f"{path}: no summary section (the recording did not finish); the mcap file cannot be read")
     for index in summary.chunk_indexes:
-        _check_chunk_size(path, max(index.uncompressed_size, index.compressed_size, index.chunk_length))
+        check_chunk_size(path, max(index.uncompressed_size, index.compressed_size, index.chunk_length))
     return summary
 
 
@@ -48,11 +48,21 @@ def iter_messages(stream: IO[bytes], summary: Any, topics: Sequence[str], path: 
     return _linear(stream, summary, wanted, path)
 
 
-def _check_chunk_size(path: Path, size: int) -> None:
+def bounded_inflate(compression: str, data: bytes, path: Path) -> bytes:
+    """``data`` decompressed, refused once it passes the cap: for chunks whose format declares no size to check
+    first (ROS 1 bags through rosbags, ascsw.runtime.io.bags)."""
+    out = _inflate(compression, data, MAX_BAG_CHUNK_BYTES + 1, path)
+    check_chunk_size(path, len(out), inflated=True)
+    return out
+
+
+def check_chunk_size(path: Path, size: int, inflated: bool = False) -> None:
     if size > MAX_BAG_CHUNK_BYTES:
-        raise AscswError(f"{path}: a chunk or record of {size} bytes, more than the {MAX_BAG_CHUNK_BYTES} a bag's "
-                         "chunk may hold (ros2 bag writes chunks of a few MiB); refused without reading it: the file "
-                         "is corrupt or made to exhaust memory")
+        what = f"a chunk inflating to more than the {MAX_BAG_CHUNK_BYTES} bytes" if inflated else \
+            f"a chunk or record of {size} bytes, more than the {MAX_BAG_CHUNK_BYTES}"
+        raise AscswError(f"{path}: {what} a bag's chunk may hold (recorders write chunks of a few MiB); refused "
+                         f"{'at the cap' if inflated else 'without reading it'}: the file is corrupt or made to "
+                         "exhaust memory")
 
 
 def _schema(summary: Any, channel: Any) -> Optional[Any]:
@@ -93,7 +103,7 @@ def _read_chunk(stream: IO[bytes], index: Any, path: Path) -> Any:
     if opcode != Opcode.CHUNK:
         raise AscswError(f"{path}: a chunk index points at a record that is not a chunk (opcode {opcode}); the file "
                          "is corrupt")
-    _check_chunk_size(path, length)  # the record's own length, whatever its index said
+    check_chunk_size(path, length)  # the record's own length, whatever its index said
     return Chunk.read(data)
 
 
@@ -124,7 +134,7 @@ def _chunk_records(chunk: Any, path: Path) -> List[Any]:
     from mcap.stream_reader import breakup_chunk
 
     declared = int(chunk.uncompressed_size)
-    _check_chunk_size(path, declared)
+    check_chunk_size(path, declared)
     data = _inflate(chunk.compression, chunk.data, declared + 1, path)
     if len(data) != declared:
         raise AscswError(f"{path}: a chunk declares {declared} bytes once inflated but holds "
@@ -139,6 +149,10 @@ def _inflate(compression: str, data: bytes, limit: int, path: Path) -> bytes:
     """At most ``limit`` bytes of ``data`` decompressed."""
     if compression == "":
         return data[:limit]
+    if compression == "bz2":  # ROS 1 bags
+        import bz2
+
+        return bz2.BZ2Decompressor().decompress(data, max_length=limit)
     if compression == "zstd":
         import zstandard
 
