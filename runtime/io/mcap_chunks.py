@@ -146,22 +146,44 @@ def _chunk_records(chunk: Any, path: Path) -> List[Any]:
 
 
 def _inflate(compression: str, data: bytes, limit: int, path: Path) -> bytes:
-    """At most ``limit`` bytes of ``data`` decompressed."""
+    """At most ``limit`` bytes of ``data`` decompressed (a decoder may hand them over in several reads)."""
     if compression == "":
         return data[:limit]
-    if compression == "bz2":  # ROS 1 bags
-        import bz2
-
-        return bz2.BZ2Decompressor().decompress(data, max_length=limit)
     if compression == "zstd":
         import zstandard
 
-        with zstandard.ZstdDecompressor().stream_reader(io.BytesIO(data)) as reader:
-            return reader.read(limit)
-    if compression == "lz4":
-        import lz4.frame
+        reader = zstandard.ZstdDecompressor().stream_reader(io.BytesIO(data))
+        read, close = reader.read, reader.close
+    elif compression in ("lz4", "bz2"):  # bz2: ROS 1 bags
+        if compression == "lz4":
+            import lz4.frame
 
-        return lz4.frame.LZ4FrameDecompressor().decompress(data, max_length=limit)
-    raise AscswError(f"{path}: a chunk compressed with {compression!r}, which mcap bags do not use (zstd, lz4 or "
-                     "none); the file is corrupt or from an unknown writer")
+            decompressor = lz4.frame.LZ4FrameDecompressor()
+        else:
+            import bz2
 
+            decompressor = bz2.BZ2Decompressor()
+        pending = [data]
+
+        def read(n: int) -> bytes:
+            if decompressor.eof:
+                return b""
+            return decompressor.decompress(pending.pop() if pending else b"", max_length=n)
+
+        def close() -> None:
+            pass
+    else:
+        raise AscswError(f"{path}: a chunk compressed with {compression!r}, which bags do not use (zstd, lz4, bz2 or "
+                         "none); the file is corrupt or from an unknown writer")
+    parts: List[bytes] = []
+    got = 0
+    try:
+        while got < limit:
+            block = read(limit - got)
+            if not block:
+                break
+            parts.append(block)
+            got += len(block)
+    finally:
+        close()
+    return parts[0] if len(parts) == 1 else b"".join(parts)
