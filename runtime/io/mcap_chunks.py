@@ -8,7 +8,8 @@ records inside, ``StreamReader`` for a file without chunk indexes); what is adde
 point where the bytes enter: a record or an inflated chunk larger than ``MAX_BAG_CHUNK_BYTES`` is refused
 from what it declares, before it is read or inflated, and a chunk is inflated through a bounded decompressor,
 so one that holds more than it declares is refused after at most its declared size. Each refusal is one
-AscswError naming the file, the size and the cap.
+AscswError naming the file, the size and the cap. The same bounded inflate serves ROS 1 bags' bz2 and lz4 chunks,
+which rosbags reads (:func:`bounded_inflate`, used by ascsw.runtime.io.bags).
 
 Order: with chunk indexes (what ros2 bag and the mcap writers produce), messages come in log-time order,
 chunks read one at a time as the library does it. A file without them (ros2 bag's ``fastwrite`` preset) is
@@ -57,6 +58,7 @@ def bounded_inflate(compression: str, data: bytes, path: Path) -> bytes:
 
 
 def check_chunk_size(path: Path, size: int, inflated: bool = False) -> None:
+    """The one cap on a bag's chunk or record: ``size`` declared (or, ``inflated``, reached while inflating)."""
     if size > MAX_BAG_CHUNK_BYTES:
         what = f"a chunk inflating to more than the {MAX_BAG_CHUNK_BYTES} bytes" if inflated else \
             f"a chunk or record of {size} bytes, more than the {MAX_BAG_CHUNK_BYTES}"
