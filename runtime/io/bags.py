@@ -18,7 +18,7 @@ import numpy as np
 
 from ascsw.errors import AscswError
 from ascsw.runtime.io.frames import CameraFrame, Source
-from ascsw.runtime.io.images import decode_image
+from ascsw.runtime.io.images import decode_image, decode_label
 from ascsw.runtime.io.ros_messages import header_stamp
 
 COLOUR_TOPICS = ("/camera/camera/color/image_raw", "/camera/color/image_raw",
@@ -30,6 +30,14 @@ INFO_TOPICS = ("/camera/camera/aligned_depth_to_color/camera_info", "/camera/ali
 BAG_SUFFIXES = (".bag", ".mcap", ".db3")
 
 Message = Tuple[str, int, Callable[[], Any]]  # topic, log time (ns), decode() -> message (may raise)
+
+
+def reason(exc: BaseException) -> str:
+    """An exception as words for a message: some (MemoryError, many struct errors) have none of their own, and
+    "cannot read bag x.mcap: ; ..." said nothing."""
+    if isinstance(exc, MemoryError):
+        return "ran out of memory reading it"
+    return str(exc).strip() or type(exc).__name__
 
 
 class RosbagsReader:
@@ -46,19 +54,48 @@ class RosbagsReader:
             self.reader = AnyReader([path])
             self.reader.open()
         except Exception as exc:  # rosbags raises several types for damaged files
-            raise AscswError(f"cannot read bag {path}: {exc}; the file is truncated, corrupt or not a bag") from None
+            raise AscswError(f"cannot read bag {path}: {reason(exc)}; the file is truncated, corrupt or not a bag") from None
+        self._bound_chunks()
         self.topics = {c.topic: c.msgtype for c in self.reader.connections}
         self.counts: Dict[str, Optional[int]] = {}
         for c in self.reader.connections:
             self.counts[c.topic] = (self.counts.get(c.topic) or 0) + c.msgcount
+
+    def _bound_chunks(self) -> None:
+        """ROS 1 chunks inflated with the mcap chunk cap: rosbags inflates a bz2 or lz4 chunk whole, whatever size
+        it turns out to be. Its readers keep each chunk's decompressor beside the chunk's offset (Reader1.chunks);
+        each is replaced by a bounded one. A rosbags without that structure keeps its own (ROS 2 sqlite3 bags
+        have no chunks)."""
+        from functools import partial
+
+        from ascsw.runtime.io.mcap_chunks import bounded_inflate, check_chunk_size
+
+        try:
+            from rosbags.rosbag1.reader import decompressors
+        except ImportError:
+            return
+        names = {id(fn): name for name, fn in decompressors.items()}
+        for reader in getattr(self.reader, "readers", []):
+            chunks = getattr(reader, "chunks", None)
+            if not isinstance(chunks, dict):
+                continue
+            for pos, chunk in chunks.items():
+                compression = names.get(id(getattr(chunk, "decompressor", None)))
+                if compression is None or not hasattr(chunk, "_replace"):
+                    continue
+                check_chunk_size(self.path, int(getattr(chunk, "datasize", 0)))  # its bytes on disk, before a read
+                if compression != "none":
+                    chunks[pos] = chunk._replace(decompressor=partial(bounded_inflate, compression, path=self.path))
 
     def messages(self, topics: List[str]) -> Iterator[Message]:
         conns = [c for c in self.reader.connections if c.topic in topics]
         try:
             for conn, log_time, raw in self.reader.messages(connections=conns):
                 yield conn.topic, log_time, (lambda raw=raw, t=conn.msgtype: self.reader.deserialize(raw, t))
+        except AscswError:  # a chunk refused at the cap names the file itself
+            raise
         except Exception as exc:
-            raise AscswError(f"cannot read bag {self.path}: {exc}; the file is truncated or corrupt") from None
+            raise AscswError(f"cannot read bag {self.path}: {reason(exc)}; the file is truncated or corrupt") from None
 
     def close(self) -> None:
         self.reader.close()
@@ -68,23 +105,20 @@ class McapReader:
     """ROS 2 bags in mcap (a .mcap file, or a bag folder of them), through the mcap libraries."""
 
     def __init__(self, path: Path):
-        from mcap.reader import make_reader
+        from ascsw.runtime.io.mcap_chunks import open_summary
 
         self.path = path
         self.files = sorted(path.glob("*.mcap")) if path.is_dir() else [path]
         self.topics: Dict[str, str] = {}
         self.counts: Dict[str, Optional[int]] = {}
         self._streams = []
-        self._readers = []
+        self._summaries = []
         try:
             for f in self.files:
                 stream = open(f, "rb")
                 self._streams.append(stream)
-                reader = make_reader(stream)
-                summary = reader.get_summary()
-                if summary is None:
-                    raise ValueError("no summary section (the recording did not finish)")
-                self._readers.append(reader)
+                summary = open_summary(stream, f)  # every chunk and record sized before it is read
+                self._summaries.append(summary)
                 counts = summary.statistics.channel_message_counts if summary.statistics else {}
                 for cid, ch in summary.channels.items():
                     schema = summary.schemas.get(ch.schema_id)
@@ -95,16 +129,19 @@ class McapReader:
             raise
         except Exception as exc:  # mcap raises its own types, struct and value errors for damaged files
             self.close()
-            raise AscswError(f"cannot read bag {path}: {exc}; the file is truncated, corrupt or not an mcap bag") from None
+            raise AscswError(f"cannot read bag {path}: {reason(exc)}; the file is truncated, corrupt or not an mcap "
+                             "bag") from None
 
     def messages(self, topics: List[str]) -> Iterator[Message]:
         from mcap_ros2.decoder import DecoderFactory
 
+        from ascsw.runtime.io.mcap_chunks import iter_messages
+
         factory = DecoderFactory()
         decoders: Dict[int, Any] = {}
         try:
-            for reader in self._readers:
-                for schema, channel, message in reader.iter_messages(topics=topics, log_time_order=True):
+            for f, stream, summary in zip(self.files, self._streams, self._summaries):
+                for schema, channel, message in iter_messages(stream, summary, topics, f):
                     if channel.id not in decoders:
                         decoders[channel.id] = factory.decoder_for(channel.message_encoding, schema)
                     decode = decoders[channel.id]
@@ -115,7 +152,7 @@ class McapReader:
         except AscswError:
             raise
         except Exception as exc:
-            raise AscswError(f"cannot read bag {self.path}: {exc}; the file is truncated or corrupt") from None
+            raise AscswError(f"cannot read bag {self.path}: {reason(exc)}; the file is truncated or corrupt") from None
 
     def close(self) -> None:
         for s in self._streams:
@@ -124,7 +161,12 @@ class McapReader:
 
 
 def open_reader(path: Path) -> Union[McapReader, RosbagsReader]:
-    """mcap files and folders of them with the mcap libraries, everything else with rosbags."""
+    """mcap files and folders of them with the mcap libraries, everything else with rosbags; a bag folder is
+    checked by the one rule for bag folders first (every file in it regular: a pipe would block the reader)."""
+    if path.is_dir():
+        from ascsw.runtime.io.sources import check_bag_folder
+
+        check_bag_folder(path)
     if path.suffix.lower() == ".mcap" or (path.is_dir() and any(path.glob("*.mcap"))):
         return McapReader(path)
     return RosbagsReader(path)
@@ -180,7 +222,7 @@ class BagSource(Source):
             try:
                 return decode()
             except Exception as exc:
-                raise AscswError(f"{self.path}: cannot decode the camera_info on {self.info_topic}: {exc}") from None
+                raise AscswError(f"{self.path}: cannot decode the camera_info on {self.info_topic}: {reason(exc)}") from None
         return None
 
     def frames(self) -> Iterator[CameraFrame]:
@@ -230,12 +272,12 @@ class BagSource(Source):
         try:
             msg = decode()
         except Exception as exc:
-            return CameraFrame(index, 0.0, (0, 0), log_time, "", None, error=f"cannot deserialise: {exc}")
+            return CameraFrame(index, 0.0, (0, 0), log_time, "", None, error=f"cannot deserialise: {reason(exc)}")
         try:
             stamp, stamp_ns = header_stamp(msg)
             frame_id = str(msg.header.frame_id)
         except Exception as exc:
-            return CameraFrame(index, 0.0, (0, 0), log_time, "", None, error=f"malformed header: {exc}")
+            return CameraFrame(index, 0.0, (0, 0), log_time, "", None, error=f"malformed header: {reason(exc)}")
         try:
             rgb, error = decode_image(msg, self.colour_topic, expect="colour"), None
         except AscswError as exc:
@@ -246,9 +288,10 @@ class BagSource(Source):
         for name, pairing in pairings.items():
             if frame.error is not None or pairing.secondary is None:
                 continue
-            try:
-                value = decode_image(pairing.secondary, getattr(self, f"{name}_topic"),
-                                     expect="depth" if name == "depth" else None)
+            topic = getattr(self, f"{name}_topic")
+            try:  # a label is read by the one label rule (nonzero = cable) as it is from a folder
+                value = decode_image(pairing.secondary, topic, expect="depth") if name == "depth" else \
+                    decode_label(pairing.secondary, topic)
                 error = None
             except AscswError as exc:
                 value, error = None, str(exc)

@@ -3,12 +3,14 @@
 :func:`input_kind` decides, once for every tool: a `.bag`, `.mcap` or `.db3` file, or a folder holding
 `metadata.yaml` or such files, is a bag; a file with a video suffix is a video; any other folder is an image
 folder; anything else (an image file, a text file) is refused with the kinds that are accepted, and so is a
-path that is neither a regular file nor a folder (a named pipe called x.mcap would block the reader forever).
+path that is neither a regular file nor a folder (a named pipe called x.mcap would block the reader forever),
+or a bag folder holding one (:func:`check_bag_folder`: its metadata.yaml a pipe blocked rosbags forever).
 Frames are decoded through ascsw.runtime.io.images, which sizes every image before decoding it.
 """
 from __future__ import annotations
 
 import math
+import os
 from pathlib import Path
 from typing import Any, Dict, Iterator, Optional, Union
 
@@ -32,11 +34,8 @@ def input_kind(path: Union[Path, str]) -> str:
     if not p.exists():
         raise AscswError(f"input {p} does not exist; give {ACCEPTED}")
     if p.is_dir():
-        if (p / "metadata.yaml").is_file() or any(q.suffix.lower() in (".mcap", ".db3") for q in p.iterdir()):
-            odd = [q.name for q in p.iterdir() if q.suffix.lower() in (".mcap", ".db3") and not q.is_file()]
-            if odd:
-                raise AscswError(f"input {p}: {odd[0]} is not a regular file (a pipe, device or folder); a bag's "
-                                 "files must be files")
+        if os.path.lexists(p / "metadata.yaml") or any(q.suffix.lower() in (".mcap", ".db3") for q in p.iterdir()):
+            check_bag_folder(p)
             return "bag"
         return "folder"
     if not p.is_file():
@@ -50,15 +49,32 @@ def input_kind(path: Union[Path, str]) -> str:
     raise AscswError(f"input {p} is neither a bag nor a video ({suffix or 'no suffix'}); give {ACCEPTED}")
 
 
+def check_bag_folder(path: Path) -> None:
+    """The one rule for a bag folder: every file in it must be a regular file. Readers open metadata.yaml and
+    whatever it lists (rosbags), or every .mcap file (the mcap reader); a named pipe among them blocks the reader
+    forever, waiting for a writer. Subfolders are opened by no reader and may stay."""
+    from ascsw.runtime.documents import what_is
+
+    for q in sorted(path.iterdir()):
+        what = what_is(q)
+        if what not in ("a regular file", "a folder"):
+            raise AscswError(f"input {path}: {q.name} is {what}, not a regular file; every file in a bag folder must "
+                             "be one (a pipe or device would block the bag reader forever): remove it or copy the "
+                             "bag's files")
+
+
 def _positive(v: Any) -> bool:
     return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) and v > 0
 
 
 def read_sequence_json(path: Path) -> Dict[str, Any]:
-    """A sequence folder's sequence.json, with the numbers that reach geometry checked."""
+    """A sequence folder's sequence.json, sized for what it holds (``MAX_SEQUENCE_JSON_BYTES``), with the numbers
+    that reach geometry checked."""
     from ascsw.runtime.documents import read_json
+    from ascsw.runtime.limits import MAX_SEQUENCE_JSON_BYTES
 
-    info = read_json(path)
+    info = read_json(path, MAX_SEQUENCE_JSON_BYTES, "it holds a sequence's intrinsics and per-frame stamps and poses "
+                     "(~0.45 kB a frame): remove what else it carries", what="sequence.json")
     if not isinstance(info, dict):
         raise AscswError(f"{path}: must be a JSON object")
     if "fps" in info and not (_positive(info["fps"]) and MIN_FPS <= info["fps"] <= MAX_FPS):

@@ -50,6 +50,8 @@ def test_malformed_messages_are_counted_and_the_good_frames_replayed(tmp_path, t
     assert "holds mono8 images, not depth" in " ".join(f["error"] for f in s["depth_failures"])
     assert s["frames_with_points"] == 1  # frame 0 only: 6, 7 and 8 lost their depth, the rest their colour
     assert "3 with undecodable depth" in text.out
+    assert s["depth_undecodable"] == 3 and s["depth_mismatched"] == 0
+    assert "0 with depth not matching the colour image or the intrinsics" in text.out
 
 
 def test_video_whose_container_promises_more_frames_than_it_decodes(tmp_path, tiny_bundle, capsys):
@@ -106,6 +108,23 @@ def test_nan_intrinsics_are_refused(tmp_path, tiny_bundle, capsys):
         assert run_cli.main([str(seqs / "seq_000"), "--bundle", str(tiny_bundle), "-o", str(out), "-q"]) == 1
         err = capsys.readouterr().err
         assert "sequence.json" in err and "Traceback" not in err and not out.exists()
+
+
+def test_a_bad_camera_info_is_named_by_where_it_came_from(tmp_path, tiny_bundle, frames, capsys):
+    """Issue 21 re-check NEW-12: camera_info K with NaN said "fx must be a finite number, got nan", naming neither
+    the bag and topic nor --intrinsics."""
+    fs, k = frames
+    bag = tmp_path / "nank"
+    write_realsense_bag(bag, fs[:2], {**k, "fx": float("nan")}, ros=2)
+    out = tmp_path / "o"
+    assert run_cli.main([str(bag), "--bundle", str(tiny_bundle), "-o", str(out), "-q"]) == 1
+    err = capsys.readouterr().err.strip()
+    assert "nank" in err and "/camera/camera/aligned_depth_to_color/camera_info" in err and "fx" in err, err
+    assert "--intrinsics" in err and len(err.splitlines()) == 1 and not out.exists()
+    assert run_cli.main([str(bag), "--bundle", str(tiny_bundle), "-o", str(out), "-q",
+                         "--intrinsics", "1e-300", "1e-300", "80", "60"]) == 1
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("ascsw-run: error: --intrinsics 1e-300 1e-300 80 60:") and "focal" in err, err
 
 
 RUN_SLOWLY = """
