@@ -388,13 +388,34 @@ WRITE_ERRNOS = {errno.ENOSPC: "free some space or write elsewhere", errno.EDQUOT
                 errno.EACCES: "permission denied; write elsewhere"}
 
 
+_STAGING_NAME = re.compile(r"^\..+\.\d+\..+\.tmp$")  # staging_dir's names: .NAME.PID.RANDOM.tmp
+
+
+def vanished_staging(exc: BaseException) -> Optional[Path]:
+    """The staging folder a failed write was inside, when that folder is gone (removed from under the run by
+    someone else: ``rm -rf`` of the output's parent, a cleaner), else None."""
+    if not isinstance(exc, OSError) or exc.errno not in (errno.ENOENT, errno.ESTALE) or not exc.filename:
+        return None
+    parts = Path(os.fsdecode(exc.filename)).parts
+    for i, part in enumerate(parts):
+        if _STAGING_NAME.match(part):
+            folder = Path(*parts[:i + 1])
+            return None if folder.exists() else folder
+    return None
+
+
 def is_write_failure(exc: BaseException) -> bool:
-    """An OSError of the storage (full disk, quota, read-only, I/O error): the run's problem, not a bug."""
-    return isinstance(exc, OSError) and exc.errno in WRITE_ERRNOS
+    """An OSError of the storage (full disk, quota, read-only, I/O error, the output's staging folder removed
+    from under the run): the run's problem, not a bug."""
+    return isinstance(exc, OSError) and (exc.errno in WRITE_ERRNOS or vanished_staging(exc) is not None)
 
 
 def write_failure_message(exc: OSError) -> str:
     """One line: what failed, why, that nothing partial was left, what to do."""
+    gone = vanished_staging(exc)
+    if gone is not None:
+        return (f"the output's staging folder {gone} disappeared while the run wrote into it (removed by another "
+                "program or user?); nothing was kept and finished outputs are as they were; run it again")
     what = f"cannot write {exc.filename}" if exc.filename else "a write failed"
     return (f"{what}: {exc.strerror or os.strerror(exc.errno)}; the run stopped and its staged output was removed "
             f"(finished outputs are as they were); {WRITE_ERRNOS[exc.errno]}")

@@ -169,6 +169,35 @@ def test_a_full_disk_message_names_the_output(tmp_path, writer, capsys):
     assert err.startswith(f"ascsw-x: error: cannot write {dest}: No space left on device") and "\n" not in err, err
 
 
+@pytest.mark.parametrize("writer", ["staging", "atomic_dir"])
+def test_an_output_folder_removed_mid_run_is_one_message(tmp_path, writer, capsys):
+    """`rm -rf` of the output's parent while the run writes (the re-check: two chained FileNotFoundError
+    tracebacks): one line saying the staging folder disappeared, exit 1."""
+    from ascsw.cli._common import run_cli
+
+    dest = tmp_path / "del" / "out"
+
+    def body(argv):
+        with getattr(fsutil, writer)(dest) as tmp:
+            (tmp / "masks").mkdir()
+            shutil.rmtree(tmp_path / "del")
+            (tmp / "masks" / "000001.png").write_bytes(b"png")
+
+    assert run_cli("ascsw-x", body, []) == 1
+    err = capsys.readouterr().err.strip()
+    assert "\n" not in err and "staging folder" in err and "disappeared" in err and str(tmp_path / "del") in err, err
+
+
+def test_a_missing_file_outside_any_staging_folder_is_still_a_bug(tmp_path):
+    from ascsw.cli._common import run_cli
+
+    def body(argv):
+        (tmp_path / "no" / "such").read_bytes()
+
+    with pytest.raises(FileNotFoundError):
+        run_cli("ascsw-x", body, [])
+
+
 def test_a_read_only_filesystem_is_said_as_such(tmp_path, monkeypatch):
     """EROFS was reported as "permission denied": an unwritable folder on a read-only mount says so."""
     import types
