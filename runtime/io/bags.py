@@ -50,6 +50,7 @@ class RosbagsReader:
             raise AscswError(f"{path}: reading ROS 1 and sqlite3 bags needs the [bags] extra (rosbags, Python 3.10+): "
                              "pip install 'ascsw[bags]'; ROS 2 mcap bags need no extra") from None
         self.path = path
+        _refuse_compressed_sqlite3(path)
         try:
             self.reader = AnyReader([path])
             self.reader.open()
@@ -99,6 +100,25 @@ class RosbagsReader:
 
     def close(self) -> None:
         self.reader.close()
+
+
+def _refuse_compressed_sqlite3(path: Path) -> None:
+    """A compressed ROS 2 sqlite3 bag is refused before rosbags opens it: rosbags inflates each message (or each
+    whole storage file, into a temporary folder) with no bound on the size, so a small bag could take any amount
+    of memory or disk. mcap bags with compressed chunks are read directly, within the chunk cap."""
+    import re
+
+    from ascsw.runtime.documents import MAX_JSON_BYTES, read_limited
+
+    meta = path / "metadata.yaml" if path.is_dir() else path.parent / "metadata.yaml"
+    if path.suffix.lower() == ".bag" or not meta.is_file():
+        return
+    text = read_limited(meta, MAX_JSON_BYTES, "bag metadata", "a bag's metadata.yaml").decode("utf-8", "replace")
+    mode = re.search(r"^\s*compression_mode:\s*['\"]?([A-Za-z]+)", text, re.MULTILINE)
+    if mode and mode.group(1).lower() in ("message", "file"):
+        raise AscswError(f"{path}: a compressed ROS 2 sqlite3 bag (compression_mode: {mode.group(1)}), which is "
+                         "read only decompressed: run `ros2 bag decompress` on it first, or record to mcap "
+                         "(`ros2 bag record -s mcap`), whose compressed chunks are read directly")
 
 
 class McapReader:

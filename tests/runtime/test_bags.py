@@ -52,3 +52,25 @@ def test_ros1_chunks_below_the_cap_read_as_before(tmp_path, compression):
     with bags.BagSource(bag, find_depth=False) as src:
         (frame,) = list(src.frames())
     assert frame.error is None and frame.rgb.shape == (1, 100, 3)
+
+
+@pytest.mark.parametrize("mode", ["message", "file"])
+def test_a_compressed_ros2_sqlite3_bag_is_refused_before_rosbags_inflates_it(tmp_path, mode):
+    """rosbags inflates a compressed sqlite3 bag's messages (or whole storage files) without a bound: refused, with
+    the way out. The same bag uncompressed reads."""
+    from ascsw.data.oblique import render_sequence
+    from ascsw.data.rosbag import write_realsense_bag
+    from ascsw.runtime.io.bags import BagSource
+
+    seq = render_sequence(5, 0, frames=2, width=32, height=24, supersample=1)
+    bag = tmp_path / "bag"
+    write_realsense_bag(bag, list(seq), seq.info["intrinsics"], ros=2, storage="sqlite3")
+    with BagSource(bag) as source:
+        assert len(list(source.frames())) == 2
+    meta = bag / "metadata.yaml"
+    text = meta.read_text()
+    assert "compression_mode: ''" in text
+    meta.write_text(text.replace("compression_mode: ''", f"compression_mode: {mode}")
+                    .replace("compression_format: ''", "compression_format: zstd"))
+    with pytest.raises(AscswError, match=f"compressed ROS 2 sqlite3 bag .compression_mode: {mode}.*ros2 bag decompress"):
+        BagSource(bag)
