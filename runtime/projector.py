@@ -68,29 +68,37 @@ class DepthProjector:
         self.depth_scale, self.z_range, self.voxel_size = float(depth_scale), tuple(map(float, z_range)), float(voxel_size)
         self.extrinsic, self.constant_z, self.resize_mask = extrinsic, constant_z, resize_mask
         self.image_size: Optional[Tuple[int, int]] = image_size
+        # intrinsics without a size (camera_info width/height 0, --intrinsics) are for the size of the first frame
+        # they are used with: a camera that changes mode later would otherwise be projected with the old K
+        self.assumed_size: Optional[Tuple[int, int]] = None
+        self.notes: Tuple[str, ...] = ()
         self._rays: Optional[Tuple[Tuple[int, int], np.ndarray, np.ndarray]] = None
 
     @classmethod
     def from_camera_info(cls, info: Any, **kwargs: Any) -> "DepthProjector":
-        """From a sensor_msgs/CameraInfo (ROS 1 `K` or ROS 2 `k`), as a message object or a dict."""
-        from ascsw.runtime.io.ros_messages import camera_info_k
+        """From a sensor_msgs/CameraInfo (ROS 1 `K` or ROS 2 `k`), as a message object or a dict, by the one rule
+        for camera_info (ascsw.runtime.intrinsics: K a camera matrix, binning and ROI applied as image_geometry
+        does, D of its model's length); what the projector leaves out (distortion) is in ``notes``."""
+        from ascsw.runtime.intrinsics import intrinsics_from_camera_info
 
-        k = camera_info_k(info)
-        if k is None or not hasattr(k, "__len__") or len(k) != 9:
-            raise AscswError("camera_info has no 3x3 intrinsic matrix K (9 values)")
-        try:
-            k = [float(v) for v in k]
-        except (TypeError, ValueError):
-            raise AscswError(f"camera_info K must hold 9 numbers, got {list(k)!r}") from None
+        intr = intrinsics_from_camera_info(info)
         if "image_size" not in kwargs:
-            hw = tuple(_field(info, n) for n in ("height", "width"))
-            if all(isinstance(v, (int, np.integer)) and not isinstance(v, bool) and v > 0 for v in hw):
-                kwargs["image_size"] = hw  # 0 x 0 means "not given" in a CameraInfo
-        return cls(fx=k[0], fy=k[4], cx=k[2], cy=k[5], **kwargs)
+            kwargs["image_size"] = intr.image_size
+        projector = cls(fx=intr.fx, fy=intr.fy, cx=intr.cx, cy=intr.cy, **kwargs)
+        projector.notes = intr.notes
+        return projector
+
+    def with_camera_info(self, info: Any) -> "DepthProjector":
+        """A projector with this one's options and the intrinsics of ``info`` (a camera_info that changed)."""
+        return DepthProjector.from_camera_info(
+            info, depth_scale=self.depth_scale, z_range=self.z_range, voxel_size=self.voxel_size,
+            extrinsic=self.extrinsic, constant_z=self.constant_z, resize_mask=self.resize_mask)
 
     def geometry_error(self, depth_hw: Tuple[int, int], mask_hw: Tuple[int, int]) -> Optional[str]:
         """Why a depth image of ``depth_hw`` cannot be projected with these intrinsics for a mask of ``mask_hw``
-        (None when it can): the one rule for colour, depth and intrinsics agreeing."""
+        (None when it can): the one rule for colour, depth and intrinsics agreeing. Intrinsics without a size
+        are taken, at the first depth they accept, as for that size (``assumed_size``); a later depth of another
+        size is refused."""
         depth_hw, mask_hw = tuple(depth_hw[:2]), tuple(mask_hw[:2])
         if mask_hw != depth_hw and self.resize_mask == "refuse":
             return (f"mask {mask_hw} and depth {depth_hw} differ in size; align depth to colour or allow "
@@ -98,8 +106,8 @@ class DepthProjector:
         if self.image_size is not None:
             if depth_hw != self.image_size:
                 return (f"depth is {depth_hw[1]}x{depth_hw[0]} but the intrinsics are for {self.image_size[1]}x"
-                        f"{self.image_size[0]}: points would land in the wrong place; use the camera_info of the "
-                        "depth image (aligned_depth_to_color)")
+                        f"{self.image_size[0]}: points would land in the wrong place; the camera_info must describe "
+                        "the depth image")
             if mask_hw != depth_hw and abs(mask_hw[1] * depth_hw[0] - mask_hw[0] * depth_hw[1]) > 0.01 * mask_hw[1] * depth_hw[0]:
                 return (f"colour {mask_hw[1]}x{mask_hw[0]} and depth {depth_hw[1]}x{depth_hw[0]} differ in aspect ratio; "
                         "depth must be aligned to colour (aligned_depth_to_color)")
@@ -107,9 +115,16 @@ class DepthProjector:
             return (f"colour {mask_hw[1]}x{mask_hw[0]} and depth {depth_hw[1]}x{depth_hw[0]} differ in size and the "
                     "intrinsics do not say which image they describe (no camera_info width/height): points would "
                     "land in the wrong place; align depth to colour, or give a camera_info with its size")
+        elif self.assumed_size is not None and depth_hw != self.assumed_size:
+            return (f"depth is {depth_hw[1]}x{depth_hw[0]} but the intrinsics carry no image size (camera_info "
+                    f"width/height 0, or --intrinsics) and were taken as for the first frame's {self.assumed_size[1]}x"
+                    f"{self.assumed_size[0]}: the camera changed mode, points would land in the wrong place; give a "
+                    "camera_info with its width/height for each mode")
         if not (0 <= self.cx <= depth_hw[1] and 0 <= self.cy <= depth_hw[0]):
             return (f"the principal point ({self.cx:g}, {self.cy:g}) lies outside the {depth_hw[1]}x{depth_hw[0]} depth "
                     "image: the intrinsics are for another resolution")
+        if self.image_size is None and self.assumed_size is None:
+            self.assumed_size = depth_hw  # the first frame these size-less intrinsics are used with
         return None
 
     def _ray_tables(self, shape: Tuple[int, int]):
@@ -156,10 +171,6 @@ class DepthProjector:
         if self.voxel_size > 0 and len(pts):
             pts = voxel_centroids(pts, self.voxel_size, planar=self.constant_z is not None)
         return pts
-
-
-def _field(info: Any, name: str) -> Any:
-    return info.get(name) if isinstance(info, dict) else getattr(info, name, None)
 
 
 def voxel_centroids(points: np.ndarray, size: float, planar: bool = False) -> np.ndarray:

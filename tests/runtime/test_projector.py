@@ -131,3 +131,14 @@ def test_a_focal_length_no_camera_has_is_refused_not_projected_to_nan(fx):
 
     with pytest.raises(AscswError, match="focal lengths must be 1 to 1e\\+06 pixels"):
         DepthProjector(fx, fx, 80, 60)
+
+
+def test_intrinsics_without_a_size_are_for_the_first_frame_they_are_used_with():
+    # adv3 F1: camera_info width/height 0 (or --intrinsics) and a camera that changes mode mid-recording
+    p = DepthProjector.from_camera_info({"k": [95, 0, 80, 0, 95, 60, 0, 0, 1], "height": 0, "width": 0}, voxel_size=0)
+    assert p.geometry_error((120, 160), (120, 160)) is None
+    problem = p.geometry_error((240, 320), (240, 320))
+    assert "carry no image size" in problem and "first frame's 160x120" in problem and "--intrinsics" in problem
+    with pytest.raises(AscswError, match="carry no image size"):
+        p.project(np.full((240, 320), 255, np.uint8), np.full((240, 320), 1000, np.uint16))
+    assert p.geometry_error((120, 160), (120, 160)) is None  # the first mode is still projected
