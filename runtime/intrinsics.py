@@ -21,6 +21,7 @@ import numpy as np
 
 from ascsw.errors import AscswError
 
+K_NAMES = ("fx", "skew", "cx", "0", "fy", "cy", "0", "0", "1")
 DISTORTION_LENGTHS = {"plumb_bob": (5,), "rational_polynomial": (8,), "equidistant": (4,)}
 
 
@@ -58,8 +59,9 @@ def intrinsics_from_camera_info(info: Any) -> Intrinsics:
         k = [float(v) for v in k]
     except (TypeError, ValueError):
         raise AscswError(f"camera_info K must hold 9 numbers, got {list(k)!r}") from None
-    if not all(np.isfinite(k)):
-        raise AscswError(f"camera_info K must hold finite numbers, got {k}")
+    bad = [f"K[{i}] ({name}) = {v}" for i, (name, v) in enumerate(zip(K_NAMES, k)) if not np.isfinite(v)]
+    if bad:
+        raise AscswError(f"camera_info K must hold finite numbers: {', '.join(bad)}")
     if k[3] != 0 or k[6] != 0 or k[7] != 0 or abs(k[8] - 1.0) > 1e-9:
         raise AscswError(f"camera_info K is not a camera matrix [fx 0 cx; 0 fy cy; 0 0 1]: K[3], K[6], K[7] must be 0 "
                          f"and K[8] 1, got {k}")
@@ -115,3 +117,12 @@ def _distortion_notes(info: Any) -> Tuple[str, ...]:
                         "so points far from the image centre are off by the distortion; record the rectified "
                         "(aligned_depth_to_color) image and its camera_info"]
     return tuple(notes)
+
+
+def info_key(info: Any) -> Tuple:
+    """What a camera_info says about its image (K, size, binning, ROI, D), to tell a changed one from a repeat."""
+    roi = field(info, "roi")
+    roi_fields = tuple(field(roi, n) for n in ("x_offset", "y_offset", "width", "height")) if roi is not None else ()
+    return (tuple(float(v) for v in field(info, "k", "K")), field(info, "height"), field(info, "width"),
+            field(info, "binning_x"), field(info, "binning_y"), roi_fields,
+            str(field(info, "distortion_model") or ""), tuple(float(v) for v in (field(info, "d", "D") or ())))

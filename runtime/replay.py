@@ -31,9 +31,11 @@ MAX_LISTED = 20  # failures named in the summary; all are counted
 
 def replay(source, pipeline, out: str, force: bool = False, save_masks: bool = False, save_overlays: bool = False,
            base_frame: Optional[str] = None, progress: bool = True, notes: Optional[List[str]] = None,
-           inputs: Optional[List[str]] = None) -> Dict[str, Any]:
+           inputs: Optional[List[str]] = None, follow_camera_info: bool = True) -> Dict[str, Any]:
     """Run every frame of ``source`` through ``pipeline`` (built by the caller, e.g. Pipeline.from_bundle) and
-    write the output bag; returns the summary. ``inputs`` are paths the output must not overwrite."""
+    write the output bag; returns the summary. ``inputs`` are paths the output must not overwrite.
+    ``follow_camera_info``: a frame that carries its own camera_info (bags) is projected with it, the projector
+    rebuilt and SW reset when it changes; False keeps the caller's projector (--intrinsics)."""
     from ascsw.fsutil import check_writable, fsync_file, replace_with, staging
     from ascsw.progress import progress_bar
 
@@ -41,7 +43,8 @@ def replay(source, pipeline, out: str, force: bool = False, save_masks: bool = F
     check_writable(out_path, force, inputs=[source.path] + list(inputs or []))
     with staging(out_path) as stage:
         bag_dir = stage / out_path.name
-        summary = _run(source, pipeline, bag_dir, save_masks, save_overlays, base_frame, progress, progress_bar)
+        summary = _run(source, pipeline, bag_dir, save_masks, save_overlays, base_frame, progress, progress_bar,
+                       follow_camera_info)
         summary.update(input=str(source.path), notes=list(notes or []) + summary.pop("notes"), **source.describe())
         (bag_dir / "summary.json").write_text(json.dumps(summary, indent=2))
         for f in bag_dir.iterdir():  # the bag and summary synced: late write errors fail the run, not the reader
@@ -51,8 +54,41 @@ def replay(source, pipeline, out: str, force: bool = False, save_masks: bool = F
     return summary
 
 
+class _CameraInfoFollower:
+    """Keeps the pipeline's projector on the camera_info paired with each frame: rebuilt (SW reset) when what the
+    camera_info says changes, a refused one costing only the depth of the frames paired with it."""
+
+    def __init__(self, source, pipeline):
+        self.source, self.pipeline = source, pipeline
+        self.key: Optional[tuple] = None
+        self.changes = 0
+        self.refused: Dict[tuple, str] = {}
+
+    def problem(self, info) -> Optional[str]:
+        from ascsw.runtime.intrinsics import info_key
+
+        try:
+            key = info_key(info)
+        except Exception as exc:  # noqa: BLE001 - a camera_info without a K of numbers
+            return f"the camera_info on {self.source.info_topic} is unusable: {exc}"
+        if key == self.key:
+            return None
+        if key in self.refused:
+            return self.refused[key]
+        try:
+            projector = self.pipeline.projector.with_camera_info(info)
+        except AscswError as exc:
+            self.refused[key] = f"the camera_info on {self.source.info_topic} is refused: {exc}"
+            return self.refused[key]
+        if self.key is not None:
+            self.changes += 1
+            self.pipeline.reset()  # other intrinsics or another mode: SW state does not carry over
+        self.pipeline.projector, self.key = projector, key
+        return None
+
+
 def _run(source, pipeline, bag_dir: Path, save_masks: bool, save_overlays: bool, base_frame: Optional[str],
-         progress: bool, progress_bar) -> Dict[str, Any]:
+         progress: bool, progress_bar, follow_camera_info: bool = True) -> Dict[str, Any]:
     from ascsw.runtime.io.bags import McapBagWriter
 
     writer = McapBagWriter(bag_dir)
@@ -65,6 +101,8 @@ def _run(source, pipeline, bag_dir: Path, save_masks: bool, save_overlays: bool,
     frames = points_total = with_points = 0
     shape = None
     in_base = base_frame and pipeline.projector is not None and pipeline.projector.extrinsic is not None
+    follower = _CameraInfoFollower(source, pipeline) if follow_camera_info and pipeline.projector is not None else None
+    camera_notes = list(pipeline.projector.notes) if pipeline.projector is not None else []
     t_start = time.perf_counter()
     try:
         with progress_bar(source.count or 0, "replay", disable=not progress) as bar:
@@ -75,8 +113,16 @@ def _run(source, pipeline, bag_dir: Path, save_masks: bool, save_overlays: bool,
                     failed.append({"index": f.index, "stamp": f.stamp, "error": f.error})
                     continue
                 kind = "undecodable"
+                if f.depth is not None and follower is not None and f.camera_info is not None:
+                    problem = follower.problem(f.camera_info)
+                    if problem is not None:
+                        f.depth, f.depth_error, kind = None, problem, "geometry"
+                    camera_notes += [n for n in pipeline.projector.notes if n not in camera_notes]
                 if f.depth is not None and pipeline.projector is not None:
                     problem = pipeline.projector.geometry_error(f.depth.shape, f.rgb.shape[:2])
+                    if problem is not None and follower is not None and follower.key is not None:
+                        problem += (f"; no camera_info on {source.info_topic} seen for a "
+                                    f"{f.depth.shape[1]}x{f.depth.shape[0]} image")
                     if problem is not None:  # the mask is still good; points would land in the wrong place
                         f.depth, f.depth_error, kind = None, problem, "geometry"
                 if f.depth_error:
@@ -111,13 +157,18 @@ def _run(source, pipeline, bag_dir: Path, save_masks: bool, save_overlays: bool,
     if miscounted:
         notes.append(f"the container says {source.count} frames, {frames} were decoded: "
                      f"{abs(source.count - frames)} {'missing' if frames < source.count else 'extra'}")
+    notes += list(source.notes) + camera_notes
+    if follower is not None and follower.changes:
+        notes.append(f"the camera_info on {source.info_topic} changed {follower.changes} times (intrinsics or "
+                     "resolution): the projector was rebuilt and SW reset at each")
     notes += pairing_notes(source.stats)
     over = getattr(pipeline.sw, "frames_over_bound", 0)
     if over:
         notes.append(f"{over} frames had more than {pipeline.sw.max_matched} mask components (noise, not cables): SW "
                      "matched the largest that many, the smaller started new ids (the runtime's one bound beyond SW.md: "
                      "runtime/filter.py MAX_MATCHED)")
-    lost = miscounted or source.stats.get("unpaired", 0) or source.stats.get("depth_secondary_unmatched", 0)
+    lost = miscounted or source.stats.get("unpaired", 0) or source.stats.get("depth_secondary_unmatched", 0) or \
+        source.depth_refused
     processed = frames - len(failed)
     total_ms = sum(stages.get("total", [0.0]))
     return {"frames": frames, "container_frames": source.count, "processed": processed, "failed": len(failed),
@@ -137,8 +188,11 @@ def pairing_notes(stats: Dict[str, int]) -> List[str]:
     """What the pairing could not do, for the summary: frames without depth, depth no frame took, clock jumps."""
     notes = []
     if stats.get("depth_secondary_unmatched"):
+        unread = stats.get("colour_unstamped", 0)
+        why = (f"; {unread} colour messages could not be read for their stamp, their depth among these" if unread else
+               ": another clock, or stamped in the future?")
         notes.append(f"{stats['depth_secondary_unmatched']} depth messages paired with no colour frame (their stamps "
-                     "match none within the pairing tolerance: another clock, or stamped in the future?)")
+                     f"match none within the pairing tolerance{why})")
     if stats.get("depth_undecodable"):
         notes.append(f"{stats['depth_undecodable']} depth messages could not be read for their stamp")
     jumps = max(stats.get("depth_stamp_jumps", 0), stats.get("label_stamp_jumps", 0))

@@ -82,9 +82,11 @@ def replay_command(argv: Optional[List[str]]) -> int:
         notes, camera_info = [], None
         if not source.has_depth:
             if args.require_depth:
+                why = "; ".join(source.notes) or "name the topic with --depth-topic"
                 raise AscswError(f"{args.input}: no depth found (no aligned depth topic / depth folder) and "
-                                 "--require-depth was given; name the topic with --depth-topic")
-            notes.append("no depth in the input: masks only, no obstacle points")
+                                 f"--require-depth was given; {why}")
+            if not source.depth_refused:  # a refused depth says why in the source's own note
+                notes.append("no depth in the input: masks only, no obstacle points")
         else:
             k = args.intrinsics
             camera_info = {"k": [k[0], 0, k[2], 0, k[1], k[3], 0, 0, 1]} if k else source.camera_info()
@@ -96,7 +98,7 @@ def replay_command(argv: Optional[List[str]]) -> int:
             expect_sha256=args.expect_sha256, sw=args.sw == "on" and opt.sw_overrides(args), projector=projector)
         s = replay(source, pipe, args.out, force=args.force, save_masks=args.save_masks,
                    save_overlays=args.save_overlays, base_frame=args.output_frame, progress=not args.quiet, notes=notes,
-                   inputs=[args.bundle])
+                   inputs=[args.bundle], follow_camera_info=not args.intrinsics)
     print(f"wrote {args.out}: {s['frames']} frames, {s['processed']} processed, {s['failed']} failed, "
           f"{s['unpaired']} without paired depth, {s['depth_undecodable']} with undecodable depth, "
           f"{s['depth_mismatched']} with depth not matching the colour image or the intrinsics, "

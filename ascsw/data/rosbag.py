@@ -29,7 +29,9 @@ def write_realsense_bag(path: Path | str, frames: Iterable, intrinsics: dict, ro
                         skip_mask: Sequence[int] = (), colour_fields: Optional[Dict[int, dict]] = None,
                         depth_fields: Optional[Dict[int, dict]] = None, depth_log_offset_s: Optional[float] = None,
                         colour_stamp_shift: Optional[Dict[int, float]] = None,
-                        depth_stamp_shift: Optional[Dict[int, float]] = None, info_every_frame: bool = False) -> Path:
+                        depth_stamp_shift: Optional[Dict[int, float]] = None, info_every_frame: bool = False,
+                        frame_intrinsics: Optional[Dict[int, dict]] = None, info_fields: Optional[Dict[int, dict]] = None,
+                        depth_topic: Optional[str] = None, info_topic: Optional[str] = None) -> Path:
     """Frames are objects with .rgb (RGB uint8) and .depth (uint16 mm); stamps at ``fps`` from ``start_s``.
 
     ``mask_topic``: also write each frame's .mask (mono8, nonzero = cable) there with the colour stamp, as a
@@ -39,13 +41,17 @@ def write_realsense_bag(path: Path | str, frames: Iterable, intrinsics: dict, ro
     colour frame (default: at its stamp, ``depth_offset_s`` after; negative logs it first).
     ``colour_stamp_shift`` / ``depth_stamp_shift``: seconds added to chosen frames' header stamps only (their
     log times stay), for the clock jumps and glitches real recordings carry. ``info_every_frame``: a camera_info
-    with every frame (1 ms before it), as realsense2_camera publishes it live; else one, with the first frame."""
+    with every frame (1 ms before it), as realsense2_camera publishes it live; else one, with the first frame.
+    ``frame_intrinsics``: intrinsics from frame i on (a camera that changes mode, a recalibration; frames may
+    change size too); ``info_fields`` overrides CameraInfo fields of the camera_info written with frame i
+    (``{0: {"width": 0, "height": 0}}``, binning, roi, d, distortion_model). ``depth_topic`` / ``info_topic``
+    replace realsense2_camera's aligned names (unaligned depth is ``.../depth/image_rect_raw``)."""
     from rosbags.typesys import Stores, get_typestore
 
     path = Path(path)
     ts = get_typestore(Stores.ROS1_NOETIC if ros == 1 else Stores.ROS2_HUMBLE)
     T = ts.types
-    names = topics(ros)
+    names = {**topics(ros), **{n: t for n, t in (("depth", depth_topic), ("info", info_topic)) if t}}
     if ros == 1:
         from rosbags.rosbag1 import Writer
 
@@ -82,6 +88,7 @@ def write_realsense_bag(path: Path | str, frames: Iterable, intrinsics: dict, ro
     for i, f in enumerate(frames):
         t = start_s + i / fps
         ns = int(round(t * 1e9))
+        k = (frame_intrinsics or {}).get(i, k)
         if i == 0 or info_every_frame:
             kk = np.array([k["fx"], 0, k["cx"], 0, k["fy"], k["cy"], 0, 0, 1], np.float64)
             pp = np.array([k["fx"], 0, k["cx"], 0, 0, k["fy"], k["cy"], 0, 0, 0, 1, 0], np.float64)
@@ -89,10 +96,18 @@ def write_realsense_bag(path: Path | str, frames: Iterable, intrinsics: dict, ro
                           binning_x=0, binning_y=0,
                           roi=T["sensor_msgs/msg/RegionOfInterest"](x_offset=0, y_offset=0, height=0, width=0,
                                                                    do_rectify=False))
+            for name, v in (info_fields or {}).get(i, {}).items():
+                if name == "roi":
+                    v = T["sensor_msgs/msg/RegionOfInterest"](**{"do_rectify": False, **v})
+                elif name in ("k", "d"):
+                    v = np.asarray(v, np.float64)
+                fields[name if ros == 2 or name not in ("k", "d") else name.upper()] = v
             if ros == 1:
-                info = T["sensor_msgs/msg/CameraInfo"](D=np.zeros(5), K=kk, R=np.eye(3).ravel(), P=pp, **fields)
+                fields = {"D": np.zeros(5), "K": kk, **fields}
+                info = T["sensor_msgs/msg/CameraInfo"](R=np.eye(3).ravel(), P=pp, **fields)
             else:
-                info = T["sensor_msgs/msg/CameraInfo"](d=np.zeros(5), k=kk, r=np.eye(3).ravel(), p=pp, **fields)
+                fields = {"d": np.zeros(5), "k": kk, **fields}
+                info = T["sensor_msgs/msg/CameraInfo"](r=np.eye(3).ravel(), p=pp, **fields)
             writer.write(i_conn, ns - (1_000_000 if info_every_frame else 0), serialize(info, info.__msgtype__))
         tc = t + (colour_stamp_shift or {}).get(i, 0.0)
         if compressed:

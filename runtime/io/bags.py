@@ -5,12 +5,16 @@ ROS 2 mcap bags are read and written with the mcap libraries (mcap, mcap-ros2-su
 without rosbags. ROS 1 bags and ROS 2 sqlite3 bags need rosbags (the [bags] extra, Python 3.10+), and say so.
 
 Topics are found by realsense2_camera's naming (ROS 1 `/camera/...`, ROS 2 `/camera/camera/...`) unless
-given. Depth (and, for labelled recordings, label masks) pair with the colour frames by header stamp, the
+given; only depth aligned to colour (aligned_depth_to_color) is paired: realsense2_camera's unaligned depth
+(depth/image_rect_raw) is refused with one note, masks still made. camera_info pairs with each frame like depth:
+the latest at or before the frame's stamp, or one for the frame's size (a camera that changes mode, a
+recalibration), at most MAX_CAMERA_INFOS distinct ones kept. Depth (and, for labelled recordings, label masks) pair with the colour frames by header stamp, the
 nearest within a tolerance, streaming in colour order (ascsw.runtime.io.pairing: bounded memory, stamps that
 jump or run backwards cost only the frames they touch, depth that pairs with nothing is counted).
 """
 from __future__ import annotations
 
+from collections import OrderedDict
 from pathlib import Path
 from typing import Any, Callable, Dict, Iterator, List, Optional, Tuple, Union
 
@@ -23,10 +27,14 @@ from ascsw.runtime.io.ros_messages import header_stamp
 
 COLOUR_TOPICS = ("/camera/camera/color/image_raw", "/camera/color/image_raw",
                  "/camera/camera/color/image_raw/compressed", "/camera/color/image_raw/compressed")
-DEPTH_TOPICS = ("/camera/camera/aligned_depth_to_color/image_raw", "/camera/aligned_depth_to_color/image_raw",
-                "/camera/camera/depth/image_rect_raw", "/camera/depth/image_rect_raw")
+# only depth aligned to colour pairs with it: colour-mask pixels index depth pixels one to one
+DEPTH_TOPICS = ("/camera/camera/aligned_depth_to_color/image_raw", "/camera/aligned_depth_to_color/image_raw")
+# depth in the depth camera's own frame and resolution (realsense2_camera without align_depth): never paired
+UNALIGNED_DEPTH_TOPICS = ("/camera/camera/depth/image_rect_raw", "/camera/depth/image_rect_raw",
+                          "/camera/camera/depth/image_raw", "/camera/depth/image_raw")
 INFO_TOPICS = ("/camera/camera/aligned_depth_to_color/camera_info", "/camera/aligned_depth_to_color/camera_info",
                "/camera/camera/color/camera_info", "/camera/color/camera_info")
+MAX_CAMERA_INFOS = 8  # distinct camera_info kept for pairing (camera modes, recalibrations): a few hundred bytes each
 BAG_SUFFIXES = (".bag", ".mcap", ".db3")
 
 Message = Tuple[str, int, Callable[[], Any]]  # topic, log time (ns), decode() -> message (may raise)
@@ -183,10 +191,12 @@ class BagSource(Source):
             raise AscswError(f"bag {self.path} does not exist")
         self.reader = open_reader(self.path)
         self.topics = self.reader.topics
+        super().__init__()
         try:
             self.colour_topic = self._pick(colour_topic, COLOUR_TOPICS, "colour", "--colour-topic", required=True)
             self.depth_topic = self._pick(depth_topic, DEPTH_TOPICS if find_depth else (), "depth", "--depth-topic",
                                           required=False)
+            self.depth_refused = self._refuse_unaligned(depth_topic, find_depth)
             self.info_topic = self._pick(info_topic, INFO_TOPICS, "camera_info", "--info-topic", required=False)
             self.label_topic = self._pick(label_topic, (), "label", "--label-topic", required=False)
         except AscswError:
@@ -195,7 +205,7 @@ class BagSource(Source):
         self.tolerance, self.label_tolerance = float(pair_tolerance), float(label_tolerance)
         self.count = self.reader.counts.get(self.colour_topic)
         self.has_depth = self.depth_topic is not None
-        super().__init__()
+        self._infos: "OrderedDict[Tuple, Tuple[float, Optional[Tuple[int, int]], Any]]" = OrderedDict()
 
     def _pick(self, given: Optional[str], defaults, what: str, flag: str, required: bool) -> Optional[str]:
         listing = ", ".join(f"{t} ({m})" for t, m in sorted(self.topics.items())) or "none"
@@ -208,6 +218,20 @@ class BagSource(Source):
             raise AscswError(f"{self.path}: no {what} topic found by RealSense naming ({', '.join(defaults[:2])}); "
                              f"name it with {flag}. Topics in the bag: {listing}")
         return found
+
+    def _refuse_unaligned(self, given: Optional[str], find_depth: bool) -> bool:
+        """Depth not aligned to colour is refused, found by default or named: projecting colour-mask pixels
+        through it indexes the wrong depth pixel (the two cameras differ in place and often not in size)."""
+        unaligned = given if given in UNALIGNED_DEPTH_TOPICS else None
+        if unaligned is None and given is None and self.depth_topic is None and find_depth:
+            unaligned = next((t for t in UNALIGNED_DEPTH_TOPICS if t in self.topics), None)
+        if unaligned is None:
+            return False
+        self.depth_topic = None
+        self.notes.append(f"depth on {unaligned} is not aligned to the colour image: not used (masks only, no "
+                          "obstacle points); record with realsense2_camera align_depth.enable:=true "
+                          "(aligned_depth_to_color), or name an aligned depth topic with --depth-topic")
+        return True
 
     def describe(self) -> Dict[str, Any]:
         return {"colour_topic": self.colour_topic, "depth_topic": self.depth_topic, "label_topic": self.label_topic}
@@ -227,6 +251,7 @@ class BagSource(Source):
 
     def frames(self) -> Iterator[CameraFrame]:
         """Colour frames in order with paired depth and label (None when unpaired, counted in ``stats``)."""
+        from ascsw.runtime.intrinsics import info_key
         from ascsw.runtime.io.pairing import StampPairer
 
         pairers = {name: (topic, StampPairer(tol)) for name, topic, tol in
@@ -240,8 +265,12 @@ class BagSource(Source):
             for r in released:
                 pending[r.primary][1][name] = r
 
-        for topic, log_time, decode in self.reader.messages([self.colour_topic] + list(by_topic)):
+        infos = [self.info_topic] if self.info_topic and self.has_depth else []
+        for topic, log_time, decode in self.reader.messages([self.colour_topic] + list(by_topic) + infos):
             now = log_time * 1e-9
+            if topic == self.info_topic and topic not in by_topic and topic != self.colour_topic:
+                self._keep_info(decode, info_key)
+                continue
             if topic in by_topic:
                 name = by_topic[topic]
                 try:
@@ -252,11 +281,13 @@ class BagSource(Source):
                     continue
                 take(name, pairers[name][1].add_secondary(stamp, now, msg))
             else:
-                frame = self._colour_frame(index, log_time, decode)
+                frame, stamp = self._colour_frame(index, log_time, decode)
                 pending[index] = (frame, {})
                 index += 1
-                for name, (_, pairer) in pairers.items():
-                    take(name, pairer.add_primary(frame.stamp if frame.error is None else None, now, frame.index))
+                if stamp is None:
+                    self.stats["colour_unstamped"] = self.stats.get("colour_unstamped", 0) + 1
+                for name, (_, pairer) in pairers.items():  # a frame whose image failed still takes its depth
+                    take(name, pairer.add_primary(stamp, now, frame.index))
             while next_out in pending and len(pending[next_out][1]) == len(pairers):
                 yield self._complete(*pending.pop(next_out))
                 next_out += 1
@@ -268,21 +299,61 @@ class BagSource(Source):
             yield self._complete(*pending.pop(next_out))
             next_out += 1
 
-    def _colour_frame(self, index: int, log_time: int, decode) -> CameraFrame:
+    def _colour_frame(self, index: int, log_time: int, decode) -> Tuple[CameraFrame, Optional[float]]:
+        """The frame and the stamp to pair it by (None when its header could not be read: only then does its
+        depth belong to no frame)."""
         try:
             msg = decode()
         except Exception as exc:
-            return CameraFrame(index, 0.0, (0, 0), log_time, "", None, error=f"cannot deserialise: {reason(exc)}")
+            return CameraFrame(index, 0.0, (0, 0), log_time, "", None, error=f"cannot deserialise: {reason(exc)}"), None
         try:
             stamp, stamp_ns = header_stamp(msg)
             frame_id = str(msg.header.frame_id)
         except Exception as exc:
-            return CameraFrame(index, 0.0, (0, 0), log_time, "", None, error=f"malformed header: {reason(exc)}")
+            return CameraFrame(index, 0.0, (0, 0), log_time, "", None, error=f"malformed header: {reason(exc)}"), None
         try:
             rgb, error = decode_image(msg, self.colour_topic, expect="colour"), None
         except AscswError as exc:
             rgb, error = None, str(exc)
-        return CameraFrame(index, stamp, stamp_ns, log_time, frame_id, rgb, error=error)
+        return CameraFrame(index, stamp, stamp_ns, log_time, frame_id, rgb, error=error), stamp
+
+    def _keep_info(self, decode, info_key) -> None:
+        """Keep a camera_info for pairing: distinct ones (by what they say) with the stamp each was last seen at,
+        the oldest dropped past MAX_CAMERA_INFOS."""
+        from ascsw.runtime.intrinsics import intrinsics_from_camera_info
+
+        try:
+            msg = decode()
+            stamp = header_stamp(msg)[0]
+            key = info_key(msg)
+        except Exception:
+            self.stats["camera_info_undecodable"] = self.stats.get("camera_info_undecodable", 0) + 1
+            return
+        old = self._infos.pop(key, None)
+        if old is not None:
+            size = old[1]
+        else:
+            try:
+                size = intrinsics_from_camera_info(msg).image_size
+            except AscswError:
+                size = None  # refused when a frame uses it, naming why
+        self._infos[key] = (stamp, size, msg)
+        while len(self._infos) > MAX_CAMERA_INFOS:
+            self._infos.popitem(last=False)
+
+    def _info_for(self, frame: CameraFrame) -> Optional[Any]:
+        """The camera_info of a frame: the latest at or before its stamp (within the pairing tolerance), unless it
+        is for another size than the frame's depth and one for that size was seen (a camera changing mode)."""
+        if not self._infos:
+            return None
+        entries = list(self._infos.values())
+        before = [e for e in entries if e[0] <= frame.stamp + self.tolerance] or entries
+        chosen = max(before, key=lambda e: e[0])
+        if frame.depth is not None and chosen[1] is not None and chosen[1] != frame.depth.shape[:2]:
+            same = [e for e in entries if e[1] == frame.depth.shape[:2]]
+            if same:
+                chosen = max(same, key=lambda e: e[0])
+        return chosen[2]
 
     def _complete(self, frame: CameraFrame, pairings: Dict[str, Any]) -> CameraFrame:
         for name, pairing in pairings.items():
@@ -299,6 +370,8 @@ class BagSource(Source):
                 frame.depth, frame.depth_error = value, error
             else:
                 frame.label, frame.label_error = value, error
+        if frame.error is None and self.has_depth:
+            frame.camera_info = self._info_for(frame)
         return frame
 
 

@@ -9,7 +9,7 @@ from __future__ import annotations
 import abc
 import dataclasses
 from pathlib import Path
-from typing import Any, Dict, Iterator, NamedTuple, Optional, Tuple
+from typing import Any, Dict, Iterator, List, NamedTuple, Optional, Tuple
 
 import numpy as np
 
@@ -27,6 +27,7 @@ class CameraFrame:
     depth_error: Optional[str] = None  # why the paired depth is unusable
     label: Optional[np.ndarray] = None  # a labelled recording's mask, bool (images.label_mask: nonzero = cable)
     label_error: Optional[str] = None
+    camera_info: Optional[Any] = None  # the camera_info paired with this frame (bags that carry one per frame)
 
 
 class LabelledFrame(NamedTuple):
@@ -50,9 +51,11 @@ class Source(abc.ABC):
     path: Path
     count: Optional[int] = None
     has_depth: bool = False
+    depth_refused: bool = False  # the input has depth the source would not pair (not aligned to colour)
 
     def __init__(self) -> None:
         self.stats: Dict[str, int] = {"unpaired": 0}
+        self.notes: List[str] = []  # what the source decided about its input (a depth it refused), for the summary
 
     @abc.abstractmethod
     def frames(self) -> Iterator[CameraFrame]:

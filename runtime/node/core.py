@@ -92,7 +92,6 @@ class NodeCore:
 
     # ---- inputs: called from the adapter's callbacks ----------------------------------------------------------
     def on_camera_info(self, msg: Any) -> None:
-        from ascsw.runtime.io.ros_messages import camera_info_k
         from ascsw.runtime.projector import DepthProjector
 
         self.stats.count("info_received")
@@ -104,7 +103,10 @@ class NodeCore:
             self._say("info-invalid:" + str(exc)[:60], WARN, f"camera_info on {self.settings.info_topic} refused: {exc}; "
                       "waiting for a valid one (no obstacle points until then)")
             return
-        key = (tuple(float(v) for v in camera_info_k(msg)), projector.image_size)
+        # what the projector uses (binning and ROI applied): the same rule as the replay's camera_info per frame
+        key = (projector.fx, projector.fy, projector.cx, projector.cy, projector.image_size)
+        for note in projector.notes:
+            self._say("info-note:" + note[:60], WARN, f"camera_info on {self.settings.info_topic}: {note}")
         with self._lock:
             self._info_problem = None
             if key == self._projector_key:
