@@ -23,6 +23,8 @@ from ascsw.runtime.io.images import check_size, read_image_file
 IMAGE_EXTS = (".png", ".jpg", ".jpeg", ".bmp")
 VIDEO_EXTS = (".mp4", ".avi", ".mkv", ".mov", ".webm")
 BAG_EXTS = (".bag", ".mcap", ".db3")
+MAX_CONTAINER_FRAMES = 10 ** 9  # over a year at 30 fps: a larger count is a container that does not know
+
 ACCEPTED = "a ROS 1 .bag, a ROS 2 bag (folder, .mcap or .db3), an image folder or a video file"
 # a sequence.json's frame rate, where it stamps frames that carry no stamps: camera rates, with room both ways
 MIN_FPS, MAX_FPS = 0.01, 10000.0
@@ -142,6 +144,14 @@ class FolderSource(Source):
             yield frame
 
 
+def container_count(value: float) -> Optional[int]:
+    """A video's own frame count, or None where the container does not say: OpenCV gives 0, a negative number
+    (a raw MJPEG stream: -2**63) or NaN then, and taking those as counts made a bogus "N extra frames" note."""
+    if not math.isfinite(value) or not 1 <= value <= MAX_CONTAINER_FRAMES:
+        return None
+    return int(value)
+
+
 class VideoSource(Source):
     def __init__(self, path: Path):
         super().__init__()
@@ -158,7 +168,7 @@ class VideoSource(Source):
                 raise
         fps = self.cap.get(cv2.CAP_PROP_FPS)
         self.fps = fps if fps and math.isfinite(fps) and fps > 0 else 30.0
-        self.count = int(self.cap.get(cv2.CAP_PROP_FRAME_COUNT)) or None
+        self.count = container_count(self.cap.get(cv2.CAP_PROP_FRAME_COUNT))
 
     def frames(self) -> Iterator[CameraFrame]:
         i = 0
