@@ -149,7 +149,10 @@ def test_a_malformed_depth_costs_only_that_frames_points(tiny_bundle, sequence):
 
 
 @pytest.mark.parametrize("bad", [{"k": [0.0] * 9}, {"k": [float("nan")] + [1.0] * 8}, {"k": [1.0] * 4},
-                                 {"width": 10, "height": 10}])
+                                 {"width": 10, "height": 10},
+                                 # adv3 F5, by the replay's one rule: not a camera matrix, skew, D of the wrong length
+                                 {"k": [100.0, 0, 80, 0, 100, 60, 0, 0, 0]}, {"k": [100.0, 9, 80, 0, 100, 60, 0, 0, 1]},
+                                 {"distortion_model": "plumb_bob", "d": [0.1, 0.0, 0.0]}])
 def test_an_unusable_camera_info_is_refused_until_a_valid_one_comes(tiny_bundle, sequence, bad):
     frames, k = sequence
     core, rec = core_for(tiny_bundle)
@@ -304,3 +307,21 @@ def test_frames_over_the_sw_component_bound_are_counted_and_reported(tiny_bundle
     snap = core.stop()
     assert snap["sw_over_bound"] == 3 and values["SW frames over the component bound"] == "3"
     assert "3 noisy masks over SW's component bound" in core.summary()
+
+
+def test_a_binned_camera_info_gives_the_binned_image_its_intrinsics(tiny_bundle, sequence):
+    """adv3 F4: a camera_info for a 2x2 binned image (width/height and K at the calibrated resolution) refused
+    every depth as "intrinsics for another size"; the node now applies binning as image_geometry does."""
+    frames, k = sequence
+    full = {**k, "fx": 2 * k["fx"], "fy": 2 * k["fy"], "cx": 2 * k["cx"], "cy": 2 * k["cy"],
+            "width": 2 * k["width"], "height": 2 * k["height"]}
+    core, rec = core_for(tiny_bundle)
+    core.on_camera_info(camera_info(full, binning_x=2, binning_y=2))
+    for i, f in enumerate(frames[:2]):
+        core.on_colour(image(f.rgb, T0 + i / 30))
+        core.on_depth(image(f.depth, T0 + i / 30 + 0.003))
+        wait_for(lambda: core.stats.processed == i + 1)
+    snap = core.stop()
+    assert len(rec.clouds) == 2 and not snap["depth_failed_by_reason"]
+    p = core.pipeline.projector
+    assert (p.fx, p.cx, p.image_size) == (k["fx"], k["cx"], (k["height"], k["width"]))
