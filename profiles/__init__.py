@@ -37,7 +37,7 @@ OBJECTIVE_KINDS = ("robot", "iou")
 PHANTOM_METRICS = ("phantom_cells_per_frame", "phantom_obstacles_per_frame", "phantom_frame_rate",
                    "phantom_frame_rate_near")
 OBJECTIVE_POSITIVE = ("tolerance_m", "near_m", "cell_m")
-OBJECTIVE_KEYS = ("kind", "phantom_metric", "max_phantom", "recall_loss_max", "bands_m", "min_points",
+OBJECTIVE_KEYS = ("kind", "phantom_metric", "max_phantom", "recall_loss_max", "erosion_only", "bands_m", "min_points",
                   "decay_frames") + OBJECTIVE_POSITIVE
 
 
@@ -145,6 +145,8 @@ def _validate_objective(obj: Any, path: Path) -> None:
     for key in OBJECTIVE_POSITIVE:
         if key in obj and (not _number(obj[key]) or obj[key] <= 0):
             _fail(path, f"objective.{key} must be a positive number of metres, got {obj[key]!r}")
+    if "erosion_only" in obj and not isinstance(obj["erosion_only"], bool):
+        _fail(path, f"objective.erosion_only must be true or false, got {obj['erosion_only']!r}")
     if "max_phantom" in obj and (not _number(obj["max_phantom"]) or obj["max_phantom"] < 0):
         _fail(path, f"objective.max_phantom must be a number >= 0, got {obj['max_phantom']!r}")
     if "recall_loss_max" in obj and (not _number(obj["recall_loss_max"]) or not 0 <= obj["recall_loss_max"] <= 1):

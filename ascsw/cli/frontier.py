@@ -1,9 +1,13 @@
 """ascsw-frontier: which operating point (input size, resize, precision, backend, SW) a robot should run.
 
-For each point it exports (cached), scores on labelled sequences, re-tunes SW on the validation sequences,
-measures the host pipeline (all points interleaved in one run) and estimates the device's (or measures it on
-the device). Writes OUT.md, OUT.json, OUT.csv and OUT.png; recommends the most accurate point on validation
-whose device pipeline fits the budget. With --record, the choice goes where `ascsw-export --profile P` finds it.
+For each point it exports (cached), scores on labelled sequences (pixel IoU and, where they have depth and
+intrinsics, what the robot's costmap gets: cables found by distance, phantom obstacles), re-tunes SW on the
+validation sequences by the profile's objective (by default the robot's: recall within 2 m never lowered,
+phantoms surely cut, the erosion alone a candidate, else SW off), measures the host pipeline (all points
+interleaved in one run) and estimates the device's (or measures it on the device). Writes OUT.md, OUT.json,
+OUT.csv and OUT.png; recommends, of the points whose device pipeline fits the budget, the fastest as good as the
+best on validation by the objective (robot: recall within 2 m, then phantoms; iou: cable IoU). With --record,
+the choice goes where `ascsw-export --profile P` finds it.
 Default data: the synthetic validation (seed 2025) and test (seed 2026) sequences, first --frames of each.
 """
 from __future__ import annotations
@@ -42,6 +46,9 @@ def build_parser() -> argparse.ArgumentParser:
     opt.add_workers(p, "the SW sweeps")
     p.add_argument("--ray", metavar="ADDRESS", help="run exports, points and the latency run as Ray tasks on the "
                    "cluster at HOST:PORT (the data must be on storage every host reads); needs the [cluster] extra")
+    p.add_argument("--objective", choices=("robot", "iou"), help="override the profile's [objective] kind: robot "
+                   "(SW and the recommendation by recall within 2 m and phantom obstacles) or iou (by cable IoU, as "
+                   "the paper)")
     p.add_argument("--record", action="store_true", help="record the recommendation beside the checkpoint for "
                    "`ascsw-export --profile P`")
     p.add_argument("-o", "--out", help="report stem (default frontier-results/PROFILE-DATE)")
@@ -63,6 +70,13 @@ def frontier_command(argv: Optional[List[str]]) -> int:
                         "frames": Bound(0, 10 ** 6, why="0: all"),
                         "budget_ms": Bound(0.0, 1e5, integer=False, low_open=True, unit="milliseconds")})
     profile = load_profile(args.profile)  # every option is checked before any work
+    from ascsw.evaluation.objective import Objective
+
+    objective = Objective.from_profile(profile)
+    if args.objective:
+        import dataclasses
+
+        objective = dataclasses.replace(objective, kind=args.objective)
     sizes = [grid.parse_size(s, "--input-size") for s in args.input_size] if args.input_size else list(grid.DEFAULT_SIZES)
     if args.precision:
         grid.check_precisions(args.precision, profile)
@@ -79,7 +93,8 @@ def frontier_command(argv: Optional[List[str]]) -> int:
     command = " ".join(shlex.quote(a) for a in ["ascsw-frontier"] + list(sys.argv[1:] if argv is None else argv))
     report = run_frontier(args.profile, args.checkpoint, args.data, args.val_data, sizes, args.precision, args.resize,
                           args.budget_ms, args.frames or None, args.duration, args.threads, max(1, args.workers),
-                          args.quiet, command, args.backend, ray_address=args.ray)
+                          args.quiet, command, args.backend, ray_address=args.ray, objective=objective)
+    report["objective_overridden"] = bool(args.objective)
     texts = {"md": rep.markdown(report), "json": rep.to_json(report), "csv": rep.to_csv(report)}
     for kind in ("md", "json", "csv"):
         with atomic_file(outputs[kind], force=args.force) as tmp:

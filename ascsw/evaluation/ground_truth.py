@@ -257,3 +257,100 @@ class TruthCollector:
                               "8-connected components of its label mask (ids do not last from frame to frame, so no "
                               "time to first detection): " + ", ".join(Path(n).name for n in components[:5]))
         return self.truths
+
+
+def pack_truths(truths: List[Optional[SequenceTruth]], notes: List[str]) -> Dict[str, np.ndarray]:
+    """Collected truth as plain arrays (no pickle), for a cache kept beside raw masks (ascsw-frontier's). Each
+    sequence's frames concatenated: cable points with (frame, cable id, count) rows, distractor points with (frame,
+    cause, count), the depth under the support with (frame, count, components, support bytes). The geometry is not
+    kept: :func:`unpack_truths` reads it again from the sequences (their sequence.json), which costs nothing."""
+    import json
+
+    meta: Dict[str, Any] = {"notes": list(notes), "sequences": []}
+    out: Dict[str, np.ndarray] = {}
+    for s, t in enumerate(truths):
+        if t is None:
+            meta["sequences"].append(None)
+            continue
+        causes = sorted({c for f in t.frames.values() for c in f.distractors})
+        rows: Dict[str, List[List[int]]] = {"cables": [], "distractors": [], "frames": []}
+        parts: Dict[str, List[np.ndarray]] = {"cables": [], "distractors": [], "depth": [], "support": []}
+        for i in sorted(t.frames):
+            f = t.frames[i]
+            for cable, pts in sorted(f.cables.items()):
+                rows["cables"].append([i, cable, len(pts)])
+                parts["cables"].append(np.asarray(pts, np.float32).reshape(-1, 3))
+            for cause, pts in sorted(f.distractors.items()):
+                rows["distractors"].append([i, causes.index(cause), len(pts)])
+                parts["distractors"].append(np.asarray(pts, np.float32).reshape(-1, 3))
+            support = np.zeros(0, np.uint8) if f.support is None else np.asarray(f.support, np.uint8)
+            rows["frames"].append([i, len(f.depth), int(f.components), len(support) if f.support is not None else -1])
+            parts["depth"].append(np.asarray(f.depth))
+            parts["support"].append(support)
+        for name in ("cables", "distractors"):
+            out[f"{name}_rows{s}"] = np.array(rows[name], np.int64).reshape(-1, 3)
+            out[f"{name}{s}"] = np.concatenate(parts[name]) if parts[name] else np.zeros((0, 3), np.float32)
+        out[f"frame_rows{s}"] = np.array(rows["frames"], np.int64).reshape(-1, 4)
+        dtype = np.dtype(t.depth_dtype) if t.depth_dtype is not None else np.dtype(np.uint16)
+        out[f"depth{s}"] = np.concatenate(parts["depth"]).astype(dtype) if parts["depth"] else np.zeros(0, dtype)
+        out[f"support{s}"] = np.concatenate(parts["support"]) if parts["support"] else np.zeros(0, np.uint8)
+        meta["sequences"].append({"name": t.name, "shape": list(t.shape), "depth_dtype": dtype.str,
+                                  "stable_ids": t.stable_ids, "fps": t.fps, "missing_depth": t.missing_depth,
+                                  "causes": causes})
+    out["meta"] = np.array(json.dumps(meta))
+    return out
+
+
+def unpack_truths(arrays: Any, sequences: List[Any]) -> Tuple[List[Optional[SequenceTruth]], List[str]]:
+    """:func:`pack_truths` back, with each sequence's geometry read again; ValueError when the arrays do not fit
+    the sequences (a stale cache entry)."""
+    import json
+
+    meta = json.loads(str(arrays["meta"]))
+    if len(meta["sequences"]) != len(sequences):
+        raise ValueError("cached truth is for another number of sequences")
+    truths: List[Optional[SequenceTruth]] = []
+    for s, (m, seq) in enumerate(zip(meta["sequences"], sequences)):
+        if m is None:
+            truths.append(None)
+            continue
+        geometry, why = geometry_of(seq)
+        if geometry is None:
+            raise ValueError(f"cached truth for a sequence without geometry now: {why}")
+        t = SequenceTruth(geometry=geometry, name=m["name"], shape=tuple(m["shape"]), depth_dtype=np.dtype(m["depth_dtype"]),
+                          stable_ids=bool(m["stable_ids"]), fps=m["fps"], missing_depth=int(m["missing_depth"]))
+        split: Dict[str, Dict[int, Dict[Any, np.ndarray]]] = {"cables": {}, "distractors": {}}
+        for name in split:
+            pts, at = arrays[f"{name}{s}"], 0
+            for i, key, n in arrays[f"{name}_rows{s}"].tolist():
+                key = key if name == "cables" else m["causes"][key]
+                split[name].setdefault(i, {})[key] = pts[at:at + n]
+                at += n
+        depth, support, d_at, s_at = arrays[f"depth{s}"], arrays[f"support{s}"], 0, 0
+        for i, n, components, nbytes in arrays[f"frame_rows{s}"].tolist():
+            packed = None
+            if nbytes >= 0:
+                packed, s_at = support[s_at:s_at + nbytes], s_at + nbytes
+            t.frames[i] = FrameTruth(cables=split["cables"].get(i, {}), distractors=split["distractors"].get(i, {}),
+                                     depth=depth[d_at:d_at + n], support=packed, components=bool(components))
+            d_at += n
+        truths.append(t)
+    return truths, list(meta["notes"])
+
+
+def collect_from_masks(sequences: List[Any], masks, collector: "TruthCollector", progress=None) -> None:
+    """Feed ``collector`` every labelled frame of ``sequences`` with its raw mask from ``masks`` (packed, as
+    ascsw.evaluation.predictors.raw_masks keeps them), without segmenting again: the truth for masks computed
+    earlier. Sequences without the geometry for obstacles get their note without their frames being read."""
+    from ascsw.evaluation.scoring import unpack
+
+    for s, (seq, packed) in enumerate(zip(sequences, masks)):
+        if geometry_of(seq)[0] is None:
+            collector._start(s, seq)
+            if progress:
+                progress(len(packed))
+            continue
+        for i, (frame, (pred, _, shape)) in enumerate(zip(seq.frames(), packed)):
+            collector(s, seq, i, frame, unpack(pred, shape) if shape is not None else pred)
+            if progress:
+                progress(1)

@@ -68,7 +68,7 @@ def run_evaluation(opts: EvalOptions) -> Dict[str, Any]:
     from ascsw.evaluation.objective import Objective, choose_sw, verdict
     from ascsw.evaluation.obstacle_scoring import count_with_obstacles, obstacle_effect, obstacle_scores_of
     from ascsw.evaluation.predictors import raw_masks
-    from ascsw.evaluation.scoring import score, scores_of, sw_effect
+    from ascsw.evaluation.scoring import MORPHOLOGY_ONLY, score, scores_of, sw_effect
     from ascsw.profiles import load_profile
     from ascsw.progress import progress_bar
     from ascsw.runtime.contract import PAPER_SW
@@ -110,8 +110,7 @@ def run_evaluation(opts: EvalOptions) -> Dict[str, Any]:
                         "obstacles": obstacle_scores_of(obstacles, settings) if truths else None})
         if len(own) == 2:
             # how much of the change the morphology alone makes (the same kernel, a one-frame window: no vote)
-            morph_ious, morph_obstacles = count_with_obstacles(masks, truths, {**sw_cfg, "window": 1, "tolerance": 0},
-                                                               settings)
+            morph_ious, morph_obstacles = count_with_obstacles(masks, truths, {**sw_cfg, **MORPHOLOGY_ONLY}, settings)
             effect = {"model": m.name, "artifact": m.label, **sw_effect(own[0], own[1]),
                       "morphology_only_delta_miou": scores_of(morph_ious)["miou"] - own[0]["miou"]}
             if truths:
@@ -129,14 +128,16 @@ def run_evaluation(opts: EvalOptions) -> Dict[str, Any]:
             grid = dict(kernels=tuple(map(tuple, opts.sweep_kernels or sw_sweep.SWEEP_KERNELS)),
                         windows=tuple(opts.sweep_windows or sw_sweep.SWEEP_WINDOWS),
                         tolerances=tuple(opts.sweep_tolerances or sw_sweep.SWEEP_TOLERANCES))
-            n = len(grid["kernels"]) * len(grid["windows"]) * len(grid["tolerances"]) * len(distances)
             robot = objective.kind == "robot" and truths is not None
-            with progress_bar(n, f"SW sweep {m.name}", disable=opts.quiet) as bar:
+            # the erosion alone (a one-frame window) is a candidate of its own where the objective allows it
+            points = sw_sweep.sweep_points(match_distances=distances, morphology_only=robot and objective.erosion_only,
+                                           **grid)
+            with progress_bar(len(points), f"SW sweep {m.name}", disable=opts.quiet) as bar:
                 sweep_execution[m.name] = {}
-                sweeps[m.name] = sw_sweep.sweep(masks, match_distances=distances, progress=bar.update,
+                sweeps[m.name] = sw_sweep.sweep(masks, progress=bar.update, points=points,
                                                 workers=max(1, opts.workers), truths=truths if robot else None,
                                                 obstacle_settings=settings, ray_address=opts.ray_address,
-                                                execution=sweep_execution[m.name], **grid)
+                                                execution=sweep_execution[m.name])
             without = next((r for r in own if not r["sw"]), None)
             if without is None:
                 without = {"model": m.name, **score(masks, None, per_sequence=True),

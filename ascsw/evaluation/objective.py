@@ -11,7 +11,13 @@ A profile names it (``[objective]``, ascsw.profiles; the default below when a pr
   most r.
   Of the eligible settings the one with the highest pooled recall within near_m wins (ties: fewer phantoms,
   then the shorter window: less lag). With none eligible the recommendation is SW off, and why.
-- ``kind = "iou"``: the paper's measure, the surest 2-class mIoU gain (scoring.most_consistent).
+  ``erosion_only`` (default true): the erosion alone, SW's morphology step without the vote (a one-frame window,
+  scoring.MORPHOLOGY_ONLY), is a candidate too, judged by the same criteria and labelled "erosion only" wherever it
+  is chosen. It is what the robot would run when it meets the objective: a cheaper filter with no lag, not the
+  paper's temporal SW, and said to be so. Settings whose vote cannot drop anything are that same filter and are
+  judged as it (ties go to the one-frame window). false: voting settings only (the paper's convention).
+- ``kind = "iou"``: the paper's measure, the surest 2-class mIoU gain (scoring.most_consistent), among voting
+  settings only, as before.
 
 Monotonicity makes (1) strict: with erosion SW can only remove pixels, so it can only lose detections; a
 setting passes when on most sequences it loses none within near_m.
@@ -41,6 +47,7 @@ class Objective:
     phantom_metric: str = "phantom_cells_per_frame"
     max_phantom: Optional[float] = None
     recall_loss_max: float = 0.01  # one (cable, frame) pair in a hundred within near_m
+    erosion_only: bool = True  # the morphology alone may be chosen (robot kind), labelled as such
     obstacles: ObstacleSettings = dataclasses.field(default_factory=ObstacleSettings)
 
     def __post_init__(self):
@@ -49,6 +56,8 @@ class Objective:
         if self.phantom_metric not in PHANTOM_METRICS:
             raise AscswError(f"objective phantom_metric {self.phantom_metric!r} unknown; valid: "
                              f"{', '.join(PHANTOM_METRICS)}")
+        if not isinstance(self.erosion_only, bool):
+            raise AscswError(f"objective erosion_only must be true or false, got {self.erosion_only!r}")
         for name in ("max_phantom", "recall_loss_max"):
             v = getattr(self, name)
             if v is None and name == "max_phantom":
@@ -61,7 +70,8 @@ class Objective:
         """From a profile's [objective] table (every key optional)."""
         if not isinstance(table, dict):
             raise AscswError(f"{where} must be a table")
-        known = {"kind", "phantom_metric", "max_phantom", "recall_loss_max"} | set(OBSTACLE_KEYS)
+        own = ("kind", "phantom_metric", "max_phantom", "recall_loss_max", "erosion_only")
+        known = set(own) | set(OBSTACLE_KEYS)
         unknown = sorted(set(table) - known)
         if unknown:
             raise AscswError(f"{where}: unknown key {unknown[0]!r}; valid: {', '.join(sorted(known))}")
@@ -69,8 +79,7 @@ class Objective:
                     for k in OBSTACLE_KEYS if k in table}
         try:
             settings = ObstacleSettings(**obstacle)
-            return cls(**{k: table[k] for k in ("kind", "phantom_metric", "max_phantom", "recall_loss_max")
-                          if k in table}, obstacles=settings)
+            return cls(**{k: table[k] for k in own if k in table}, obstacles=settings)
         except AscswError as exc:
             raise AscswError(f"{where}: {exc}") from None
         except TypeError as exc:
@@ -86,11 +95,14 @@ class Objective:
         cap = "" if self.max_phantom is None else f", {self.phantom_metric} <= {self.max_phantom:g}"
         return (f"maximise cable recall within {self.obstacles.near_m:g} m subject to SW cutting "
                 f"{self.phantom_metric} (95% interval of the per-sequence change below zero{cap}) and not lowering "
-                f"that recall (its interval reaching zero, pooled loss <= {self.recall_loss_max:g})")
+                f"that recall (its interval reaching zero, pooled loss <= {self.recall_loss_max:g}); candidates: the "
+                + ("voting settings and the erosion alone (no vote, labelled erosion only)" if self.erosion_only else
+                   "voting settings only"))
 
     def to_dict(self) -> Dict[str, Any]:
         return {"kind": self.kind, "phantom_metric": self.phantom_metric, "max_phantom": self.max_phantom,
-                "recall_loss_max": self.recall_loss_max, "obstacles": self.obstacles.to_dict(),
+                "recall_loss_max": self.recall_loss_max, "erosion_only": self.erosion_only,
+                "obstacles": self.obstacles.to_dict(),
                 "rule": self.describe()}
 
 
@@ -121,29 +133,46 @@ def verdict(without: Dict[str, Any], with_sw: Dict[str, Any], objective: Objecti
             objective.phantom_metric: phantom}
 
 
+def candidates(sweep_rows: List[Dict[str, Any]], objective: Objective) -> List[Dict[str, Any]]:
+    """The sweep rows the robot objective may choose from: settings that vote, and, where the objective allows
+    it, the erosion alone (every setting whose vote drops nothing and whose kernel erodes)."""
+    from ascsw.evaluation.scoring import morphology_only, votes
+
+    return [r for r in sweep_rows if votes(r) or (objective.erosion_only and morphology_only(r))]
+
+
+def kind_of(sw: Optional[Dict[str, Any]]) -> str:
+    """"off", "erosion only" (the morphology without the vote) or "sw" (the temporal filter)."""
+    from ascsw.evaluation.scoring import votes
+
+    return "off" if not sw else ("sw" if votes(sw) else "erosion only")
+
+
 def choose_sw(sweep_rows: List[Dict[str, Any]], without: Dict[str, Any], objective: Objective) -> Dict[str, Any]:
     """The SW setting the objective picks from sweep rows (each with its ``obstacles`` scores for a robot
-    objective), against ``without`` (the SW-off row). Returns {"sw": setting or None for off, "row", "rule",
-    "note", "eligible", "considered"}."""
+    objective), against ``without`` (the SW-off row). Returns {"sw": setting or None for off, "kind" ("sw",
+    "erosion only" or "off"), "row", "rule", "note", "eligible", "considered"}."""
     from ascsw.evaluation.scoring import most_consistent, votes
 
     if objective.kind == "iou":
         row = most_consistent(sweep_rows, without)
-        return {"sw": _setting(row), "row": row, "rule": objective.describe(), "eligible": None,
+        return {"sw": _setting(row), "kind": "sw", "row": row, "rule": objective.describe(), "eligible": None,
                 "considered": len(sweep_rows), "note": f"surest mIoU gain at {_label(row)}"}
     base = without.get("obstacles")
     if base is None:
         raise AscswError("the robot objective needs obstacle metrics: the data have no depth and intrinsics "
                          "(choose with kind = \"iou\", or give sequences with depth/ and sequence.json)")
-    voting = [r for r in sweep_rows if votes(r)]
-    judged = [(r, verdict(base, r["obstacles"], objective)) for r in voting if r.get("obstacles")]
+    judged = [(r, verdict(base, r["obstacles"], objective)) for r in candidates(sweep_rows, objective)
+              if r.get("obstacles")]
     eligible = [(r, v) for r, v in judged if v["eligible"]]
+    erosion = sum(not votes(r) for r, _ in judged)
+    what = f"{len(judged)} SW settings" + (f" ({len(judged) - erosion} voting, {erosion} erosion only)" if erosion else "")
     out = {"rule": objective.describe(), "eligible": len(eligible), "considered": len(judged)}
     if not eligible:
         lowers = sum(any("recall" in x for x in v["reasons"]) for _, v in judged)
         no_cut = sum(any("cut" in x for x in v["reasons"]) for _, v in judged)
-        return {**out, "sw": None, "row": None,
-                "note": f"SW off: none of the {len(judged)} SW settings meets the objective ({lowers} lower recall "
+        return {**out, "sw": None, "kind": "off", "row": None,
+                "note": f"SW off: none of the {what} meets the objective ({lowers} lower recall "
                         f"within {objective.obstacles.near_m:g} m, {no_cut} do not surely cut "
                         f"{objective.phantom_metric})"}
 
@@ -154,16 +183,24 @@ def choose_sw(sweep_rows: List[Dict[str, Any]], without: Dict[str, Any], objecti
 
     row, v = max(eligible, key=key)
     p = v[objective.phantom_metric]
-    return {**out, "sw": _setting(row), "row": row, "verdict": v,
+    return {**out, "sw": _setting(row), "kind": kind_of(row), "row": row, "verdict": v,
             "note": f"{_label(row)}: recall within {objective.obstacles.near_m:g} m {row['obstacles']['near_recall']:.3f} "
                     f"(SW off {base['near_recall']:.3f}), {objective.phantom_metric} {p['with']:.3f} (off "
-                    f"{p['without']:.3f}, per-sequence change in [{p['interval_95'][0]:+.3f}, {p['interval_95'][1]:+.3f}])"}
+                    f"{p['without']:.3f}, per-sequence change in [{p['interval_95'][0]:+.3f}, {p['interval_95'][1]:+.3f}])"
+                    f"; {len(eligible)} of the {what} meet the objective"}
 
 
 def _setting(row: Dict[str, Any]) -> Dict[str, Any]:
+    from ascsw.evaluation.scoring import MORPHOLOGY_ONLY, votes
+
+    if not votes(row):  # the erosion alone in its one form: a one-frame window, no match distance to keep
+        return {"kernel": list(row["kernel"]), **MORPHOLOGY_ONLY,
+                **({"morph": row["morph"]} if row.get("morph", "erode") != "erode" else {})}
     out = {"kernel": list(row["kernel"]), "window": row["window"], "tolerance": row["tolerance"]}
     if row.get("match_distance") is not None:
         out["match_distance"] = row["match_distance"]
+    if row.get("morph", "erode") != "erode":
+        out["morph"] = row["morph"]
     return out
 
 

@@ -111,6 +111,31 @@ def obstacle_scores_of(parts: Sequence[Optional[ObstacleCounts]], settings: Obst
     return out
 
 
+# the metrics that are a ratio of two sums, as (numerator, denominator) of ObstacleCounts, so that a resample of
+# sequences pools them exactly (ascsw.frontier.recommend's noise); near recall is the near band's
+RATIO_COUNTS = {
+    "phantom_cells_per_frame": ("phantom_cells", "frames"),
+    "phantom_obstacles_per_frame": ("phantom_obstacles", "frames"),
+    "phantom_frame_rate": ("phantom_frames", "frames"),
+    "phantom_frame_rate_near": ("phantom_frames_near", "frames"),
+    "voxel_precision": ("det_matched", "det_voxels"),
+    "voxel_recall": ("gt_matched", "gt_voxels"),
+}
+
+
+def ratio_counts(parts: Sequence[Optional[ObstacleCounts]], metric: str,
+                 settings: ObstacleSettings) -> Optional[List[List[int]]]:
+    """Per sequence, [numerator, denominator] of ``metric`` (``near_recall``: cables detected within near_m and
+    in view there; else RATIO_COUNTS); None when a sequence has no obstacle truth."""
+    if any(p is None for p in parts):
+        return None
+    if metric == "near_recall":
+        return [[int(p.bands.get(settings.near_label, [0, 0])[1]), int(p.bands.get(settings.near_label, [0, 0])[0])]
+                for p in parts]
+    num, den = RATIO_COUNTS[metric]
+    return [[int(getattr(p, num)), int(getattr(p, den))] for p in parts]
+
+
 def obstacle_effect(without: Dict[str, Any], with_sw: Dict[str, Any],
                     metrics: Sequence[str] = EFFECT_METRICS) -> Dict[str, Dict[str, Any]]:
     """Per metric: the pooled change, and the mean per-sequence change with its 95% interval from resampling

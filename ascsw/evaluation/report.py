@@ -7,7 +7,17 @@ from typing import Any, Dict, List, Optional
 PAPER_TABLE3 = [("DeepLabV3+", 0.5953), ("RT-DLO", 0.1817), ("ASCNet", 0.622), ("ASC-SW", 0.7405)]
 
 
+MORPHOLOGY_NAMES = {"erode": "erosion", "dilate": "dilation", "close": "closing"}
+
+
 def describe_sw(params: Dict[str, Any]) -> str:
+    from ascsw.evaluation.scoring import MORPHOLOGY_ONLY, votes
+
+    if not votes(params):  # the morphology alone: said so, not passed off as SW
+        morph = MORPHOLOGY_NAMES.get(params.get("morph", "erode"), params.get("morph", "erode"))
+        window = {k: params[k] for k in MORPHOLOGY_ONLY} != MORPHOLOGY_ONLY
+        return f"{morph} only {tuple(params['kernel'])}, no vote" + (
+            f" (window {params['window']}, tolerance {params['tolerance']})" if window else "")
     text = f"{tuple(params['kernel'])}, {params['window']}, {params['tolerance']}"
     if params.get("match_distance"):
         text += f", match {params['match_distance']:g} px"

@@ -127,8 +127,8 @@ def sw_effect_with_morphology(masks, without: Dict[str, Any], with_sw: Dict[str,
                               sw: Dict[str, Any]) -> Dict[str, Any]:
     """:func:`sw_effect`, plus how much of the change the morphology alone makes (the same kernel with a one-frame
     window: no vote), so a gain that is only the erosion is not credited to the temporal filter."""
-    morphology_only = score(masks, {**sw, "window": 1, "tolerance": 0})
-    return {**sw_effect(without, with_sw), "morphology_only_delta_miou": morphology_only["miou"] - without["miou"]}
+    alone = score(masks, {**sw, **MORPHOLOGY_ONLY})
+    return {**sw_effect(without, with_sw), "morphology_only_delta_miou": alone["miou"] - without["miou"]}
 
 
 def most_consistent(sweep_rows: List[Dict[str, Any]], without: Dict[str, Any]) -> Dict[str, Any]:
@@ -150,4 +150,22 @@ def most_consistent(sweep_rows: List[Dict[str, Any]], without: Dict[str, Any]) -
 def votes(sw: Dict[str, Any]) -> bool:
     """Whether the temporal vote can drop anything at these settings (else SW is its morphology alone)."""
     return sw["tolerance"] < sw["window"] - 1
+
+
+# the morphology alone in its one form: a one-frame window, nothing to vote over, no lag and no state. Every
+# setting whose vote drops nothing (tolerance >= window - 1) gives these masks; the robot objective may choose it
+# (ascsw.evaluation.objective), labelled as what it is
+MORPHOLOGY_ONLY = {"window": 1, "tolerance": 0}
+
+
+def morphology_only(sw: Dict[str, Any]) -> bool:
+    """Whether the setting is the morphology alone (its vote drops nothing) and the morphology changes the mask
+    (a (1, 1) kernel leaves it as it is: that is SW off)."""
+    return not votes(sw) and tuple(sw["kernel"]) != (1, 1)
+
+
+def morphology_only_points(kernels: Sequence[Sequence[int]], morph: str = "erode") -> List[Dict[str, Any]]:
+    """The morphology alone for every kernel that changes the mask, as the candidates a sweep adds."""
+    extra = {} if morph == "erode" else {"morph": morph}
+    return [{"kernel": tuple(k), **MORPHOLOGY_ONLY, **extra} for k in kernels if tuple(k) != (1, 1)]
 

@@ -50,18 +50,35 @@ def _sweep_point(sw: Dict[str, Any]) -> Dict[str, Any]:
     return {**scores_of(ious, per_sequence=True), "obstacles": obstacle_scores_of(obstacles, settings)}
 
 
+def sweep_points(kernels: Sequence[tuple] = SWEEP_KERNELS, windows: Sequence[int] = SWEEP_WINDOWS,
+                 tolerances: Sequence[int] = SWEEP_TOLERANCES, match_distances: Sequence[Optional[float]] = (None,),
+                 morphology_only: bool = False, voting_only: bool = False) -> List[Dict[str, Any]]:
+    """The grid's settings (kernel x window x tolerance x match distance; ``None``: the filter's default distance).
+    ``voting_only`` leaves out the settings whose vote drops nothing; ``morphology_only`` adds the morphology alone
+    (a one-frame window) for every kernel that changes the mask, the candidate a robot objective may choose."""
+    from ascsw.evaluation.scoring import morphology_only_points, votes
+
+    points = [{"kernel": tuple(k), "window": w, "tolerance": t, **({} if d is None else {"match_distance": d})}
+              for d in match_distances for k in kernels for w in windows for t in tolerances]
+    if voting_only:
+        points = [p for p in points if votes(p)]
+    return points + (morphology_only_points(kernels) if morphology_only else [])
+
+
 def sweep(masks, kernels: Sequence[tuple] = SWEEP_KERNELS, windows: Sequence[int] = SWEEP_WINDOWS,
           tolerances: Sequence[int] = SWEEP_TOLERANCES, match_distances: Sequence[Optional[float]] = (None,),
           progress=None, workers: int = 1, truths=None, obstacle_settings=None, ray_address: Optional[str] = None,
-          execution: Optional[Dict[str, Any]] = None) -> List[Dict[str, Any]]:
-    """Score every (kernel, window, tolerance, match distance); ``None`` is the filter's default distance.
+          execution: Optional[Dict[str, Any]] = None, points: Optional[List[Dict[str, Any]]] = None
+          ) -> List[Dict[str, Any]]:
+    """Score every (kernel, window, tolerance, match distance), or the given ``points`` (:func:`sweep_points`).
     With ``workers`` > 1 the points run in parallel processes, each holding its own unpacked copy of the masks;
     with ``ray_address``, as Ray tasks on that cluster (ascsw.evaluation.on_ray; ``execution`` receives where
     they ran). The rows are the same either way. With ``truths`` (ascsw.evaluation.ground_truth) and
     ``obstacle_settings``, each row also carries its ``obstacles`` scores."""
     truth = [truths, obstacle_settings] if truths is not None and any(t is not None for t in truths) else None
-    points = [{"kernel": tuple(k), "window": w, "tolerance": t, **({} if d is None else {"match_distance": d})}
-              for d in match_distances for k in kernels for w in windows for t in tolerances]
+    if points is None:
+        points = sweep_points(kernels, windows, tolerances, match_distances)
+    points = [{**p, "kernel": tuple(p["kernel"])} for p in points]
     if ray_address:
         from ascsw.evaluation.on_ray import sweep_on_ray
 
@@ -105,6 +122,11 @@ def plot_sweep(rows: List[Dict[str, Any]], raw_miou: float, path: str, title: st
         import matplotlib.pyplot as plt
     except ImportError:
         return None
+    from ascsw.evaluation.scoring import MORPHOLOGY_ONLY
+
+    # the morphology alone (a one-frame window) is a line of its own, not a point on the window axis
+    alone = {tuple(r["kernel"]): r["miou"] for r in rows if all(r[k] == v for k, v in MORPHOLOGY_ONLY.items())}
+    rows = [r for r in rows if not all(r[k] == v for k, v in MORPHOLOGY_ONLY.items())] or rows
     best_distance = max(rows, key=lambda r: r["miou"]).get("match_distance")
     rows = [r for r in rows if r.get("match_distance") == best_distance]
     kernels = sorted({tuple(r["kernel"]) for r in rows})
@@ -115,6 +137,8 @@ def plot_sweep(rows: List[Dict[str, Any]], raw_miou: float, path: str, title: st
             pts = sorted((r["window"], r["miou"]) for r in rows if tuple(r["kernel"]) == k and r["tolerance"] == t)
             ax.plot([p[0] for p in pts], [p[1] for p in pts], marker="o", label=f"K={t}")
         ax.axhline(raw_miou, color="grey", linestyle="--", label="no SW")
+        if k in alone:
+            ax.axhline(alone[k], color="black", linestyle=":", label="erosion only")
         ax.set_title(f"kernel {k}")
         ax.set_xlabel("window (frames)")
     axes[0].set_ylabel("2-class mIoU")

@@ -1,6 +1,7 @@
 """The frontier's heavy parts as Ray tasks (``ascsw-frontier --ray ADDRESS``): one export per variant, one task
-per point (a variant's export at one host precision on one backend: segment validation and test, re-tune SW),
-then the latency of every point measured interleaved in one task, on one host, which the report names.
+per point (a variant's export at one host precision on one backend: segment validation and test, gather the
+obstacle truth, re-tune SW by the objective), then the latency of every point measured interleaved in one task,
+on one host, which the report names.
 
 Exports are made once, on a worker, and shared through the object store: the driver keeps a copy in its own cache
 (where a local run would have put it, so the recommended bundle is at hand and a later local run reuses it) and
@@ -35,14 +36,18 @@ def _export_on_host(variant, checkpoint, checkpoint_sha: str, host_precs: Sequen
 
 
 def _score_on_host(point: Tuple[str, str, str], shipped: Dict[str, Any], val_path: str, test_path: str,
-                   frames: Optional[int], threads: int) -> Dict[str, Any]:
+                   frames: Optional[int], threads: int, objective=None) -> Dict[str, Any]:
     variant_key, backend, hp = point
     bundle = Path(shipped[variant_key].local_path())
     val = score.load_data(val_path, frames, "--val-data")
     test = score.load_data(test_path, frames, "--data")
-    vm = score.raw_masks(bundle, hp, val, score.data_key(val_path, frames), threads, None, backend)
-    tm = score.raw_masks(bundle, hp, test, score.data_key(test_path, frames), threads, None, backend)
-    return score.tune_and_score(vm, tm, workers=1)  # the task holds one CPU
+    settings = objective.obstacles if objective is not None else None
+    vm, vt, vn = score.masks_and_truth(bundle, hp, val, score.data_key(val_path, frames), threads, None, backend,
+                                       settings)
+    tm, tt, tn = score.masks_and_truth(bundle, hp, test, score.data_key(test_path, frames), threads, None, backend,
+                                       settings)
+    # the task holds one CPU
+    return {**score.tune_and_score(vm, tm, 1, objective, vt, tt), "obstacle_notes": vn + tn}
 
 
 def _measure_on_host(_: Any, points: List[Dict[str, Any]], shipped: Dict[str, Any], camera_hw, run_profile,
@@ -53,12 +58,13 @@ def _measure_on_host(_: Any, points: List[Dict[str, Any]], shipped: Dict[str, An
     local = [{"bundle": shipped[p["variant_key"]].local_path(), "host_precision": p["host_precision"],
               "backend": p["backend"], "acc": {"sw": p["sw"]}} for p in points]
     stats, protocol = measure_points(local, camera_hw, run_profile, on_target, threads, duration_s, quiet=True)
-    return {"stats": [[stats[(id(p), False)], stats[(id(p), True)]] for p in local], "protocol": protocol,
+    return {"stats": [[stats[(id(p), False)], stats.get((id(p), True))] for p in local], "protocol": protocol,
             "host": device.host_info()}
 
 
 def score_points(cluster, source: Dict[str, Any], variants, precisions: Sequence[str], backends: Sequence[str], val,
-                 val_path: str, test_path: str, frames: Optional[int], threads: int, quiet: bool) -> List[Dict[str, Any]]:
+                 val_path: str, test_path: str, frames: Optional[int], threads: int, quiet: bool,
+                 objective=None) -> List[Dict[str, Any]]:
     """What run.score_points returns, the work done on the cluster: points in the same order, each with its
     export in this machine's cache and its accuracy."""
     from ascsw.fsutil import atomic_dir
@@ -95,7 +101,8 @@ def score_points(cluster, source: Dict[str, Any], variants, precisions: Sequence
     items = [(v, backend, hp) for v in variants for backend in backends for hp in host_precs]
     with progress_bar(len(items), f"frontier: points on Ray {cluster.address}", disable=quiet) as bar:
         outcomes = cluster.map(_score_on_host, [(v.key, b, hp) for v, b, hp in items],
-                               args=(shipped, val_path, test_path, frames, threads), on_outcome=lambda o: bar.update(1),
+                               args=(shipped, val_path, test_path, frames, threads, objective),
+                               on_outcome=lambda o: bar.update(1),
                                label=lambda p: " ".join(p))
     _raise_failed(cluster, outcomes, "point")
     return [{"variant": v, "host_precision": hp, "backend": b, "acc": o.value, "shipped": shipped[v.key],
@@ -115,7 +122,9 @@ def measure_points(cluster, points: List[Dict[str, Any]], camera_hw, run_profile
                                                   duration_s), num_cpus=min(threads, biggest), label="latency")
     stats = {}
     for p, (off, on) in zip(points, o.value["stats"]):
-        stats[(id(p), False)], stats[(id(p), True)] = off, on
+        stats[(id(p), False)] = off
+        if on is not None:  # a point whose SW is off has no SW pipeline
+            stats[(id(p), True)] = on
     return stats, o.value["protocol"], {"where": "ray", "host": o.host, "hostname": o.timing["hostname"],
                                         **o.value["host"]}
 

@@ -4,14 +4,22 @@ from __future__ import annotations
 import csv
 import io
 import json
-from typing import Any, Dict, Optional
+from typing import Any, Dict, List, Optional
 
 
 def _sw(sw: Optional[Dict[str, Any]]) -> str:
+    from ascsw.evaluation.scoring import votes
+
     if not sw:
         return "off"
+    if not votes(sw):
+        return f"erosion only ({sw['kernel'][0]},{sw['kernel'][1]}), no vote"
     return f"({sw['kernel'][0]},{sw['kernel'][1]})/{sw['window']}/{sw['tolerance']}" + (
         f"/{sw['match_distance']:g} px" if sw.get("match_distance") else "")
+
+
+def _f(v: Optional[float], digits: int = 3) -> str:
+    return "-" if v is None else f"{v:.{digits}f}"
 
 
 def _effect(r: Dict[str, Any]) -> str:
@@ -55,9 +63,14 @@ def markdown(report: Dict[str, Any]) -> str:
              f"sequences, {d['validation']['frames']} frames. Test (reported only): {d['test']['path']}, "
              f"{d['test']['sequences']} sequences, {d['test']['frames']} frames. Camera {report['camera'][0]}x"
              f"{report['camera'][1]}.\n",
+             f"Objective (profile {report['profile']} `[objective]`{_objective_source(report)}): "
+             f"{(report.get('objective') or {}).get('rule', 'cable IoU')}. SW per point: "
+             f"{(report.get('sw_grid') or {}).get('rule', '-')}.\n",
              f"**Recommended** (budget {report['budget_ms']:g} ms, {report['budget_source']}): {rec['note']}\n",
              f"Rule: {rec.get('rule', '')}. The previous rule ({(rec.get('previous_rule') or {}).get('rule', '-')}) "
-             f"picks {(rec.get('previous_rule') or {}).get('point') or 'nothing'}.\n",
+             f"picks {(rec.get('previous_rule') or {}).get('point') or 'nothing'}"
+             + (f"; by validation cable IoU ({rec['by_iou']['rule']}): {rec['by_iou']['point'] or 'nothing'}"
+                if rec.get("by_iou") else "") + ".\n",
              "| point | input | resize | precision | backend | SW (kernel/window/tolerance/match) | test cable IoU | "
              "test mIoU | validation cable IoU | SW effect on test mIoU [95%] improved/sequences | host pipeline ms "
              "(p50 / p99) | device pipeline ms (p50) | device ms at the band's upper edge | validation IoU - best "
@@ -72,6 +85,7 @@ def markdown(report: Dict[str, Any]) -> str:
                      f"{r['validation']['cable_iou']:.4f} | {_effect(r)} | {r['latency_ms']['median']:.1f} / "
                      f"{r['latency_ms']['p99']:.1f} | {dl['median']:.1f} | {_edge(r)} | {_noise(noise.get(r['label']))} | "
                      f"{r['fps']:.1f} | {dl['source']} | {'yes' if r['pareto'] else ''} |")
+    lines += robot_lines(report)
     lines += ["", "Accuracy is measured on this host with onnxruntime; each row says which artifact stood for its "
               "precision (`accuracy_from` in the JSON). Device latency is the device's pipeline: "
               + ("measured there." if report["on_target"] else
@@ -85,10 +99,89 @@ def markdown(report: Dict[str, Any]) -> str:
     return "\n".join(lines) + "\n"
 
 
+def _objective_source(report: Dict[str, Any]) -> str:
+    return ", kind overridden by --objective" if report.get("objective_overridden") else ""
+
+
+def _within(n: Optional[Dict[str, Any]], digits: int) -> str:
+    if not n:
+        return "-"
+    interval = f" [{n['interval_95'][0]:+.{digits}f}, {n['interval_95'][1]:+.{digits}f}]" if n.get("interval_95") else ""
+    return f"{n['delta']:+.{digits}f}{interval}" + (" (within)" if n["within"] else "")
+
+
+def robot_lines(report: Dict[str, Any]) -> List[str]:
+    """The obstacle metrics per point beside its cable IoU (where the data have depth and intrinsics), what each
+    point's SW choice was and why, and the noise the robot recommendation was chosen within."""
+    rows = [r for r in report["rows"] if r.get("obstacles")]
+    lines: List[str] = []
+    for note in report.get("obstacle_notes") or []:
+        lines.append(f"\nNote: {note}")
+    if not rows:
+        return lines
+    obj = report.get("objective") or {}
+    near = (obj.get("obstacles") or {}).get("near_m", 2.0)
+    metric = obj.get("phantom_metric", "phantom_cells_per_frame")
+    rec = report["recommended"]
+    rn, pn = rec.get("recall_noise") or {}, rec.get("phantom_noise") or {}
+    bands = list(rows[0]["obstacles"]["recall_by_band"])
+    lines += ["", "## What the robot gets, per point (test sequences; validation where marked)\n",
+              "Obstacle metrics (ascsw.evaluation.obstacles; README \"What the robot gets\"): the filtered mask through "
+              "the robot's depth projector (2 cm voxels), matched on the floor within "
+              f"{(obj.get('obstacles') or {}).get('tolerance_m', 0.1):g} m to each cable's own points. (n): (cable, frame) "
+              "pairs in view.\n",
+              f"| point | SW | test cable IoU | test recall within {near:g} m (n) | " +
+              " | ".join(f"test recall {b}" for b in bands) + " | test voxel precision | test phantom cells / frame | "
+              "test phantom obstacles / frame | test frames with a phantom | longest phantom (frames) | "
+              f"validation recall within {near:g} m | validation {metric} | validation recall - best [95%] | "
+              f"validation {metric} - fewest [95%] |",
+              "|" + "---|" * (13 + len(bands))]
+    for r in rows:
+        o, vo = r["obstacles"], (r["validation"].get("obstacles") or {})
+        lines.append(f"| {r['label']} | {_sw(r['sw'])} | {r['cable_iou']:.4f} | {_f(o['near_recall'])} ({o['near_in_view']}) | "
+                     + " | ".join(_f(o["recall_by_band"].get(b)) for b in bands) +
+                     f" | {_f(o['voxel_precision'])} | {_f(o['phantom_cells_per_frame'], 1)} | "
+                     f"{_f(o['phantom_obstacles_per_frame'], 2)} | {_f(o['phantom_frame_rate'])} | "
+                     f"{o['phantom_duration_max'] if o.get('phantom_duration_max') is not None else '-'} | "
+                     f"{_f(vo.get('near_recall'))} | {_f(vo.get(metric), 2)} | {_within(rn.get(r['label']), 3)} | "
+                     f"{_within(pn.get(r['label']), 2)} |")
+    lines.append("\nSW per point, chosen on validation:\n")
+    seen = set()
+    for r in report["rows"]:
+        key = r["label"].rsplit(" SW", 1)[0].rsplit(" erosion", 1)[0]
+        choice = r.get("sw_choice") or {}
+        if key in seen or not choice:
+            continue
+        seen.add(key)
+        lines.append(f"- {key}: {choice.get('note', '-')}" + (f" ({choice['objective_unavailable']})"
+                                                             if choice.get("objective_unavailable") else ""))
+    effects = [r for r in report["rows"] if ((r.get("sw_effect") or {}).get("test") or {}).get("obstacles")]
+    if effects:
+        lines += ["", "SW effect on the test sequences, per point (mean per-sequence change [95% interval]; against "
+                      "the objective: whether the test sequences would have let it be chosen, reported only):\n",
+                  f"| point | SW | recall within {near:g} m | {metric} | frames with a phantom | 2-class mIoU | "
+                  "against the objective on test |", "|---|---|---|---|---|---|---|"]
+        for r in effects:
+            e = r["sw_effect"]["test"]
+            cells = []
+            for m in ("near_recall", metric, "phantom_frame_rate"):
+                x = e["obstacles"][m]
+                lo, hi = x["interval_95"]
+                cells.append("-" if x["mean_sequence_delta"] is None else
+                             f"{x['mean_sequence_delta']:+.3f} [{lo:+.3f}, {hi:+.3f}]")
+            meets = e.get("meets_objective")
+            lines.append(f"| {r['label']} | {_sw(r['sw'])} | " + " | ".join(cells) +
+                         f" | {e['delta_miou']:+.4f} [{e['interval_95'][0]:+.3f}, {e['interval_95'][1]:+.3f}] | "
+                         + ("-" if meets is None else "meets it" if meets["eligible"] else
+                            "does not: " + "; ".join(meets["reasons"])) + " |")
+    return lines
+
+
 CSV_FIELDS = ("label", "input_h", "input_w", "resize", "precision", "backend", "sw", "cable_iou", "miou",
               "validation_cable_iou", "validation_miou", "sw_delta_miou", "sw_interval_low", "sw_interval_high",
               "host_median_ms", "host_p99_ms", "device_median_ms", "device_upper_edge_ms", "device_source", "fps",
-              "pareto")
+              "pareto", "near_recall", "phantom_cells_per_frame", "phantom_frame_rate", "voxel_precision",
+              "validation_near_recall", "validation_phantom_cells_per_frame")
 
 
 def to_csv(report: Dict[str, Any]) -> str:
@@ -101,7 +194,10 @@ def to_csv(report: Dict[str, Any]) -> str:
                     _sw(r["sw"]), r["cable_iou"], r["miou"], r["validation"]["cable_iou"], r["validation"]["miou"],
                     e.get("delta_miou"), (e.get("interval_95") or [None])[0], (e.get("interval_95") or [None, None])[1],
                     r["latency_ms"]["median"], r["latency_ms"]["p99"], r["device_latency_ms"]["median"],
-                    _edge(r), r["device_latency_ms"]["source"], r["fps"], r["pareto"]])
+                    _edge(r), r["device_latency_ms"]["source"], r["fps"], r["pareto"]] +
+                   [(r.get("obstacles") or {}).get(k) for k in ("near_recall", "phantom_cells_per_frame",
+                                                                "phantom_frame_rate", "voxel_precision")] +
+                   [(r["validation"].get("obstacles") or {}).get(k) for k in ("near_recall", "phantom_cells_per_frame")])
     return buf.getvalue()
 
 
@@ -111,7 +207,9 @@ def to_json(report: Dict[str, Any]) -> str:
 
 def plot(report: Dict[str, Any], path: str) -> Optional[str]:
     """Test cable IoU against device pipeline latency, one series per precision/backend (SW off: hollow, on:
-    filled; letterboxed points as squares), Pareto points ringed, the budget and the paper's 224x224 marked."""
+    filled; letterboxed points as squares), Pareto points ringed, the budget and the paper's 224x224 marked; where
+    the data have obstacle metrics, two more panels beside it: test recall within the near range and the
+    objective's phantom measure against the same latency."""
     try:
         import matplotlib
 
@@ -119,56 +217,70 @@ def plot(report: Dict[str, Any], path: str) -> Optional[str]:
         import matplotlib.pyplot as plt
     except ImportError:
         return None
-    fig, ax = plt.subplots(figsize=(8.5, 5.2))
+    obj = report.get("objective") or {}
+    near = (obj.get("obstacles") or {}).get("near_m", 2.0)
+    metric = obj.get("phantom_metric", "phantom_cells_per_frame")
+    panels = [("test cable IoU", lambda r: r["cable_iou"])]
+    if all(r.get("obstacles") for r in report["rows"]):
+        panels += [(f"test cable recall within {near:g} m", lambda r: r["obstacles"]["near_recall"]),
+                   (f"test {metric.replace('_', ' ')} (fewer is better)", lambda r: r["obstacles"][metric])]
+    fig, axes = plt.subplots(1, len(panels), figsize=(8.5 if len(panels) == 1 else 6.2 * len(panels), 5.2))
+    axes = list(axes) if len(panels) > 1 else [axes]
     series = sorted({(r["precision"], r["backend"]) for r in report["rows"]})
     colours = ["#4e79a7", "#f28e2b", "#59a14f", "#e15759", "#76b7b2", "#edc948"]
-    for (precision, backend), c in zip(series, colours):
-        for sw_on in (False, True):
-            pts = [r for r in report["rows"] if r["precision"] == precision and r["backend"] == backend
-                   and bool(r["sw"]) == sw_on]
-            if not pts:
-                continue
-            style = dict(color=c, markerfacecolor=c if sw_on else "white", markersize=7)
-            line = sorted((r for r in pts if r["resize"] == "stretch"), key=lambda r: r["input_size"][0] * r["input_size"][1])
-            ax.plot([r["device_latency_ms"]["median"] for r in line], [r["cable_iou"] for r in line],
-                    linestyle="-" if sw_on else ":", marker="o", label=f"{precision} {backend}, SW {'on' if sw_on else 'off'}",
-                    **style)
-            boxed = [r for r in pts if r["resize"] != "stretch"]
-            if boxed:
-                ax.plot([r["device_latency_ms"]["median"] for r in boxed], [r["cable_iou"] for r in boxed], linestyle="",
-                        marker="s", **style)
-    # sizes are labelled along one series (the recommendation's, else the first): a label on every point
-    # overprints its neighbours
-    along = report["recommended"].get("row") or report["rows"][0]
-    for r in report["rows"]:
-        if (r["precision"], r["backend"], bool(r["sw"])) == (along["precision"], along["backend"], bool(along["sw"])):
-            ax.annotate(f"{r['input_size'][0]}x{r['input_size'][1]}" + (" letterbox" if r["resize"] == "letterbox"
-                                                                         else ""),
-                        (r["device_latency_ms"]["median"], r["cable_iou"]), fontsize=8, xytext=(6, -10),
-                        textcoords="offset points")
-    par = [r for r in report["rows"] if r["pareto"]]
-    ax.scatter([r["device_latency_ms"]["median"] for r in par], [r["cable_iou"] for r in par], s=180,
-               facecolors="none", edgecolors="black", linewidths=1.2, label="Pareto")
-    paper = [r for r in report["rows"] if r["paper_point"]]
-    if paper:
-        p = min(paper, key=lambda r: r["device_latency_ms"]["median"])
-        ax.annotate("paper's 224x224", (p["device_latency_ms"]["median"], p["cable_iou"]), xytext=(24, -34),
-                    textcoords="offset points", arrowprops={"arrowstyle": "->"}, fontsize=8)
-    title = f"ascsw-frontier: {report['checkpoint']['name']} on {report['profile']}"
-    if report["budget_ms"] <= 1.5 * max(r["device_latency_ms"]["median"] for r in report["rows"]):
-        ax.axvline(report["budget_ms"], color="grey", linestyle="--", label=f"budget {report['budget_ms']:g} ms")
-    else:  # a budget line far right of every point would squash them against the left edge
-        title += f" (budget {report['budget_ms']:g} ms: every point fits)"
     rec = report["recommended"].get("row")
-    if rec:
-        ax.scatter([rec["device_latency_ms"]["median"]], [rec["cable_iou"]], marker="*", s=260, color="gold",
-                   edgecolors="black", zorder=5, label="recommended")
     source = {r["device_latency_ms"]["source"] for r in report["rows"]}
-    ax.set_xlabel(f"device pipeline latency, median (ms, {'/'.join(sorted(source))}) on {report['device']}")
-    ax.set_ylabel("test cable IoU")
-    ax.set_title(title)
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=7, loc="lower right")
+    fits = report["budget_ms"] <= 1.5 * max(r["device_latency_ms"]["median"] for r in report["rows"])
+    for n, (ax, (ylabel, y)) in enumerate(zip(axes, panels)):
+        rows = [r for r in report["rows"] if y(r) is not None]
+        for (precision, backend), c in zip(series, colours):
+            for kind, fill, line_style in (("off", "white", ":"), ("sw", c, "-"), ("erosion only", "#dddddd", "--")):
+                pts = [r for r in rows if r["precision"] == precision and r["backend"] == backend
+                       and r.get("sw_kind", "sw" if r["sw"] else "off") == kind]
+                if not pts:
+                    continue
+                style = dict(color=c, markerfacecolor=fill, markersize=7)
+                line = sorted((r for r in pts if r["resize"] == "stretch"), key=lambda r: r["input_size"][0] * r["input_size"][1])
+                ax.plot([r["device_latency_ms"]["median"] for r in line], [y(r) for r in line], linestyle=line_style,
+                        marker="o" if kind != "erosion only" else "D",
+                        label=f"{precision} {backend}, {'SW ' + kind if kind != 'erosion only' else kind}", **style)
+                boxed = [r for r in pts if r["resize"] != "stretch"]
+                if boxed:
+                    ax.plot([r["device_latency_ms"]["median"] for r in boxed], [y(r) for r in boxed], linestyle="",
+                            marker="s", **style)
+        # sizes are labelled along one series (the recommendation's, else the first): a label on every point
+        # overprints its neighbours
+        along = rec or rows[0]
+        for r in rows:
+            if (r["precision"], r["backend"], r.get("sw_kind")) == (along["precision"], along["backend"],
+                                                                   along.get("sw_kind")):
+                ax.annotate(f"{r['input_size'][0]}x{r['input_size'][1]}" + (" letterbox" if r["resize"] == "letterbox"
+                                                                             else ""),
+                            (r["device_latency_ms"]["median"], y(r)), fontsize=8, xytext=(6, -10),
+                            textcoords="offset points")
+        if n == 0:
+            par = [r for r in rows if r["pareto"]]
+            ax.scatter([r["device_latency_ms"]["median"] for r in par], [y(r) for r in par], s=180,
+                       facecolors="none", edgecolors="black", linewidths=1.2, label="Pareto (test cable IoU)")
+            paper = [r for r in rows if r["paper_point"]]
+            if paper:
+                p = min(paper, key=lambda r: r["device_latency_ms"]["median"])
+                ax.annotate("paper's 224x224", (p["device_latency_ms"]["median"], y(p)), xytext=(24, -34),
+                            textcoords="offset points", arrowprops={"arrowstyle": "->"}, fontsize=8)
+        if fits:
+            ax.axvline(report["budget_ms"], color="grey", linestyle="--", label=f"budget {report['budget_ms']:g} ms")
+        if rec and y(rec) is not None:
+            ax.scatter([rec["device_latency_ms"]["median"]], [y(rec)], marker="*", s=260, color="gold",
+                       edgecolors="black", zorder=5, label="recommended")
+        ax.set_xlabel(f"device pipeline latency, median (ms, {'/'.join(sorted(source))}) on {report['device']}")
+        ax.set_ylabel(ylabel)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7, loc="lower right" if n < 2 else "upper right")
+    title = f"ascsw-frontier: {report['checkpoint']['name']} on {report['profile']}"
+    if not fits:  # a budget line far right of every point would squash them against the left edge
+        title += f" (budget {report['budget_ms']:g} ms: every point fits)"
+    fig.suptitle(title + (f"; recommended by {report['recommended'].get('objective', 'iou')}"
+                          if len(panels) > 1 else ""))
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)

@@ -3,8 +3,10 @@
 Exports go to ``$ASCSW_CACHE/frontier/exports/<checkpoint sha>-<size>-<resize>`` (ONNX fp32 + int8, host
 profile: the artifacts the host runs, and the graph the device estimate is made from). Raw masks are kept
 bit-packed per (export, precision, data) in ``$ASCSW_CACHE/frontier/masks``, so a re-run with another budget,
-profile or SW grid costs no inference. SW is chosen on the validation sequences by the surest-gain rule
-(ascsw.evaluation.most_consistent); the test sequences are scored with that choice and never used to choose.
+profile or SW grid costs no inference; beside them, the obstacle ground truth under those masks (what each cable
+is on the floor, ascsw.evaluation.ground_truth). SW is chosen on the validation sequences by the profile's
+objective (ascsw.evaluation.objective: by the obstacle metrics, the erosion alone a candidate and SW off a choice;
+or the surest mIoU gain); the test sequences are scored with that choice and never used to choose.
 """
 from __future__ import annotations
 
@@ -127,49 +129,149 @@ def _load(path: Path):
     return out
 
 
+def _save_truth(path: Path, truths, notes) -> None:
+    from ascsw.evaluation.ground_truth import pack_truths
+    from ascsw.fsutil import atomic_file
+
+    with atomic_file(path, force=True) as tmp:
+        with open(tmp, "wb") as f:
+            np.savez(f, **pack_truths(truths, notes))
+
+
+def _load_truth(path: Path, sequences):
+    from ascsw.evaluation.ground_truth import unpack_truths
+
+    with np.load(path, allow_pickle=False) as z:
+        return unpack_truths(z, sequences)
+
+
 def raw_masks(bundle: Path, precision: str, sequences, key: str, threads: Optional[int], progress=None,
               backend: str = "onnxruntime"):
     """Packed raw masks (and labels) of every frame, from the cache when this export already saw this data."""
+    return masks_and_truth(bundle, precision, sequences, key, threads, progress, backend)[0]
+
+
+def masks_and_truth(bundle: Path, precision: str, sequences, key: str, threads: Optional[int], progress=None,
+                    backend: str = "onnxruntime", settings=None):
+    """(masks, truths, notes): the packed raw masks and labels of every frame, and with ``settings``
+    (ascsw.evaluation.obstacles.ObstacleSettings) the obstacle ground truth under those masks (one entry per
+    sequence, None where it has no depth or intrinsics; ascsw.evaluation.ground_truth) and its notes. Both are
+    cached per export, precision, backend and data; truth missing beside cached masks (masks cached before truth
+    was) is gathered from the data without segmenting again."""
+    from ascsw.evaluation.ground_truth import TruthCollector, collect_from_masks
     from ascsw.fsutil import cache_root
     from ascsw.runtime.bundle import Bundle
 
     sha = Bundle(bundle).manifest_sha256[:16]
     tag = "" if backend == "onnxruntime" else f"-{backend}"
     path = cache_root() / "frontier" / "masks" / f"{sha}-{precision}{tag}-{key}.npz"
+    truth_path = None
+    if settings is not None:  # the truth's points depend on the voxel leaf and the projector's range only
+        tkey = hashlib.sha256(f"{settings.voxel_m}|{list(settings.z_range)}".encode()).hexdigest()[:8]
+        truth_path = path.with_name(f"{path.stem}.truth-{tkey}.npz")
+    masks = truths = None
+    notes: List[str] = []
     if path.is_file():
         try:
             masks = _load(path)
-            if progress:
-                progress(sum(len(s) for s in sequences))
-            return masks
         except (OSError, ValueError, KeyError):
-            pass  # a damaged cache entry is re-made
-    masks = ev.raw_masks(ev.BundlePredictor(str(bundle), precision, threads, backend), sequences, progress)
-    if not any(g is not None for seq in masks for _, g, _ in seq):
-        raise AscswError("the data hold no labelled frame: the frontier needs ground truth (mask/ per sequence)")
-    _save(path, masks)
-    return masks
+            masks = None  # a damaged cache entry is re-made
+    if masks is not None and truth_path is not None and truth_path.is_file():
+        try:
+            truths, notes = _load_truth(truth_path, sequences)
+        except (OSError, ValueError, KeyError, AscswError):
+            truths = None
+    collector = None if truth_path is None or truths is not None else TruthCollector(settings.voxel_m,
+                                                                                      settings.z_range)
+    if masks is None:
+        masks = ev.raw_masks(ev.BundlePredictor(str(bundle), precision, threads, backend), sequences, progress,
+                             observe=collector)
+        if not any(g is not None for seq in masks for _, g, _ in seq):
+            raise AscswError("the data hold no labelled frame: the frontier needs ground truth (mask/ per sequence)")
+        _save(path, masks)
+    else:
+        if collector is not None:
+            collect_from_masks(sequences, masks, collector)
+        if progress:
+            progress(sum(len(s) for s in sequences))
+    if collector is not None:
+        truths = collector.finish(len(sequences))
+        notes = list(collector.notes)
+        _save_truth(truth_path, truths, notes)
+    return masks, truths, notes
 
 
-def tune_and_score(val_masks, test_masks, workers: int) -> Dict[str, Any]:
-    """Accuracy without SW and with the SW setting chosen on validation (surest gain), on both sets."""
-    val_counts = ev.count(val_masks, None)
-    val_off = ev.scores_of(val_counts, per_sequence=True)
-    rows = ev.sweep(val_masks, kernels=SW_KERNELS, windows=SW_WINDOWS, tolerances=SW_TOLERANCES,
-                    match_distances=SW_MATCH_DISTANCES, workers=workers)
-    chosen = ev.most_consistent(rows, val_off)
-    val_effect = ev.sw_effect(val_off, chosen)
-    sw = {"kernel": tuple(chosen["kernel"]), "window": chosen["window"], "tolerance": chosen["tolerance"],
-          "match_distance": chosen["match_distance"]}
-    # per validation sequence (cable intersection, union): the recommendation resamples sequences for its noise
-    val_off["sequence_counts"] = sequence_counts(val_counts)
-    chosen = {**chosen, "sequence_counts": sequence_counts(ev.count(val_masks, sw))}
-    test_off = ev.score(test_masks, None, per_sequence=True)
-    test_on = ev.score(test_masks, sw, per_sequence=True)
-    effect = ev.sw_effect_with_morphology(test_masks, test_off, test_on, sw)
-    return {"sw": {**sw, "kernel": list(sw["kernel"])}, "validation_off": _brief(val_off), "validation_on": _brief(chosen),
-            "validation_sw_effect": val_effect, "test_off": _brief(test_off), "test_on": _brief(test_on),
-            "test_sw_effect": effect, "sweep_points": len(rows)}
+def _has_truth(truths) -> bool:
+    return truths is not None and any(t is not None for t in truths)
+
+
+# what a frontier row keeps of a set's obstacle scores (the eval report has every one)
+OBSTACLE_KEYS = ("near_recall", "near_in_view", "recall_by_band", "in_view_by_band", "voxel_precision", "voxel_recall",
+                 "phantom_cells_per_frame", "phantom_obstacles_per_frame", "phantom_frame_rate",
+                 "phantom_frame_rate_near", "phantom_events", "phantom_duration_median", "phantom_duration_max",
+                 "frame", "instances")
+
+
+def _scored(masks, truths, sw, objective) -> Dict[str, Any]:
+    """IoU and (where there is truth) obstacle scores of one set under ``sw`` (None: off), in one SW pass, with the
+    per-sequence counts the recommendation resamples."""
+    from ascsw.evaluation.obstacle_scoring import count_with_obstacles, obstacle_scores_of, ratio_counts
+
+    settings = objective.obstacles
+    have = _has_truth(truths)
+    run = None if sw is None else {**sw, "kernel": tuple(sw["kernel"])}
+    ious, obstacles = count_with_obstacles(masks, truths if have else None, run, settings)
+    out = {**ev.scores_of(ious, per_sequence=True), "sequence_counts": sequence_counts(ious), "obstacles": None}
+    if have:
+        out["obstacles"] = obstacle_scores_of(obstacles, settings)
+        counts = {m: ratio_counts(obstacles, m, settings) for m in ("near_recall", objective.phantom_metric)}
+        out["obstacle_sequence_counts"] = counts if all(v is not None for v in counts.values()) else None
+    return out
+
+
+def tune_and_score(val_masks, test_masks, workers: int, objective=None, val_truths=None,
+                   test_truths=None) -> Dict[str, Any]:
+    """Accuracy without SW and with the SW setting chosen on validation, on both sets. ``objective``
+    (ascsw.evaluation.objective.Objective; None: kind "iou") chooses: "iou" the surest mIoU gain, "robot" by the
+    obstacle metrics (which need ``val_truths``; without them the surest mIoU gain, said so), where the erosion
+    alone is a candidate and "SW off" is a choice. Where there is truth, both sets' rows also carry their obstacle
+    scores and the test SW effect its effect on them."""
+    from ascsw.evaluation import sw_sweep
+    from ascsw.evaluation.objective import Objective, choose_sw, verdict
+    from ascsw.evaluation.obstacle_scoring import obstacle_effect
+
+    objective = objective or Objective(kind="iou")
+    settings = objective.obstacles
+    robot = objective.kind == "robot" and _has_truth(val_truths)
+    val_off = _scored(val_masks, val_truths, None, objective)
+    # settings whose vote drops nothing are the erosion alone: its one form (a one-frame window) stands for them
+    points = sw_sweep.sweep_points(SW_KERNELS, SW_WINDOWS, SW_TOLERANCES, SW_MATCH_DISTANCES, voting_only=True,
+                                   morphology_only=robot and objective.erosion_only)
+    rows = ev.sweep(val_masks, points=points, workers=workers, truths=val_truths if robot else None,
+                    obstacle_settings=settings)
+    choice = choose_sw(rows, val_off, objective if robot else Objective(kind="iou", obstacles=settings))
+    sw_choice = {k: choice[k] for k in ("kind", "note", "rule", "eligible", "considered")}
+    if objective.kind == "robot" and not robot:
+        sw_choice["objective_unavailable"] = ("no obstacle metrics on the validation sequences (no depth and "
+                                              "intrinsics): SW chosen by the surest mIoU gain instead")
+    sw = choice["sw"]
+    test_off = _scored(test_masks, test_truths, None, objective)
+    out = {"sw": sw, "sw_kind": choice["kind"], "sw_choice": sw_choice, "objective": objective.kind,
+           "validation_off": _brief(val_off), "test_off": _brief(test_off), "sweep_points": len(rows),
+           "validation_on": None, "test_on": None, "validation_sw_effect": None, "test_sw_effect": None}
+    if sw is None:
+        return out
+    val_on = _scored(val_masks, val_truths, sw, objective)
+    test_on = _scored(test_masks, test_truths, sw, objective)
+    effect = ev.sw_effect_with_morphology(test_masks, test_off, test_on, {**sw, "kernel": tuple(sw["kernel"])})
+    if test_off["obstacles"] is not None:
+        effect["obstacles"] = obstacle_effect(test_off["obstacles"], test_on["obstacles"])
+        if objective.kind == "robot":  # reported, never used to choose
+            v = verdict(test_off["obstacles"], test_on["obstacles"], objective)
+            effect["meets_objective"] = {"eligible": v["eligible"], "reasons": v["reasons"]}
+    out.update(validation_on=_brief(val_on), test_on=_brief(test_on), validation_sw_effect=ev.sw_effect(val_off, val_on),
+               test_sw_effect=effect)
+    return out
 
 
 def sequence_counts(counts) -> List[List[int]]:
@@ -177,9 +279,14 @@ def sequence_counts(counts) -> List[List[int]]:
 
 
 def _brief(s: Dict[str, Any]) -> Dict[str, Any]:
-    out = {k: s[k] for k in ("cable_iou", "miou", "mean_frame_cable_iou", "frames", "sequence_counts") if k in s}
+    out = {k: s[k] for k in ("cable_iou", "miou", "mean_frame_cable_iou", "frames", "sequence_counts",
+                             "obstacle_sequence_counts") if k in s}
     if "per_sequence" in s:
         out["per_sequence"] = s["per_sequence"]
+    o = s.get("obstacles")
+    out["obstacles"] = None if o is None else {k: o.get(k) for k in OBSTACLE_KEYS}
+    if o is not None:
+        out["obstacles"]["cables"] = {k: v for k, v in (o.get("cables") or {}).items() if k != "per_cable"}
     return out
 
 
