@@ -182,10 +182,13 @@ def test_the_sweep_is_chosen_by_the_profiles_objective(tiny_bundle, data, patche
     report = json.loads(out.out)
     assert report["objective"]["kind"] == "robot"
     rows = report["sweep"]["ascnet"]
-    assert len(rows) == 8 and all(r["obstacles"] for r in rows)
+    # the 8 settings of the grid, and the erosion alone (a one-frame window) for the kernel that erodes
+    assert len(rows) == 9 and all(r["obstacles"] for r in rows)
+    assert [describe_sw(r) for r in rows if not ev.votes(r)] == ["erosion only (2, 1), no vote"]
     off = next(r for r in report["rows"] if not r["sw"])
     choice = report["sweep_choice"]["ascnet"]
-    assert choice["sw"] is None and choice["note"].startswith("SW off: none of the 8 SW settings meets the objective")
+    assert choice["sw"] is None and choice["note"].startswith("SW off: none of the 9 SW settings (8 voting, 1 erosion "
+                                                              "only) meets the objective")
     assert choice == choose_sw(rows, off, objective)
     # the two sequences with shadows and perfect cables: a vote that removes the flicker and keeps every cable
     # is there to be chosen; the one chosen meets the objective and no eligible one has a higher recall
@@ -205,7 +208,7 @@ def test_the_sweep_is_chosen_by_the_profiles_objective(tiny_bundle, data, patche
     assert v["eligible"] and chosen["obstacles"]["near_recall"] >= off["obstacles"]["near_recall"] - 0.01
     assert chosen["obstacles"]["phantom_cells_per_frame"] < off["obstacles"]["phantom_cells_per_frame"]
     for r in rows:
-        if ev.votes(r) and verdict(off["obstacles"], r["obstacles"], objective)["eligible"]:
+        if verdict(off["obstacles"], r["obstacles"], objective)["eligible"]:
             assert r["obstacles"]["near_recall"] <= chosen["obstacles"]["near_recall"]
     assert any(not verdict(off["obstacles"], r["obstacles"], objective)["eligible"] for r in rows)
 

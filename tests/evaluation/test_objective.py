@@ -96,3 +96,35 @@ def test_the_robot_objective_needs_obstacle_metrics():
 def test_objective_tables_are_checked(table, words):
     with pytest.raises(AscswError, match=words):
         Objective.from_table(table, "profile p.toml: [objective]")
+
+
+def test_the_erosion_alone_is_a_candidate_labelled_as_such_unless_the_objective_says_voting_only():
+    keep = [0.9, 0.8, 0.95, 0.85, 0.9]
+    lowers = row(15, [0.8, 0.7, 0.85, 0.75, 0.8], [0, 0, 0, 0, 0], kernel=(2, 1))  # a vote that loses cables
+    alone = row(1, keep, [7, 9, 6, 7, 8], tolerance=0, kernel=(2, 1))  # the erosion alone: cuts, keeps every cable
+    same = row(5, keep, [7, 9, 6, 7, 8], tolerance=10, kernel=(2, 1))  # a vote that drops nothing: the same masks
+    identity = row(1, keep, [1, 1, 1, 1, 1], tolerance=0)  # kernel (1, 1) with no vote: SW off, never a candidate
+    choice = choose_sw([lowers, same, alone, identity], OFF, Objective())
+    assert choice["sw"] == {"kernel": [2, 1], "window": 1, "tolerance": 0} and choice["kind"] == "erosion only"
+    assert choice["considered"] == 3 and choice["eligible"] == 2
+    assert choice["note"].startswith("erosion only (2, 1), no vote: recall within 2 m")
+    assert choice["note"].endswith("2 of the 3 SW settings (1 voting, 2 erosion only) meet the objective")
+    # a vote that drops nothing alone is the erosion too, and is recorded in its one form (a one-frame window)
+    assert choose_sw([lowers, same], OFF, Objective())["sw"] == {"kernel": [2, 1], "window": 1, "tolerance": 0}
+    # the paper's convention: voting settings only, and here none meets the objective
+    strict = choose_sw([lowers, same, alone], OFF, Objective(erosion_only=False))
+    assert strict["sw"] is None and strict["kind"] == "off" and strict["considered"] == 1
+    # by IoU the erosion alone is never chosen
+    assert choose_sw([lowers, alone], OFF, Objective(kind="iou"))["sw"]["window"] == 15
+
+
+def test_erosion_only_must_be_true_or_false(tmp_path):
+    from ascsw.profiles import PROFILE_DIR, load_profile
+
+    with pytest.raises(AscswError, match="erosion_only must be true or false"):
+        Objective.from_table({"erosion_only": 1})
+    assert Objective.from_table({"erosion_only": False}).erosion_only is False
+    path = tmp_path / "p.toml"
+    path.write_text((PROFILE_DIR / "host.toml").read_text().replace("erosion_only = true", 'erosion_only = "yes"'))
+    with pytest.raises(AscswError, match="objective.erosion_only must be true or false"):
+        load_profile(str(path))
