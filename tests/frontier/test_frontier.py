@@ -142,7 +142,8 @@ def test_bad_input_fails_before_work_and_writes_nothing(tmp_path, small_data, se
 
 @pytest.mark.slow
 def test_a_small_frontier_end_to_end(tmp_path, small_data, session_checkpoint, monkeypatch, capsys):
-    """Two sizes, host and orin-nano: consistent figures, exports and masks cached, the choice recorded for export."""
+    """Two sizes, host and orin-nano: consistent figures, exports and masks cached, the choice recorded for export;
+    by the IoU objective as before, and by the profiles' robot objective (obstacle metrics beside the IoU)."""
     import shutil
 
     from ascsw import checkpoint
@@ -153,8 +154,9 @@ def test_a_small_frontier_end_to_end(tmp_path, small_data, session_checkpoint, m
     shutil.copy(session_checkpoint, ck)
     common = [str(ck), "--data", str(small_data / "test"), "--val-data", str(small_data / "val"),
               "--input-size", "48x64", "64x64", "--duration", "0.05", "--workers", "1", "-q", "--frames", "0"]
-    assert cli.main(common + ["--profile", "orin", "-o", str(tmp_path / "orin")]) == 0
+    assert cli.main(common + ["--profile", "orin", "-o", str(tmp_path / "orin"), "--objective", "iou"]) == 0
     r = json.loads((tmp_path / "orin.json").read_text())
+    assert r["objective"]["kind"] == "iou" and r["recommended"]["objective"] == "iou"
     assert {p.suffix for p in tmp_path.glob("orin.*")} == {".md", ".json", ".csv", ".png"}
     rows = r["rows"]
     # 48x64 stretch, 64x64 stretch and letterbox; fp16 and int8; SW off and on
@@ -187,9 +189,26 @@ def test_a_small_frontier_end_to_end(tmp_path, small_data, session_checkpoint, m
     # the host run reuses the exports and the masks, and its device is the host, measured
     exports = sorted((tmp_path / "cache" / "frontier" / "exports").iterdir())
     masks = sorted((tmp_path / "cache" / "frontier" / "masks").iterdir())
-    assert len(exports) == 3 and len(masks) == 3 * 2 * 2
+    # masks and the obstacle truth under them, per export, precision and data set
+    assert len(exports) == 3 and len(masks) == 3 * 2 * 2 * 2 and sum(".truth-" in m.name for m in masks) == 12
+    # the profile's own objective (robot): this tiny model finds no cable and no phantom, so no SW setting cuts
+    # anything: every point goes without SW, said so, and the recommendation is by recall and phantoms
+    assert cli.main(common + ["--profile", "orin", "-o", str(tmp_path / "robot")]) == 0
+    robot = json.loads((tmp_path / "robot.json").read_text())
+    assert robot["objective"]["kind"] == "robot" and robot["recommended"]["objective"] == "robot"
+    assert len(robot["rows"]) == 3 * 2 and all(x["sw"] is None and x["sw_kind"] == "off" for x in robot["rows"])
+    for x in robot["rows"]:
+        assert x["sw_choice"]["note"].startswith("SW off: none of the 31 SW settings (28 voting, 3 erosion only)")
+        assert x["obstacles"]["near_in_view"] > 0 and x["obstacles"]["near_recall"] == 0.0
+        assert x["validation"]["obstacle_sequence_counts"]["near_recall"]
+    assert robot["recommended"]["point"] in robot["recommended"]["within_noise"]
+    text = (tmp_path / "robot.md").read_text()
+    assert "## What the robot gets, per point" in text and "test recall within 2 m (n)" in text
+    assert "SW off: none of the 31 SW settings" in text
+    assert "near_recall" in (tmp_path / "robot.csv").read_text().splitlines()[0]
+    assert sorted((tmp_path / "cache" / "frontier" / "masks").iterdir()) == masks  # all from the cache
     assert cli.main(common + ["--profile", "host", "-o", str(tmp_path / "host"), "--record", "--budget-ms", "1000",
-                              "--backend", "onnxruntime"]) == 0
+                              "--backend", "onnxruntime", "--objective", "iou"]) == 0
     assert sorted((tmp_path / "cache" / "frontier" / "exports").iterdir()) == exports
     assert sorted((tmp_path / "cache" / "frontier" / "masks").iterdir()) == masks
     h = json.loads((tmp_path / "host.json").read_text())
@@ -197,7 +216,11 @@ def test_a_small_frontier_end_to_end(tmp_path, small_data, session_checkpoint, m
     assert {x["precision"] for x in h["rows"]} == {"fp32", "int8"}
     points = checkpoint.operating_points(ck)
     chosen = h["recommended"]["row"]
-    assert points["host"]["input_size"] == chosen["input_size"] and points["host"]["sw"] == chosen["sw"]
+    # the point's SW as recorded; a point without SW as the identity setting (a bundle without one runs the paper's)
+    recorded = {k: points["host"]["sw"][k] for k in ("kernel", "window", "tolerance")}
+    assert points["host"]["input_size"] == chosen["input_size"]
+    assert recorded == ({k: chosen["sw"][k] for k in recorded} if chosen["sw"] else
+                        {"kernel": [1, 1], "window": 1, "tolerance": 0})
     assert "ascsw-frontier" in points["host"]["provenance"]["command"]
     # ascsw-export --profile host now exports that point; --input-size still overrides it
     from ascsw.export.build import plan_export
@@ -209,4 +232,10 @@ def test_a_small_frontier_end_to_end(tmp_path, small_data, session_checkpoint, m
     plan = plan_export(ExportOptions(checkpoint=str(ck), out=str(tmp_path / "b"), formats=["onnx"], quiet=True,
                                      input_size=(224, 224)))
     assert plan.metadata.input_size == (224, 224) and plan.metadata.operating_point is None
+    # recorded by the robot objective: the point goes without SW, and its bundle must run without it (a bundle with
+    # no setting would run the paper's)
+    assert cli.main(common + ["--profile", "host", "-o", str(tmp_path / "host-robot"), "--record", "--budget-ms",
+                              "1000", "--backend", "onnxruntime", "--force"]) == 0
+    sw = checkpoint.operating_points(ck)["host"]["sw"]
+    assert (sw["kernel"], sw["window"], sw["tolerance"]) == ([1, 1], 1, 0)
     capsys.readouterr()
