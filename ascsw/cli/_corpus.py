@@ -4,14 +4,15 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import Any, Dict, Union
+from typing import Any, Dict, Optional, Union
 
 from ascsw.cli._common import EXIT_PARTIAL
 
 
-def corpus_main(kind: str, args, sw: Union[Dict[str, Any], bool, None]) -> int:
+def corpus_main(kind: str, args, sw: Union[Dict[str, Any], bool, None],
+                obstacles: Optional[Dict[str, Any]] = None) -> int:
     """``kind`` "eval" or "run"; ``sw`` the SlidingWindowFilter options (None: the bundle's recommended setting;
-    False: replayed without the filter)."""
+    False: replayed without the filter); ``obstacles`` (eval) the obstacle metrics' settings, None: IoU only."""
     from ascsw.corpus.jobs import markdown, run_corpus
     from ascsw.corpus.units import Job
     from ascsw.errors import AscswError
@@ -28,7 +29,7 @@ def corpus_main(kind: str, args, sw: Union[Dict[str, Any], bool, None]) -> int:
     job = Job(kind=kind, manifest_sha256=bundle.manifest_sha256, bundle_path=str(Path(bundles[0]).resolve()),
               precision=args.precision, backend=args.backend, threads=1 if parallel else getattr(args, "threads", None),
               sw=sw, mask_topic=getattr(args, "label_topic", None), colour_topic=getattr(args, "colour_topic", None),
-              out_dir=str(Path(args.out).resolve()) if kind == "run" else None)
+              out_dir=str(Path(args.out).resolve()) if kind == "run" else None, obstacles=obstacles)
     report = run_corpus(args.corpus, job, args.out, workers=max(1, args.workers), ray_address=args.ray,
                         quiet=args.quiet, timeout_s=getattr(args, "recording_timeout", None))
     as_json = json.dumps(report, indent=2, default=str)

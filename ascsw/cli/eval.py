@@ -46,7 +46,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--objective", choices=("robot", "iou"), help="override the profile's objective kind: robot "
                    "(recall within 2 m kept, phantom obstacles cut) or iou (the surest mIoU gain)")
     p.add_argument("--obstacles", default="on", choices=("on", "off"), help="score the obstacle metrics where the "
-                   "sequences have depth and intrinsics (default on; off: pixel IoU only)")
+                   "sequences (with --corpus: the recordings) have depth and intrinsics (default on; off: pixel IoU "
+                   "only)")
     opt.add_workers(p, "the sweep and the corpus")
     p.add_argument("--corpus", nargs="+", metavar="SPEC", help="evaluate a corpus: folders, globs or list files of bags "
                    "and labelled sequence folders (needs --bundle and -o OUTDIR; resumable)")
@@ -73,7 +74,8 @@ def evaluate_command(argv: Optional[List[str]]) -> int:
     check_bounds(args, {"workers": workers_bound(), "recording_timeout": seconds_bound()})
     if args.corpus:
         one_bundle = args.bundle[0] if len(args.bundle) == 1 else None
-        return corpus_main("eval", args, opt.corpus_sw(one_bundle, args, paper=args.paper_sw))
+        obstacles = _objective(args).obstacles.to_dict() if args.obstacles == "on" else None
+        return corpus_main("eval", args, opt.corpus_sw(one_bundle, args, paper=args.paper_sw), obstacles)
     if args.ray and not args.sweep:
         raise AscswError("--ray goes with --corpus SPEC ... or --sweep")
     if args.out:

@@ -5,7 +5,10 @@ bundle, precision, backend, SW, topics). A re-run with the same job skips every 
 there, so an interrupted corpus run resumes where it stopped; a failed recording is not stored and is tried
 again. The driver reports recordings done / failed / left and frames per second as results arrive, then
 pools: confusion counts summed over recordings (exactly what one big evaluation would count), per-recording
-scores, and the SW effect with its interval over recordings.
+scores, and the SW effect with its interval over recordings. Recordings that carry depth, intrinsics and labels
+(oblique sequence folders; bags with aligned depth and a camera_info) also get the obstacle metrics
+(ascsw.evaluation.obstacles: what the robot's costmap gets), their counts pooled the same way beside the IoU;
+each recording without them gets one note, and its IoU.
 
 OUT is checked like every output before any work: not an existing file, not (inside, or holding) an input
 recording or the bundle, and, when it exists, a corpus output (or empty) rather than some other folder that
@@ -141,13 +144,26 @@ def _run_locked(recordings, skipped, job: Job, out_dir: Path, workers: int, ray_
             "per_recording": [summary_row(r, job) for r in finished], **report}
 
 
+ROW_OBSTACLE_KEYS = ("near_recall", "near_in_view", "voxel_precision", "phantom_cells_per_frame",
+                     "phantom_obstacles_per_frame", "phantom_frame_rate", "phantom_events", "phantom_duration_max")
+
+
 def summary_row(r: Dict[str, Any], job: Job) -> Dict[str, Any]:
     row = {"recording": r["recording"], "frames": r.get("frames")}
     if job.kind == "eval":
         from ascsw import evaluation as ev
+        from ascsw.corpus.units import obstacle_settings
+        from ascsw.evaluation.obstacles import ObstacleCounts, counts_from_dict
 
+        settings = obstacle_settings(job)
         for mode in ("off", "on"):
             row[mode] = {k: v for k, v in ev.scores_of([_counts(c) for c in r[mode]]).items()}
+            parts = [counts_from_dict(c) for c in r.get(f"obstacles_{mode}") or [] if c is not None]
+            if settings is not None and parts:
+                o = ObstacleCounts.pooled(parts).scores(settings)
+                row[mode]["obstacles"] = {k: o[k] for k in ROW_OBSTACLE_KEYS}
+        if r.get("obstacle_notes"):
+            row["obstacle_notes"] = r["obstacle_notes"]
     else:
         row.update({k: r.get(k) for k in ("processed", "failed_frames", "bag", "complete", "pipeline_fps")})
     return row
@@ -160,7 +176,9 @@ def _counts(d: Dict[str, Any]):
 
 
 def pooled(results: List[Dict[str, Any]], job: Job) -> Dict[str, Any]:
-    """Counts summed over every recording's sequences; the SW effect over recordings."""
+    """Counts summed over every recording's sequences; the SW effect over recordings. With obstacle metrics: their
+    counts summed over the sequences that have them, the SW effect on each with its interval over those
+    sequences, and one note per recording without them."""
     from ascsw import evaluation as ev
 
     off = [_counts(c) for r in results for c in r["off"]]
@@ -168,7 +186,41 @@ def pooled(results: List[Dict[str, Any]], job: Job) -> Dict[str, Any]:
     a, b = ev.scores_of(off, per_sequence=True), ev.scores_of(on, per_sequence=True)
     effect = ev.sw_effect(a, b) if len(off) > 1 else None
     strip = {k: v for k, v in a.items() if k != "per_sequence"}, {k: v for k, v in b.items() if k != "per_sequence"}
-    return {"pooled": {"without_sw": strip[0], "with_sw": strip[1], "sw": results[0]["sw"]}, "sw_effect": effect}
+    out = {"pooled": {"without_sw": strip[0], "with_sw": strip[1], "sw": results[0]["sw"]}, "sw_effect": effect}
+    if job.obstacles is not None:
+        out.update(pooled_obstacles(results, job))
+    return out
+
+
+def pooled_obstacles(results: List[Dict[str, Any]], job: Job) -> Dict[str, Any]:
+    from ascsw.corpus.units import obstacle_settings
+    from ascsw.evaluation.obstacle_scoring import obstacle_effect, obstacle_scores_of
+    from ascsw.evaluation.obstacles import counts_from_dict
+
+    settings = obstacle_settings(job)
+    parts: Dict[str, list] = {"off": [], "on": []}
+    notes, measured = [], 0
+    for r in results:
+        have = r.get("obstacles_off") is not None
+        measured += have
+        for mode in parts:
+            stored = r.get(f"obstacles_{mode}") if have else [None] * len(r[mode])
+            parts[mode] += [None if c is None else counts_from_dict(c) for c in stored]
+        if not have or any(c is None for c in r.get("obstacles_off") or []):
+            why = "; ".join(r.get("obstacle_notes") or []) or "no depth and intrinsics"
+            notes.append(f"{Path(r['recording']).name}: obstacle metrics skipped (IoU still reported): {why}")
+    a, b = obstacle_scores_of(parts["off"], settings), obstacle_scores_of(parts["on"], settings)
+    out: Dict[str, Any] = {"obstacle_notes": notes, "obstacles": None}
+    if a is None:
+        return out
+
+    def strip(s):
+        return {k: v for k, v in s.items() if k != "per_sequence"}
+
+    out["obstacles"] = {"recordings": measured, "of_recordings": len(results), "settings": settings.to_dict(),
+                        "without_sw": strip(a), "with_sw": strip(b),
+                        "sw_effect": obstacle_effect(a, b) if a["sequences"] > 1 else None}
+    return out
 
 
 def markdown(report: Dict[str, Any]) -> str:
@@ -185,8 +237,43 @@ def markdown(report: Dict[str, Any]) -> str:
         if e:
             lines.append(f"\nSW effect: mIoU {e['delta_miou']:+.4f}, better on {e['sequences_improved']} of {e['sequences']} "
                          f"recordings, 95% interval [{e['interval_95'][0]:+.4f}, {e['interval_95'][1]:+.4f}]")
+    lines += obstacle_lines(report)
     for f in report["failed"]:
         lines.append(f"- failed: {f['recording']}: {f['error']}")
     for e, why in report["skipped_entries"]:
         lines.append(f"- skipped: {e}: {why}")
     return "\n".join(lines) + "\n"
+
+
+def obstacle_lines(report: Dict[str, Any]) -> List[str]:
+    """The pooled obstacle metrics beside the IoU table, the SW effect on them, and the recordings without them."""
+    o = report.get("obstacles")
+    lines: List[str] = []
+    if o:
+        near = o["settings"]["near_m"]
+
+        def f(v, d=3):
+            return "-" if v is None else f"{v:.{d}f}"
+
+        lines += [f"\nWhat the robot gets (ascsw.evaluation.obstacles; {o['recordings']} of {o['of_recordings']} recordings "
+                  "have depth, intrinsics and labels):\n",
+                  f"| | recall within {near:g} m (n) | voxel precision | phantom cells / frame | phantom obstacles / frame | "
+                  "frames with a phantom | phantom events | longest (frames) |", "|---|---|---|---|---|---|---|---|"]
+        for label, s in (("without SW", o["without_sw"]), ("with SW", o["with_sw"])):
+            lines.append(f"| {label} | {f(s['near_recall'])} ({s['near_in_view']}) | {f(s['voxel_precision'])} | "
+                         f"{f(s['phantom_cells_per_frame'], 1)} | {f(s['phantom_obstacles_per_frame'], 2)} | "
+                         f"{f(s['phantom_frame_rate'])} | {s['phantom_events']} | "
+                         f"{s['phantom_duration_max'] if s['phantom_duration_max'] is not None else '-'} |")
+        e = o.get("sw_effect")
+        if e:
+            parts = []
+            for key, label in (("near_recall", f"recall within {near:g} m"), ("phantom_cells_per_frame", "phantom cells / frame")):
+                x = e[key]
+                if x["mean_sequence_delta"] is not None:
+                    parts.append(f"{label} {x['mean_sequence_delta']:+.3f} [{x['interval_95'][0]:+.3f}, "
+                                 f"{x['interval_95'][1]:+.3f}], lower on {x['sequences_lower']} of {x['sequences']}")
+            if parts:
+                lines.append("\nSW effect on obstacles (mean per-sequence change, 95% interval): " + "; ".join(parts))
+    for note in report.get("obstacle_notes") or []:
+        lines.append(f"- note: {note}")
+    return lines

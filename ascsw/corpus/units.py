@@ -34,6 +34,9 @@ class Job:
     mask_topic: Optional[str] = None
     colour_topic: Optional[str] = None
     out_dir: Optional[str] = None  # replay: where each recording's bag goes
+    # evaluation: the obstacle metrics' settings (ascsw.evaluation.obstacles.ObstacleSettings.to_dict()) for the
+    # recordings that carry depth, intrinsics and labels; None: pixel IoU only
+    obstacles: Optional[Dict[str, Any]] = None
 
     def key(self) -> str:
         """What a stored result must match to be reused on resume."""
@@ -41,6 +44,8 @@ class Job:
         import json
 
         fields = {k: v for k, v in dataclasses.asdict(self).items() if k not in ("bundle_path", "threads", "out_dir")}
+        if fields["obstacles"] is None:  # the key of a job without obstacle metrics is the one it always had
+            del fields["obstacles"]
         return hashlib.sha256(json.dumps(fields, sort_keys=True, default=str).encode()).hexdigest()[:16]
 
 
@@ -99,23 +104,54 @@ def _counts(c) -> Dict[str, Any]:
     return dataclasses.asdict(c)
 
 
+def obstacle_settings(job: Job):
+    """The job's ObstacleSettings, or None for pixel IoU only."""
+    if job.obstacles is None:
+        return None
+    from ascsw.evaluation.obstacles import ObstacleSettings
+
+    d = dict(job.obstacles)
+    d["bands_m"], d["z_range"] = tuple(d["bands_m"]), tuple(d["z_range"])
+    return ObstacleSettings(**d)
+
+
 def evaluate(recording: str, job: Job, files) -> Dict[str, Any]:
+    """IoU counts per sequence with and without SW, and where the recording carries depth, intrinsics and labels
+    (an oblique sequence folder, a bag with aligned depth and a camera_info) and the job asks for them, obstacle
+    counts (ascsw.evaluation.obstacles.ObstacleCounts, sums that pool over recordings exactly); otherwise one
+    note saying why not."""
     from ascsw import evaluation as ev
     from ascsw.data.io import load_sequences
     from ascsw.evaluation import BundlePredictor
+    from ascsw.evaluation.ground_truth import TruthCollector
+    from ascsw.evaluation.obstacle_scoring import count_with_obstacles
     from ascsw.runtime.contract import PAPER_SW
 
     predictor = BundlePredictor(bundle_dir(job, files), job.precision, job.threads, job.backend,
                                 expect_sha256=job.manifest_sha256)
     sequences = load_sequences(recording, job.mask_topic, job.colour_topic)
-    masks = ev.raw_masks(predictor, sequences)
+    sw = job.sw or (predictor.sw or PAPER_SW).filter_options()
+    settings = obstacle_settings(job)
+    dilating = sw.get("morph", "erode") != "erode"
+    collector = None if settings is None else TruthCollector(settings.voxel_m, settings.z_range,
+                                                             tuple(sw["kernel"]) if dilating else None)
+    masks = ev.raw_masks(predictor, sequences, observe=collector)
     if not any(gt is not None for seq in masks for _, gt, _ in seq):
         raise AscswError(f"{recording}: no labelled frame")
-    sw = job.sw or (predictor.sw or PAPER_SW).filter_options()
-    off, on = ev.count(masks, None), ev.count(masks, sw)
-    return {"frames": sum(len(s) for s in masks), "sw": {**sw, "kernel": list(sw["kernel"])},
-            "skipped_frames": sum(getattr(s, "skipped", 0) for s in sequences),
-            "off": [_counts(c) for c in off], "on": [_counts(c) for c in on]}
+    truths = collector.finish(len(sequences)) if collector is not None else None
+    if truths is not None and not any(t is not None for t in truths):
+        truths = None
+    off, off_obstacles = count_with_obstacles(masks, truths, None, settings)
+    on, on_obstacles = count_with_obstacles(masks, truths, sw, settings)
+    out = {"frames": sum(len(s) for s in masks), "sw": {**sw, "kernel": list(sw["kernel"])},
+           "skipped_frames": sum(getattr(s, "skipped", 0) for s in sequences),
+           "off": [_counts(c) for c in off], "on": [_counts(c) for c in on]}
+    if collector is not None:
+        out["obstacle_notes"] = list(collector.notes)
+        if truths is not None:
+            out["obstacles_off"] = [None if c is None else _counts(c) for c in off_obstacles]
+            out["obstacles_on"] = [None if c is None else _counts(c) for c in on_obstacles]
+    return out
 
 
 def replay(recording: str, job: Job, files) -> Dict[str, Any]:

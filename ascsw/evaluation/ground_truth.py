@@ -10,7 +10,8 @@ DepthProjector: the same z range and voxel leaf) in the best frame its sequence.
 - ``base``: a fixed camera height and pitch (``camera_height_m``, ``pitch_deg``) or a 4x4 ``extrinsic``
   (optical -> base): base-frame points, no pose, so persistence is measured in the base frame (a phantom the
   robot drives past moves in that frame and its persistence is underestimated).
-- ``camera``: neither: the optical frame; distances are 3-D and persistence is measured in the camera frame.
+- ``camera``: neither: the optical frame; distances are 3-D and persistence is measured in the camera frame. A
+  labelled bag with an aligned depth topic and a camera_info is measured so (its intrinsics from the camera_info).
 
 Each cable's ground truth is the projection of its pixels (its instance id in ``instance/``; without instance
 images, each 8-connected component of the frame's label mask, whose ids do not last from frame to frame) with
@@ -95,8 +96,10 @@ def geometry_of(sequence) -> Tuple[Optional[Geometry], Optional[str]]:
     seq = getattr(sequence, "sequence", sequence)  # the frontier's first-frames view of a sequence
     root = getattr(seq, "root", "")
     info = getattr(seq, "info", None) or {}
-    if info.get("kind") == "bag" or not hasattr(seq, "pairs"):
-        return None, f"{root}: a bag's label frames carry no aligned depth here"
+    if info.get("kind") == "bag":
+        return _bag_geometry(seq, info)
+    if not hasattr(seq, "pairs"):
+        return None, f"{root}: not a labelled sequence folder or bag: no depth to project"
     if not (seq.root / "depth").is_dir():
         return None, f"{root}: no depth/ folder"
     k = info.get("intrinsics")
@@ -128,6 +131,19 @@ def geometry_of(sequence) -> Tuple[Optional[Geometry], Optional[str]]:
     if all(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in (h, p)):
         return Geometry(kind="base", extrinsics={}, static_extrinsic=extrinsic_from_height_pitch(h, p), **common), None
     return Geometry(kind="camera", extrinsics={}, **common), None
+
+
+def _bag_geometry(bag, info: Dict[str, Any]) -> Tuple[Optional[Geometry], Optional[str]]:
+    """A labelled bag's geometry: its camera_info's intrinsics, depth in millimetres (uint16) or metres (float32),
+    points in the camera's optical frame (a bag carries no camera height or pitch that ascsw reads)."""
+    if not info.get("depth_topic"):
+        return None, f"{bag.root}: the bag has no depth (no aligned depth topic found by RealSense naming)"
+    k = bag.intrinsics() if hasattr(bag, "intrinsics") else None
+    if not k:
+        return None, f"{bag.root}: the bag has depth but no camera_info (no intrinsics)"
+    size = (k["height"], k["width"]) if "height" in k and "width" in k else None
+    return Geometry(fx=k["fx"], fy=k["fy"], cx=k["cx"], cy=k["cy"], depth_scale=0.001, kind="camera", extrinsics={},
+                    image_size=size), None
 
 
 def instance_masks(ids: Optional[np.ndarray], label: np.ndarray) -> Tuple[Dict[int, np.ndarray], bool]:

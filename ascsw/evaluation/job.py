@@ -170,11 +170,12 @@ def run_evaluation(opts: EvalOptions) -> Dict[str, Any]:
 
 def _summarise_notes(notes: List[str], sequences: int) -> List[str]:
     """One note for the sequences whose obstacle metrics were skipped, others as they are."""
-    skipped = [n for n in notes if "no depth/" in n or "no intrinsics" in n or "carry no aligned depth" in n]
+    skipped = [n for n in notes if "no depth" in n or "no intrinsics" in n or "no camera_info" in n]
     rest = [n for n in notes if n not in skipped]
     out = []
     if skipped:
         out.append(f"obstacle metrics skipped for {len(skipped)} of {sequences} sequences (IoU is still reported): "
                    + "; ".join(skipped[:3]) + (f"; and {len(skipped) - 3} more" if len(skipped) > 3 else "")
-                   + ". They need depth/ beside rgb/ and the intrinsics in sequence.json")
+                   + ". They need depth/ beside rgb/ and the intrinsics in sequence.json (a bag: an aligned depth "
+                   "topic and a camera_info)")
     return out + rest
