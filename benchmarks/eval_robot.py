@@ -2,7 +2,8 @@
 
 1. Validation sequences (seed 2025, the ones the bundled checkpoint's SW was tuned on): SW off, the bundle's
    recommended SW (chosen by the surest mIoU gain), and the frontier's SW grid (4 kernels x windows 5/15/35 x
-   tolerances 2/5/10, match 160 px), every point scored for obstacles; the host profile's [objective] chooses.
+   tolerances 2/5/10, match 160 px) plus the erosion alone (a one-frame window) for each kernel that erodes, every
+   point scored for obstacles; the host profile's [objective] chooses (the erosion alone a candidate, labelled).
 2. Test sequences (seed 2026), scored once, never used to choose: SW off, the bundle's recommended SW, and the
    robot objective's choice (when it chose one; "SW off" is a choice too). Each SW effect on each obstacle metric
    with the 95% interval of its mean per-sequence change.
@@ -28,17 +29,19 @@ TARGET_METRICS = (("near_recall", "recall within 2 m"), ("phantom_frame_rate", "
 
 def brief_sweep(rows, off, objective):
     """The sweep rows with what the choice looked at (the full rows carry every per-sequence score)."""
-    from ascsw.evaluation.objective import verdict
+    from ascsw.evaluation.objective import candidates, verdict
     from ascsw.evaluation.scoring import votes
 
     out = []
+    allowed = [id(r) for r in candidates(rows, objective)]
     for r in rows:
         v = verdict(off["obstacles"], r["obstacles"], objective)
         out.append({"kernel": r["kernel"], "window": r["window"], "tolerance": r["tolerance"],
                     "match_distance": r["match_distance"], "miou": r["miou"], "cable_iou": r["cable_iou"],
-                    # the erosion alone (a vote that cannot drop anything) is not SW and never chosen, but whether it
-                    # would meet the objective's criteria is worth knowing
-                    "votes": votes(r), "meets_criteria": v["eligible"], "eligible": votes(r) and v["eligible"],
+                    # the erosion alone (a vote that cannot drop anything) is a candidate of the robot objective
+                    # (erosion_only), labelled so; with a (1, 1) kernel it is SW off, never a candidate
+                    "votes": votes(r), "candidate": id(r) in allowed, "meets_criteria": v["eligible"],
+                    "eligible": id(r) in allowed and v["eligible"],
                     "reasons": v["reasons"],
                     "near_recall_change": v["near_recall"], objective.phantom_metric + "_change": v[objective.phantom_metric],
                     "obstacles": {k: r["obstacles"][k] for k in SWEEP_KEYS}})
@@ -158,6 +161,7 @@ def report(payload):
                 robot_plots.plot_persistence(short, str(RESULTS / "eval_robot_phantom_persistence.png"),
                                              "default bundle, test sequences: how long phantom obstacles last")]
     eligible = [r for r in payload["validation_sweep"] if r["eligible"]]
+    voting = [r for r in eligible if r["votes"]]
     erosion = [r for r in payload["validation_sweep"] if not r["votes"] and r["meets_criteria"]]
     meets = v["sw_effect"][0].get("meets_objective") or {}
     m = payload["machine"]
@@ -166,16 +170,18 @@ def report(payload):
           f"{m['cores']} cores, shared with other jobs (accuracy only: no timing is recorded here).\n",
           f"Objective (host profile `[objective]`): {payload['objective']['rule']}.\n",
           f"## Chosen on the validation sequences ({v['sequences']} x {v['frames'] // v['sequences']} frames, seed "
-          f"{payload['validation_seed']}; {choice['considered']} SW settings that vote, the frontier's grid)\n",
+          f"{payload['validation_seed']}; {choice['considered']} candidates: the settings of the frontier's grid that "
+          "vote and the erosion alone)\n",
           f"{choice['note']}.\n",
           f"Eligible: {len(eligible)} of {choice['considered']}"
-          + (": " + ", ".join(describe_sw(r) for r in eligible) if eligible else "") + ". The bundle's recommended SW "
-          "on validation: " + ("meets the objective" if meets.get("eligible") else
-                                "does not meet it: " + "; ".join(meets.get("reasons", []))) + ".\n",
-          "Settings whose vote cannot drop anything (tolerance >= window - 1: the erosion alone, not SW, never chosen) "
-          "that would meet the criteria: " + (", ".join(f"{describe_sw(r)} (recall within 2 m "
-                                                      f"{r['near_recall_change']['pooled_delta']:+.4f})" for r in erosion)
-                                              if erosion else "none") + ".\n",
+          + (": " + ", ".join(describe_sw(r) for r in eligible) if eligible else "")
+          + f" ({len(voting)} of them voting). The bundle's recommended SW on validation: "
+          + ("meets the objective" if meets.get("eligible") else "does not meet it: " + "; ".join(meets.get("reasons", [])))
+          + ".\n",
+          "The erosion alone (the settings whose vote cannot drop anything, tolerance >= window - 1, give the same "
+          "masks as its one-frame form) meeting the criteria: " + (", ".join(
+              f"{describe_sw(r)} (recall within 2 m {r['near_recall_change']['pooled_delta']:+.4f})" for r in erosion)
+              if erosion else "none") + ".\n",
           f"## Test sequences ({t_rec['sequences']} x {t_rec['frames'] // t_rec['sequences']} frames, seed 2026), "
           "scored once\n"] + row_table(rows)
     for label, e in effects:
