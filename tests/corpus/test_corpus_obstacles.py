@@ -66,8 +66,10 @@ def test_corpus_pools_obstacle_metrics_and_notes_recordings_without_them(corpus,
     out = tmp_path / "out"
 
     def command(where):
+        # a SW that changes these masks within 8 frames: the erosion of a 2x1 kernel, a 3-frame vote
         return ["--corpus", str(root), "--bundle", str(tiny_bundle), "-o", str(where), "--workers", "2",
-                "--backend", "onnxruntime", "-q", "--label-topic", "/labels/cable_mask"]
+                "--backend", "onnxruntime", "-q", "--label-topic", "/labels/cable_mask", "--sw-kernel", "2", "1",
+                "--sw-window", "3", "--sw-tolerance", "0"]
 
     args = command(out)
     rc = eval_cli.main(args)
@@ -87,6 +89,7 @@ def test_corpus_pools_obstacle_metrics_and_notes_recordings_without_them(corpus,
                     "phantom_obstacles_per_frame", "phantom_frame_rate", "phantom_events", "frames"):
             assert mine[key] == pytest.approx(theirs[key]), key
     assert o["without_sw"]["near_in_view"] > 0 and o["without_sw"]["phantom_cells_per_frame"] > 0
+    assert o["with_sw"]["phantom_cells_per_frame"] < o["without_sw"]["phantom_cells_per_frame"]  # SW did something
     # the bag is measured in the camera frame (no height or pitch in it), the folders in the world
     assert o["without_sw"]["frame"] == ("camera/world" if rosbags else "world")
     assert set(o["sw_effect"]) >= {"near_recall", "phantom_cells_per_frame"}
