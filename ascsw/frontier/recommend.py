@@ -227,7 +227,8 @@ def recommend_robot(rows: List[Dict[str, Any]], budget_ms: float, objective,
             + f"; test: recall within {near:g} m {_f(test.get('near_recall'))}, {metric} {_f(test.get(metric), 2)}, "
               f"cable IoU {chosen['cable_iou']:.3f}; " + _how_it_fits(chosen, edges, budget_ms, fit))
     if by_iou["point"] is not None and by_iou["point"] != chosen["label"]:
-        note += f". By validation cable IoU (kind \"iou\") the recommendation would be {by_iou['point']}"
+        note += (f". The IoU rule over the same rows would recommend {by_iou['point']} (kind \"iou\" would also tune "
+                 "each point's SW by mIoU)")
     edge, kind = edges[chosen["label"]]
     return {**common, "point": chosen["label"], "fits": fit, "edge_ms": edge, "edge_kind": kind,
             "best_on_validation": best["label"], "fewest_phantoms": fewest["label"],

@@ -265,7 +265,7 @@ def plot(report: Dict[str, Any], path: str) -> Optional[str]:
             paper = [r for r in rows if r["paper_point"]]
             if paper:
                 p = min(paper, key=lambda r: r["device_latency_ms"]["median"])
-                ax.annotate("paper's 224x224", (p["device_latency_ms"]["median"], y(p)), xytext=(24, -34),
+                ax.annotate("paper's 224x224", (p["device_latency_ms"]["median"], y(p)), xytext=(30, 24),
                             textcoords="offset points", arrowprops={"arrowstyle": "->"}, fontsize=8)
         if fits:
             ax.axvline(report["budget_ms"], color="grey", linestyle="--", label=f"budget {report['budget_ms']:g} ms")
@@ -275,7 +275,7 @@ def plot(report: Dict[str, Any], path: str) -> Optional[str]:
         ax.set_xlabel(f"device pipeline latency, median (ms, {'/'.join(sorted(source))}) on {report['device']}")
         ax.set_ylabel(ylabel)
         ax.grid(alpha=0.3)
-        ax.legend(fontsize=7, loc="lower right" if n < 2 else "upper right")
+        ax.legend(fontsize=7, loc="lower right" if n < 2 else "best")
     title = f"ascsw-frontier: {report['checkpoint']['name']} on {report['profile']}"
     if not fits:  # a budget line far right of every point would squash them against the left edge
         title += f" (budget {report['budget_ms']:g} ms: every point fits)"

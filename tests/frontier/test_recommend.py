@@ -49,7 +49,7 @@ def test_recall_first_then_phantoms_then_speed():
     assert rec["fewest_phantoms"] == "small erosion" or rec["phantom_noise"]["small erosion"]["within"]
     assert not rec["phantom_noise"]["big"]["within"]  # twice the phantom cells: surely more
     assert "too slow" not in rec["recall_noise"]  # over the budget: never considered
-    assert rec["by_iou"]["point"] == "big SW" and "By validation cable IoU" in rec["note"]
+    assert rec["by_iou"]["point"] == "big SW" and "The IoU rule over the same rows would recommend big SW" in rec["note"]
     assert rec["note"].startswith("small erosion: validation recall within 2 m 1.000")
 
 
