@@ -7,7 +7,9 @@ still goes through SW, so the filter sees the real frame rate, but is not scored
 be decoded cannot be scored or filtered: it is counted in ``skipped`` and reported. What the labels lost is said
 in ``notes`` once the frames are read (and on stderr, once per bag): label masks that paired with no colour
 frame (a stamp glitch: one colour frame stamped a second early cost its label silently), label masks that could
-not be read, colour stamps that jumped, colour frames skipped.
+not be read, colour stamps that jumped, colour frames skipped. Where the bag has aligned depth (found by RealSense
+naming, as `ascsw-run` finds it) and a camera_info, each frame carries its paired depth and :meth:`LabelledBag.intrinsics` the camera's, so the obstacle metrics can be computed (in the camera's optical
+frame: a bag holds no camera height or pitch here).
 """
 from __future__ import annotations
 
@@ -30,18 +32,37 @@ class LabelledBag:
                 listing = ", ".join(f"{t} ({m})" for t, m in sorted(probe.topics.items()))
             raise AscswError(f"{self.root} is a bag: name its label topic with --label-topic. Topics: {listing}")
         self.source = BagSource(self.root, colour_topic=colour_topic, label_topic=mask_topic,
-                                label_tolerance=pair_tolerance, find_depth=False)
+                                label_tolerance=pair_tolerance, find_depth=True)
         self.mask_topic = mask_topic
-        self.info = {"kind": "bag", "colour_topic": self.source.colour_topic, "mask_topic": mask_topic}
+        self.info = {"kind": "bag", "colour_topic": self.source.colour_topic, "mask_topic": mask_topic,
+                     "depth_topic": self.source.depth_topic, "info_topic": self.source.info_topic}
         self.skipped = 0
         self.notes: List[str] = []
         self._said = False
+        self._intrinsics: Optional[dict] = None
 
     def __len__(self) -> int:
         return self.source.count or 0
 
+    def intrinsics(self) -> Optional[dict]:
+        """The camera_info's fx, fy, cx, cy (and width, height where it gives them), or None without one."""
+        if self._intrinsics is None:
+            from ascsw.runtime.io.ros_messages import camera_info_k
+
+            info = self.source.camera_info()
+            k = None if info is None else camera_info_k(info)
+            if k is None or len(k) != 9:
+                return None
+            out = {"fx": float(k[0]), "fy": float(k[4]), "cx": float(k[2]), "cy": float(k[5])}
+            for name in ("width", "height"):
+                v = info.get(name) if isinstance(info, dict) else getattr(info, name, None)
+                if isinstance(v, int) and v > 0:
+                    out[name] = int(v)
+            self._intrinsics = out
+        return self._intrinsics
+
     def frames(self) -> Iterator[LabelledFrame]:
-        """(rgb, ground truth bool mask or None when unlabelled, no depth), in recording order."""
+        """(rgb, ground truth bool mask or None when unlabelled, paired depth or None), in recording order."""
         self.skipped, frames, labelled, unreadable = 0, 0, 0, []
         for frame in self.source.frames():
             if frame.error:
@@ -51,7 +72,7 @@ class LabelledBag:
             labelled += frame.label is not None
             if frame.label_error:
                 unreadable.append(frame.label_error)
-            yield LabelledFrame(frame.rgb, frame.label, None)  # bool already: the one label rule, in the source
+            yield LabelledFrame(frame.rgb, frame.label, frame.depth)  # bool already: the one label rule, in the source
         self.notes = self._label_notes(frames, labelled, unreadable)
         if self.notes and not self._said:  # the evaluation reads a bag once per model: said once
             self._said = True
