@@ -152,10 +152,27 @@ def container_count(value: float) -> Optional[int]:
     return int(value)
 
 
+def _refuse_raw_jpeg_stream(path: Path) -> None:
+    """JPEGs back to back with no container (what a camera's MJPEG dump gives, under any name): FFmpeg probes it
+    by content and OpenCV scales every frame to the first one's size, so a 16000x16000 frame among 160x120 ones
+    is decoded whole (hundreds of MB) before any size can be checked. In a container each frame's size is
+    checked; an image folder checks each JPEG's header before decoding."""
+    try:
+        with open(path, "rb") as f:
+            head = f.read(3)
+    except OSError:
+        return  # VideoCapture says what is wrong with it
+    if head == b"\xff\xd8\xff":
+        raise AscswError(f"{path} is a raw MJPEG stream (JPEG images back to back, no video container), whose frame "
+                         "sizes cannot be checked before they are decoded: put the frames in an image folder, or "
+                         "remux it into a container (ffmpeg -i IN -c copy OUT.mkv)")
+
+
 class VideoSource(Source):
     def __init__(self, path: Path):
         super().__init__()
         self.path = Path(path)
+        _refuse_raw_jpeg_stream(self.path)
         self.cap = cv2.VideoCapture(str(self.path))
         if not self.cap.isOpened():
             raise AscswError(f"cannot open video {self.path}: unreadable or an unsupported codec")
