@@ -165,6 +165,8 @@ def run_evaluation(opts: EvalOptions) -> Dict[str, Any]:
     return {"data": data, "sequences": len(sequences), "frames": total, "rows": rows, "sw_effect": effects,
             "sweep": sweeps, **({"sweep_execution": sweep_execution} if opts.ray_address else {}),
             "sweep_choice": choices, "objective": objective.to_dict(), "obstacle_notes": notes,
+            # what a labelled bag's pairing cost its labels (ascsw/data/labelled_bag.py), once the frames were read
+            "label_notes": [f"{getattr(s, 'root', '')}: {n}" for s in sequences for n in getattr(s, "notes", [])],
             "plots": plots + pictures, "paper_mean_iou_is_most_likely": "mean_frame_cable_iou"}
 
 

@@ -35,6 +35,7 @@ def markdown(report: Dict[str, Any]) -> str:
         sw = f"W/ {describe_sw(r['sw_params'])}" if r["sw"] else "W/O"
         lines.append(f"| {r['model']} | {r['artifact']} | {sw} | {r['cable_iou']:.4f} | "
                      f"{r['miou']:.4f} | {r['mean_frame_cable_iou']:.4f} |")
+    lines += [f"\nNote: {note}" for note in report.get("label_notes", [])]
     lines += obstacle_lines(report)
     for e in report.get("sw_effect", []):
         lo, hi = e["interval_95"]

@@ -71,3 +71,18 @@ def test_a_clean_bag_and_sparse_labels_say_nothing(tmp_path, frames, capsys):
     notes, first, _ = read(tmp_path / "bag")
     assert sum(f.label is not None for f in first) == N - 2 and notes == []  # sparse labelling is normal
     assert capsys.readouterr().err == ""
+
+
+def test_the_eval_report_carries_the_label_notes(tmp_path, frames, tiny_bundle, capsys):
+    import json
+
+    from ascsw.cli import eval as eval_cli
+
+    fs, k = frames
+    write_realsense_bag(tmp_path / "bag", fs, k, mask_topic=TOPIC, colour_stamp_shift={3: -1.0})
+    out = tmp_path / "report.json"
+    rc = eval_cli.main(["--data", str(tmp_path / "bag"), "--label-topic", TOPIC, "--bundle", str(tiny_bundle),
+                        "--sw", "off", "--obstacles", "off", "--format", "json", "-q", "-o", str(out)])
+    assert rc == 0
+    report = json.loads(out.read_text())
+    assert any("paired with no colour frame" in n for n in report["label_notes"]), report["label_notes"]
