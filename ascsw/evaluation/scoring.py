@@ -137,7 +137,8 @@ def most_consistent(sweep_rows: List[Dict[str, Any]], without: Dict[str, Any]) -
     The pooled maximum can be carried by a few sequences gaining a lot while most lose (it was, on the bundled
     checkpoints' first tuning: chosen among 448, it helped 5 of 12 validation sequences and lost on the test).
     Settings whose vote can never drop a component (tolerance >= window - 1: every count is >= 1 >= n - K) are
-    the morphology alone, not SW, and are not chosen."""
+    the morphology alone and are not chosen by this (the paper's) rule; the robot objective may choose them,
+    labelled as such (ascsw.evaluation.objective)."""
     def key(row):
         return (sw_effect(without, row)["interval_95"][0], row["miou"], -row["window"])
 
