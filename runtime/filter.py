@@ -232,7 +232,7 @@ def greedy_match(cur: np.ndarray, prev: np.ndarray, order: np.ndarray, limit: fl
     The lists come from a k-d tree, re-measured with the spec's arithmetic and ordered by (distance, index).
     A list is trusted only as far as it is provably complete: closer than its farthest entry (the tree may have
     left out one at an equal distance) and closer than ``limit``. A component whose trusted entries are all
-    taken short of ``limit`` (on noisy masks, where the pass sweeps a region bare, about one in seven) is
+    taken short of ``limit`` (on noisy masks, where the pass sweeps a region bare, up to two in five) is
     settled by one vectorised scan of the free centroids near it."""
     from scipy.spatial import cKDTree
 
