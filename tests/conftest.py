@@ -122,3 +122,27 @@ def ros_python() -> str:
             pytest.fail(f"ROS 1 is required here (ASCSW_REQUIRE_ROS=1): {problem}")
         pytest.skip(problem)
     return path
+
+
+def mounted_tmpfs(path, options: str):
+    """A tmpfs mounted at ``path`` (a fresh folder) with mount ``options`` (``size=64k``: a real ENOSPC; ``ro``: a
+    read-only file system), unmounted afterwards, also on failure; skipped where this process may not mount one
+    (root with CAP_SYS_ADMIN). A context manager."""
+    import contextlib
+    import shutil
+    import subprocess
+
+    @contextlib.contextmanager
+    def mounted():
+        path.mkdir()
+        if os.geteuid() != 0 or shutil.which("mount") is None:
+            pytest.skip("mounting a tmpfs needs root")
+        made = subprocess.run(["mount", "-t", "tmpfs", "-o", options, "tmpfs", str(path)], capture_output=True)
+        if made.returncode != 0:
+            pytest.skip(f"cannot mount a tmpfs here: {made.stderr.decode().strip()}")
+        try:
+            yield path
+        finally:
+            subprocess.run(["umount", "-l", str(path)], capture_output=True)
+
+    return mounted()

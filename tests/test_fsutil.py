@@ -13,6 +13,7 @@ import pytest
 
 from ascsw import fsutil
 from ascsw.errors import AscswError
+from tests.conftest import mounted_tmpfs
 
 HOLD_STAGING = """
 import sys, time
@@ -214,19 +215,10 @@ def test_a_read_only_filesystem_is_said_as_such(tmp_path, monkeypatch):
 
 def test_a_read_only_filesystem_is_found_by_its_mount_flag(tmp_path):
     """The real check on a real read-only tmpfs, where this process may mount one."""
-    mnt = tmp_path / "ro"
-    mnt.mkdir()
-    if os.geteuid() != 0 or shutil.which("mount") is None:
-        pytest.skip("mounting a read-only tmpfs needs root")
-    made = subprocess.run(["mount", "-t", "tmpfs", "-o", "ro,size=64k", "tmpfs", str(mnt)], capture_output=True)
-    if made.returncode != 0:
-        pytest.skip(f"cannot mount a tmpfs here: {made.stderr.decode().strip()}")
-    try:
+    with mounted_tmpfs(tmp_path / "ro", "ro,size=64k") as mnt:
         with pytest.raises(AscswError, match="read-only file system") as err:
             fsutil.check_writable(mnt / "out")
         assert str(mnt) in str(err.value)
-    finally:
-        subprocess.run(["umount", "-l", str(mnt)], capture_output=True)
 
 
 def test_atomic_file_syncs_before_it_renames(tmp_path, monkeypatch):
@@ -244,17 +236,8 @@ def test_atomic_file_syncs_before_it_renames(tmp_path, monkeypatch):
 @pytest.fixture
 def full_disk(tmp_path):
     """A 64 kB tmpfs (real ENOSPC) where this process may mount one (root with CAP_SYS_ADMIN); else skipped."""
-    mnt = tmp_path / "disk"
-    mnt.mkdir()
-    if os.geteuid() != 0 or shutil.which("mount") is None:
-        pytest.skip("mounting a small tmpfs needs root")
-    made = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=64k", "tmpfs", str(mnt)], capture_output=True)
-    if made.returncode != 0:
-        pytest.skip(f"cannot mount a tmpfs here: {made.stderr.decode().strip()}")
-    try:
+    with mounted_tmpfs(tmp_path / "disk", "size=64k") as mnt:
         yield mnt
-    finally:
-        subprocess.run(["umount", "-l", str(mnt)], capture_output=True)
 
 
 def test_checkpoints_and_training_state_on_a_full_disk_are_oserrors(full_disk):

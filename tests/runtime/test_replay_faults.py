@@ -171,20 +171,10 @@ def test_an_interrupted_run_leaves_nothing_behind_on_the_next_run(tmp_path, tiny
 @pytest.fixture
 def small_disk(tmp_path):
     """A 1 MB tmpfs (real ENOSPC), where this process may mount one (root with CAP_SYS_ADMIN); else skipped."""
-    import os
-    import shutil
+    from tests.conftest import mounted_tmpfs
 
-    mnt = tmp_path / "disk"
-    mnt.mkdir()
-    if os.geteuid() != 0 or shutil.which("mount") is None:
-        pytest.skip("mounting a small tmpfs needs root")
-    made = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=1m", "tmpfs", str(mnt)], capture_output=True)
-    if made.returncode != 0:
-        pytest.skip(f"cannot mount a tmpfs here: {made.stderr.decode().strip()}")
-    try:
+    with mounted_tmpfs(tmp_path / "disk", "size=1m") as mnt:
         yield mnt
-    finally:
-        subprocess.run(["umount", "-l", str(mnt)], capture_output=True)
 
 
 def test_a_full_disk_loses_no_overlay_silently(tmp_path, tiny_bundle, small_disk, capsys):
