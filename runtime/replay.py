@@ -63,8 +63,14 @@ class _CameraInfoFollower:
         self.key: Optional[tuple] = None
         self.changes = 0
         self.refused: Dict[tuple, str] = {}
+        self._last: Any = None  # the camera_info object last judged, and what was found: frames repeat one
 
     def problem(self, info) -> Optional[str]:
+        if info is not self._last:
+            self._last, self._last_problem = info, self._judge(info)
+        return self._last_problem
+
+    def _judge(self, info) -> Optional[str]:
         from ascsw.runtime.intrinsics import info_key
 
         try:

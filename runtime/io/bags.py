@@ -350,8 +350,8 @@ class BagSource(Source):
             self.stats["camera_info_undecodable"] = self.stats.get("camera_info_undecodable", 0) + 1
             return
         old = self._infos.pop(key, None)
-        if old is not None:
-            size = old[1]
+        if old is not None:  # the same camera_info again (a driver publishes one per frame): the one object kept, so
+            size, msg = old[1], old[2]  # a frame's consumer can tell a repeat by identity, without re-deriving it
         else:
             try:
                 size = intrinsics_from_camera_info(msg).image_size
