@@ -250,10 +250,9 @@ def obstacle_lines(report: Dict[str, Any]) -> List[str]:
     o = report.get("obstacles")
     lines: List[str] = []
     if o:
-        near = o["settings"]["near_m"]
+        from ascsw.evaluation.report import fmt as f
 
-        def f(v, d=3):
-            return "-" if v is None else f"{v:.{d}f}"
+        near = o["settings"]["near_m"]
 
         lines += [f"\nWhat the robot gets (ascsw.evaluation.obstacles; {o['recordings']} of {o['of_recordings']} recordings "
                   "have depth, intrinsics and labels):\n",

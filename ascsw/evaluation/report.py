@@ -73,8 +73,10 @@ def markdown(report: Dict[str, Any]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def _f(v: Optional[float], digits: int = 3) -> str:
+def fmt(v: Optional[float], digits: int = 3) -> str:
+    """A figure for a report table; "-" where there is none."""
     return "-" if v is None else f"{v:.{digits}f}"
+
 
 
 OBSTACLE_NOTE = ("Obstacle metrics (ascsw.evaluation.obstacles): the filtered mask through the robot's depth projector, "
@@ -106,12 +108,12 @@ def obstacle_lines(report: Dict[str, Any]) -> List[str]:
         o = r["obstacles"]
         sw = f"W/ {describe_sw(r['sw_params'])}" if r["sw"] else "W/O"
         lines.append(f"| {r['model']} | {sw} | {r['cable_iou']:.4f} | " +
-                     " | ".join(f"{_f(o['recall_by_band'][b])} ({o['in_view_by_band'][b]})" for b in bands) +
-                     f" | {_f(o['near_recall'])} ({o['near_in_view']}) | {_f(o['voxel_precision'])} | "
-                     f"{_f(o['voxel_recall'])} | {_f(o['phantom_cells_per_frame'], 1)} | "
-                     f"{_f(o['phantom_obstacles_per_frame'], 2)} | "
-                     f"{_f(o['phantom_frame_rate'])} | {_f(o['phantom_frame_rate_near'])} | {o['phantom_events']} | "
-                     f"{_f(o['phantom_duration_median'], 0)} / {_f(o['phantom_duration_p90'], 0)} / "
+                     " | ".join(f"{fmt(o['recall_by_band'][b])} ({o['in_view_by_band'][b]})" for b in bands) +
+                     f" | {fmt(o['near_recall'])} ({o['near_in_view']}) | {fmt(o['voxel_precision'])} | "
+                     f"{fmt(o['voxel_recall'])} | {fmt(o['phantom_cells_per_frame'], 1)} | "
+                     f"{fmt(o['phantom_obstacles_per_frame'], 2)} | "
+                     f"{fmt(o['phantom_frame_rate'])} | {fmt(o['phantom_frame_rate_near'])} | {o['phantom_events']} | "
+                     f"{fmt(o['phantom_duration_median'], 0)} / {fmt(o['phantom_duration_p90'], 0)} / "
                      f"{o['phantom_duration_max'] if o['phantom_duration_max'] is not None else '-'} |")
     lines.append("\n(n): (cable, frame) pairs in view in that band.")
     causes = [r for r in rows if r["obstacles"].get("phantom_events_by_cause")]
@@ -130,10 +132,10 @@ def obstacle_lines(report: Dict[str, Any]) -> List[str]:
         c = r["obstacles"].get("cables") or {}
         if c.get("tracked"):
             sw = "with SW" if r["sw"] else "without SW"
-            seconds = (f"; {_f(c['median_delay_s_after_entering'], 2)} s median, {_f(c['max_delay_s_after_entering'], 2)} s max"
+            seconds = (f"; {fmt(c['median_delay_s_after_entering'], 2)} s median, {fmt(c['max_delay_s_after_entering'], 2)} s max"
                        if c.get("median_delay_s_after_entering") is not None else "")
             entered = (f"{c['entered_view']} came into view during a sequence, first detected after a median "
-                       f"{_f(c.get('median_delay_frames_after_entering'), 1)} frames (max "
+                       f"{fmt(c.get('median_delay_frames_after_entering'), 1)} frames (max "
                        f"{c.get('max_delay_frames_after_entering')}{seconds})") if c.get("entered_and_detected") else \
                 f"{c['entered_view']} came into view during a sequence" + (", none of them detected" if c["entered_view"] else "")
             lines.append(f"\nCables, {r['model']} {sw}: {c['detected']} of {c['tracked']} detected while in view; {entered}"
@@ -160,7 +162,7 @@ def effect_lines(effect: Dict[str, Any]) -> List[str]:
             continue
         lo, hi = e["interval_95"]
         m = morph.get(key, {})
-        lines.append(f"| {label} | {_f(e['without'])} | {_f(e['with'])} | {e['pooled_delta']:+.3f} | "
+        lines.append(f"| {label} | {fmt(e['without'])} | {fmt(e['with'])} | {e['pooled_delta']:+.3f} | "
                      f"{e['mean_sequence_delta']:+.3f} [{lo:+.3f}, {hi:+.3f}] | {e['sequences_lower']} / "
                      f"{e['sequences_improved']} of {e['sequences']} | "
                      f"{'-' if m.get('pooled_delta') is None else format(m['pooled_delta'], '+.3f')} |")
