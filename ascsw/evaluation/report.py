@@ -78,7 +78,6 @@ def fmt(v: Optional[float], digits: int = 3) -> str:
     return "-" if v is None else f"{v:.{digits}f}"
 
 
-
 OBSTACLE_NOTE = ("Obstacle metrics (ascsw.evaluation.obstacles): the filtered mask through the robot's depth projector, "
                  "2 cm voxels, matched on the floor within the tolerance to each cable's own points. Recall: (cable, "
                  "frame) pairs in view in a band that have a detection within the tolerance; phantoms: detected voxels "
