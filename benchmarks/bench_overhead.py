@@ -47,7 +47,7 @@ class BareOpenVino:
         self.request.get_input_tensor(0).data[...] = x
 
     def __call__(self):
-        self.request.infer()
+        self.request.infer(share_outputs=True)  # as benchmark_app: the output left in OpenVINO's buffer, not copied
 
     def output(self):
         return self.request.get_output_tensor(0).data

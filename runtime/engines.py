@@ -117,10 +117,13 @@ class FrameProcessing:
         if not channels.is_static or channels.get_length() not in (1, 2):
             return graph  # a softmax over more classes: the mask is made from the logits outside the graph
 
-        def channel(c):
-            return ops.gather(logits, ops.constant(np.array([c], np.int64)), ops.constant(np.int64(1)))
-        score = channel(0) if channels.get_length() == 1 else \
-            ops.subtract(channel(self.cable_channel), channel(1 - self.cable_channel))
+        if channels.get_length() == 1:
+            score = logits
+        else:
+            # Split, not two Gathers: OpenVINO splits the channels in place, where each Gather copied its channel
+            # (0.6 ms of a 20 ms frame at 480x640 on the 2-core Xeon, benchmarks/results/overhead.md)
+            parts = ops.split(logits, ops.constant(np.int64(1)), 2)
+            score = ops.subtract(parts.output(self.cable_channel), parts.output(1 - self.cable_channel))
         cable = ops.greater(score, ops.constant(np.float32(self.threshold_score)))
         mask = ops.select(cable, ops.constant(np.uint8(255)), ops.constant(np.uint8(0)))
         graph.add_outputs([mask.output(0)])
@@ -184,14 +187,16 @@ class OpenVinoEngine:
         """Logits of a normalised (1, 3, h, w) float32 tensor. ``copy=False`` returns OpenVINO's own output buffer,
         which the next call overwrites."""
         request = self.request if self.frames is None else self._plain_request()
-        request.infer({0: x}, share_inputs=True)
+        request.infer({0: x}, share_inputs=True, share_outputs=True)  # the outputs are read from the tensor below
         out = request.get_output_tensor(0).data
         return out.copy() if copy else out
 
     def infer_frame(self, frame: np.ndarray) -> Tuple[np.ndarray, Optional[np.ndarray]]:
         """(logits, mask or None) of a uint8 (1, h, w, 3) RGB frame at the network's size, read in place (shared
         memory) and answered in OpenVINO's own buffers, which the next call overwrites."""
-        self.request.infer({0: frame}, share_inputs=True)
+        # share_outputs: infer() would otherwise copy every output (2.4 MB of logits at 480x640) into the dict it
+        # returns, which nothing reads
+        self.request.infer({0: frame}, share_inputs=True, share_outputs=True)
         logits = self.request.get_output_tensor(0).data
         return logits, (self.request.get_output_tensor(1).data[0, 0] if self.folds_mask else None)
 

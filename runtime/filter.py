@@ -93,6 +93,7 @@ class SlidingWindowFilter:
         self._oldest: Deque[int] = deque()  # per frame in the window: the largest age of its ids (0: none)
         self._next_id = 0
         self._shape: Optional[Tuple[int, int]] = None
+        self.kept_pixels: Optional[np.ndarray] = None  # the last output's nonzero pixels, flat (see update)
 
     def _morph(self, m: np.ndarray) -> np.ndarray:
         if self.kernel == (1, 1):
@@ -116,40 +117,50 @@ class SlidingWindowFilter:
         self._shape = shape
 
     def update(self, mask: np.ndarray) -> np.ndarray:
-        """Filter one frame's binary mask (nonzero = cable); same shape and dtype back."""
+        """Filter one frame's binary mask (nonzero = cable); same shape and dtype back. The kept pixels' flat
+        indices (row-major, ascending) are left in :attr:`kept_pixels`, for a projector to reuse."""
         if not isinstance(mask, np.ndarray) or mask.ndim != 2 or 0 in mask.shape:
             raise AscswError(f"SW expects a non-empty 2-D mask, got shape {getattr(mask, 'shape', type(mask))}")
         self._check_shape(mask.shape)
-        binary = (mask != 0).view(np.uint8)  # a fresh 0/1 array, never a view of the caller's mask
-        eroded = self._morph(binary)
+        # Morphology with a flat kernel commutes with "nonzero": a uint8 mask is filtered as it is (min/max of its
+        # values), which saves a binarising pass over the frame; other dtypes are made 0/1 first.
+        src = mask if mask.dtype == np.uint8 else (mask != 0).view(np.uint8)
+        morphed = self._morph(src)
         # Labels only (connectedComponentsWithStats costs ~5x more); area, centroid and first pixel come from
-        # the sparse foreground coordinates, which findNonZero returns in row-major scan order.
-        n_labels, labels = cv2.connectedComponents(eroded, connectivity=self.connectivity, ltype=cv2.CV_32S)
-        n = n_labels - 1
-        pts = cv2.findNonZero(eroded) if n else None
+        # the sparse foreground coordinates, which findNonZero returns in row-major scan order. There are never
+        # more components than foreground pixels: under 65535 of them, 16-bit labels halve what labelling writes.
+        pts = cv2.findNonZero(morphed)
         pts = pts.reshape(-1, 2) if pts is not None else np.zeros((0, 2), np.int32)  # (N,1,2) in 4.x, (N,2) in 5.x
         xs, ys = pts[:, 0], pts[:, 1]
-        lab = labels[ys, xs] - 1
+        flat = ys.astype(np.int64) * mask.shape[1] + xs
+        if len(flat):
+            ltype = cv2.CV_16U if len(flat) < 65535 else cv2.CV_32S
+            n_labels, labels = cv2.connectedComponents(morphed, connectivity=self.connectivity, ltype=ltype)
+            lab = labels.ravel()[flat].astype(np.intp) - 1
+        else:
+            n_labels, lab = 1, np.zeros(0, np.intp)
+        n = n_labels - 1
         area = np.bincount(lab, minlength=n)
         centroids = np.empty((n, 2), np.float64)
-        first = np.empty(n, np.int64)
+        first = np.full(n, np.iinfo(np.int64).max, np.int64)
         if n:
             centroids[:, 0] = np.bincount(lab, weights=xs, minlength=n) / area
             centroids[:, 1] = np.bincount(lab, weights=ys, minlength=n) / area
-            _, pos = np.unique(lab, return_index=True)  # first occurrence = first pixel in scan order
-            first = ys[pos].astype(np.int64) * mask.shape[1] + xs[pos]
+            np.minimum.at(first, lab, flat)  # each component's first pixel in scan order
         ids, ages = self._assign(area, first, centroids, mask.shape)
         counts, top = self._push(ages)
         keep = (counts >= top - self.tolerance) & (counts <= top)
         self._prev_ids, self._prev_ages, self._prev_centroids = ids, ages, centroids
         on = 255 if mask.dtype == np.uint8 else 1
         if n == 0 or keep.all():
-            # eroded is this call's own array (never the caller's mask): scale it in place
-            out = eroded if on == 1 else np.multiply(eroded, np.uint8(on), out=eroded)
+            # every component kept: the morphed mask as {0, on}; a new array, never the caller's mask
+            out = cv2.threshold(morphed, 0, on, cv2.THRESH_BINARY)[1]
         else:
-            out = np.zeros(mask.shape, np.uint8)
             kept = keep[lab]
-            out[ys[kept], xs[kept]] = on
+            flat = flat[kept]
+            out = np.zeros(mask.shape, np.uint8)
+            out.ravel()[flat] = on
+        self.kept_pixels = flat
         return out.astype(mask.dtype, copy=False)
 
     def _assign(self, area: np.ndarray, first: np.ndarray, centroids: np.ndarray,
@@ -208,18 +219,20 @@ def _distances(cur: np.ndarray, prev: np.ndarray) -> np.ndarray:
 def greedy_match_dense(cur: np.ndarray, prev: np.ndarray, order: np.ndarray, limit: float) -> np.ndarray:
     """Algorithm 2 over the full distance table: for each component in ``order``, the nearest free previous
     centroid (ties: the smaller index, i.e. id), taken when strictly closer than ``limit``; -1 for none."""
-    rows = _distances(cur[:, None, :], prev[None, :, :]).tolist()
+    dist = _distances(cur[order][:, None, :], prev[None, :, :])  # rows in visiting order
+    # each row nearest first, equal distances by the smaller index: the first free entry is the one to take
+    ranked = np.argsort(dist, axis=1, kind="stable")
+    near = np.take_along_axis(dist, ranked, 1) < limit
     match = [-1] * len(cur)
-    free = list(range(len(prev)))  # tens of components: plain Python beats numpy calls per component
-    for k in order.tolist():
-        best, best_d = -1, math.inf
-        row = rows[k]
-        for j in free:
-            if row[j] < best_d:
-                best, best_d = j, row[j]
-        if best >= 0 and best_d < limit:
-            match[k] = best
-            free.remove(best)
+    taken = [False] * len(prev)  # tens of components: plain Python beats numpy calls per component
+    for k, row, close in zip(order.tolist(), ranked.tolist(), near.tolist()):
+        for j, ok in zip(row, close):
+            if not ok:
+                break  # the nearest free one is at least limit away
+            if not taken[j]:
+                taken[j] = True
+                match[k] = j
+                break
     return np.asarray(match, np.int64)
 
 

@@ -77,7 +77,10 @@ class Pipeline:
         t1 = time.perf_counter()
         filtered = self.sw.update(mask) if self.sw is not None else mask
         t2 = time.perf_counter()
-        points = self.projector.project(filtered, depth) if (self.projector is not None and depth is not None) else None
+        points = None
+        if self.projector is not None and depth is not None:
+            # SW's kept pixels are the filtered mask's: the projector need not scan the frame for them again
+            points = self.projector.project(filtered, depth, self.sw.kept_pixels if self.sw is not None else None)
         t3 = time.perf_counter()
         timings.update(sw=(t2 - t1) * 1e3, projection=(t3 - t2) * 1e3, total=(t3 - t0) * 1e3)
         return PipelineResult(mask, filtered, points, timings, stamp)

@@ -134,8 +134,12 @@ class DepthProjector:
                           ((np.arange(h) - self.cy) / self.fy).astype(np.float32))
         return self._rays[1], self._rays[2]
 
-    def project(self, mask: np.ndarray, depth: np.ndarray) -> np.ndarray:
-        """(N, 3) float32 points of the valid mask pixels (voxel centroids when voxel_size > 0)."""
+    def project(self, mask: np.ndarray, depth: np.ndarray, pixels: Optional[np.ndarray] = None) -> np.ndarray:
+        """(N, 3) float32 points of the valid mask pixels (voxel centroids when voxel_size > 0).
+
+        ``pixels``: the mask's nonzero pixels as ascending flat (row-major) indices, when the caller has them
+        already (:attr:`SlidingWindowFilter.kept_pixels` of the mask SW just returned): it saves two passes over
+        the frame. Used only where the mask is the depth's size; otherwise the resized mask is scanned."""
         if not isinstance(depth, np.ndarray) or depth.ndim != 2 or 0 in depth.shape:
             raise AscswError(f"depth must be a non-empty 2-D image, got shape {getattr(depth, 'shape', type(depth))}")
         if depth.dtype not in DEPTH_DTYPES:
@@ -147,7 +151,11 @@ class DepthProjector:
             raise AscswError(problem)
         if mask.shape != depth.shape:
             mask = cv2.resize(mask.astype(np.uint8), (depth.shape[1], depth.shape[0]), interpolation=cv2.INTER_NEAREST)
-        flat = np.flatnonzero(mask if mask.dtype == np.bool_ else mask != 0)  # bool scans ~15x faster than uint8
+            pixels = None
+        if pixels is not None:
+            flat = pixels
+        else:
+            flat = np.flatnonzero(mask if mask.dtype == np.bool_ else mask != 0)  # bool scans ~15x faster than uint8
         if flat.size == 0:
             return np.zeros((0, 3), np.float32)
         raw = depth.ravel()[flat]
@@ -174,14 +182,25 @@ class DepthProjector:
 
 
 def voxel_centroids(points: np.ndarray, size: float, planar: bool = False) -> np.ndarray:
-    """One point per occupied voxel, at the centroid of the points inside it."""
-    cells = np.floor(points / np.float32(size)).astype(np.int64)
+    """One point per occupied voxel, at the centroid of the points inside it (voxels in the order of their key)."""
+    if len(points) == 0:
+        return np.zeros((0, 3), np.float32)
+    # per axis as 1-D arrays: reductions over an (N, 3) array's columns are several times slower
+    cells = [np.floor(points[:, axis] / np.float32(size)).astype(np.int64) for axis in range(3)]
     if planar:
-        cells[:, 2] = 0
-    cells -= cells.min(0)
-    span = cells.max(0) + 1
-    keys = (cells[:, 0] * span[1] + cells[:, 1]) * span[2] + cells[:, 2]
-    _, inverse, counts = np.unique(keys, return_inverse=True, return_counts=True)
+        cells[2] = np.zeros_like(cells[2])
+    cells = [c - c.min() for c in cells]
+    span = [int(c.max()) + 1 for c in cells]
+    keys = (cells[0] * span[1] + cells[1]) * span[2] + cells[2]
+    # np.unique(keys, return_inverse=True, return_counts=True), the same arrays at about half its cost
+    order = np.argsort(keys)
+    ordered = keys[order]
+    starts = np.empty(len(keys), np.bool_)
+    starts[0] = True
+    np.not_equal(ordered[1:], ordered[:-1], out=starts[1:])
+    inverse = np.empty(len(keys), np.intp)
+    inverse[order] = np.cumsum(starts) - 1
+    counts = np.diff(np.append(np.flatnonzero(starts), len(keys)))
     out = np.empty((len(counts), 3), np.float32)
     for axis in range(3):
         out[:, axis] = np.bincount(inverse, weights=points[:, axis], minlength=len(counts)) / counts
