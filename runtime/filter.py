@@ -47,6 +47,7 @@ MAX_MATCHED = 4096
 # The k-d tree's distances and the spec's (float64 sqrt of dx*dx + dy*dy) may differ in the last bits: the tree is
 # asked for a little more than needed, and its list is trusted only where the spec's distance is clearly inside it.
 _SLACK = 1e-9
+_NO_PIXEL = np.iinfo(np.int64).max  # a start for the first-pixel minimum (np.iinfo costs tens of us per call)
 
 
 class SlidingWindowFilter:
@@ -80,6 +81,7 @@ class SlidingWindowFilter:
         self.max_matched = None if max_matched is None else int(max_matched)
         self.frames_over_bound = 0  # frames whose smallest components started new ids unmatched (max_matched)
         self._element = np.ones(self.kernel, np.uint8)
+        self._buffers: Dict[str, np.ndarray] = {}
         self.reset()
 
     def settings(self) -> SWSettings:
@@ -98,11 +100,20 @@ class SlidingWindowFilter:
     def _morph(self, m: np.ndarray) -> np.ndarray:
         if self.kernel == (1, 1):
             return m
+        dst = self._scratch(m.shape, np.uint8, "morph")
         if self.morph == "erode":
-            return cv2.erode(m, self._element)
+            return cv2.erode(m, self._element, dst=dst)
         if self.morph == "dilate":
-            return cv2.dilate(m, self._element)
-        return cv2.morphologyEx(m, cv2.MORPH_CLOSE, self._element)
+            return cv2.dilate(m, self._element, dst=dst)
+        return cv2.morphologyEx(m, cv2.MORPH_CLOSE, self._element, dst=dst)
+
+    def _scratch(self, shape: Tuple[int, int], dtype: type, name: str) -> np.ndarray:
+        """A work buffer kept between frames (what the morphology and labelling write): a frame's worth of fresh
+        pages each time costs more than the work on a sparse mask."""
+        buf = self._buffers.get(name)
+        if buf is None or buf.shape != shape or buf.dtype != dtype:
+            buf = self._buffers[name] = np.empty(shape, dtype)
+        return buf
 
     def _check_shape(self, shape: Tuple[int, int]) -> None:
         if self._shape is not None:
@@ -135,14 +146,15 @@ class SlidingWindowFilter:
         flat = ys.astype(np.int64) * mask.shape[1] + xs
         if len(flat):
             ltype = cv2.CV_16U if len(flat) < 65535 else cv2.CV_32S
-            n_labels, labels = cv2.connectedComponents(morphed, connectivity=self.connectivity, ltype=ltype)
+            labels = self._scratch(mask.shape, np.uint16 if ltype == cv2.CV_16U else np.int32, "labels")
+            n_labels, labels = cv2.connectedComponents(morphed, labels, connectivity=self.connectivity, ltype=ltype)
             lab = labels.ravel()[flat].astype(np.intp) - 1
         else:
             n_labels, lab = 1, np.zeros(0, np.intp)
         n = n_labels - 1
         area = np.bincount(lab, minlength=n)
         centroids = np.empty((n, 2), np.float64)
-        first = np.full(n, np.iinfo(np.int64).max, np.int64)
+        first = np.full(n, _NO_PIXEL, np.int64)
         if n:
             centroids[:, 0] = np.bincount(lab, weights=xs, minlength=n) / area
             centroids[:, 1] = np.bincount(lab, weights=ys, minlength=n) / area
