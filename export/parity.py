@@ -104,7 +104,7 @@ def compare(artifact: Any, runner, frames: ParityFrames, ref: Reference,
         x_own = np.concatenate([path.preprocessed(f) for f in frames.rgb])
         own_masks = []
         for f in frames.rgb:
-            logits, net_mask = path.run(path.prepare(f))
+            logits, net_mask = path.run(path.prepare(f), hw)
             own_masks.append(path.mask(logits, net_mask, hw) > 0)
     else:  # torch artifacts: the runtime's preprocessing, then the artifact
         x_own = np.concatenate([Preprocessor.from_metadata(runner.metadata)(f) for f in frames.rgb])

@@ -129,6 +129,18 @@ class FrameProcessing:
         graph.add_outputs([mask.output(0)])
         return graph
 
+    def mask_only(self, graph: Any) -> Any:
+        """The same graph with the mask as its only output, for frames at the network's size. Without the logits
+        as an output OpenVINO need not write them out (2.4 MB of float32 at 480x640): 0.3-0.9 ms of a 20-28 ms
+        frame on the 2-core Xeon, measured interleaved (benchmarks/results/overhead.md)."""
+        import openvino as ov
+
+        graph = self(graph)
+        results = graph.get_results()
+        if len(results) != 2:
+            return graph
+        return ov.Model([results[1]], graph.get_parameters(), graph.get_friendly_name())
+
     def identity(self) -> Any:
         """A model that is only the folded preprocessing: what the network receives, for parity's check."""
         import openvino as ov
@@ -161,6 +173,16 @@ class OpenVinoEngine:
         self.compiled, self.create_s = create_openvino(model, name, threads, hint, external, frames)
         self.request = self.compiled.create_infer_request()
         self.folds_mask = frames is not None and len(self.compiled.outputs) == 2
+        # Frames at the network's size need only the mask: a second compiled model without the logits output,
+        # made now (not on the first frame, which a live node would see as a 1-2 s stall)
+        self._mask_request: Any = None
+        self.mask_hw: Optional[Tuple[int, int]] = None
+        if self.folds_mask:
+            masked, mask_s = create_openvino(model, name, threads, hint, external, frames.mask_only)
+            self._mask_request = masked.create_infer_request()
+            self.create_s += mask_s
+            shape = masked.outputs[0].get_partial_shape()
+            self.mask_hw = (shape[2].get_length(), shape[3].get_length()) if shape.is_static else None
         self._tensor_request: Any = None
         self._identity: Any = None
         self.providers = ["OpenVINO CPU"]
@@ -199,6 +221,12 @@ class OpenVinoEngine:
         self.request.infer({0: frame}, share_inputs=True, share_outputs=True)
         logits = self.request.get_output_tensor(0).data
         return logits, (self.request.get_output_tensor(1).data[0, 0] if self.folds_mask else None)
+
+    def infer_mask(self, frame: np.ndarray) -> np.ndarray:
+        """The (h, w) uint8 mask alone of a frame at the network's size (:attr:`mask_hw`), from the mask-only
+        model, in OpenVINO's buffer (overwritten by the next call)."""
+        self._mask_request.infer({0: frame}, share_inputs=True, share_outputs=True)
+        return self._mask_request.get_output_tensor(0).data[0, 0]
 
     def preprocessed(self, frame: np.ndarray) -> np.ndarray:
         """The normalised tensor the folded preprocessing hands the network for ``frame`` (parity checks it)."""

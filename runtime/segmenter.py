@@ -187,7 +187,7 @@ class Segmenter:
         t0 = time.perf_counter()
         feed = self.frames.prepare(rgb)
         t1 = time.perf_counter()
-        logits, net_mask = self.frames.run(feed)
+        logits, net_mask = self.frames.run(feed, rgb.shape[:2])
         t2 = time.perf_counter()
         mask = self.frames.mask(logits, net_mask, rgb.shape[:2])
         t3 = time.perf_counter()
@@ -230,17 +230,24 @@ class FramePath:
             self._tensor = np.empty((1, 3) + self.preprocess.size, np.float32)
         return self.preprocess(rgb, out=self._tensor)
 
-    def run(self, feed: np.ndarray) -> Tuple[np.ndarray, Optional[np.ndarray]]:
-        """(logits, the mask at the network's resolution or None), in the engine's buffers."""
+    def run(self, feed: np.ndarray, frame_hw: Optional[Tuple[int, int]] = None
+            ) -> Tuple[Optional[np.ndarray], Optional[np.ndarray]]:
+        """(logits, the mask at the network's resolution or None), in the engine's buffers. Given the frame's
+        size, and where that is the size of the engine's own mask, only the mask is made: (None, mask)."""
         if self.folded:
+            if frame_hw is not None and getattr(self.engine, "mask_hw", None) == tuple(frame_hw):
+                return None, self.engine.infer_mask(feed)
             return self.engine.infer_frame(feed)
         return self.engine.infer(feed, copy=False), None
 
-    def mask(self, logits: np.ndarray, net_mask: Optional[np.ndarray], frame_hw: Tuple[int, int]) -> np.ndarray:
+    def mask(self, logits: Optional[np.ndarray], net_mask: Optional[np.ndarray],
+             frame_hw: Tuple[int, int]) -> np.ndarray:
         """uint8 {0, 255} mask at the frame's resolution, the caller's own array."""
+        if logits is None:  # the mask-only run: the network's mask is at the frame's size
+            return net_mask.copy()  # the engine's buffer is overwritten by the next frame
         same_size = tuple(frame_hw) == tuple(logits.shape[2:])
         if net_mask is not None and same_size:
-            return net_mask.copy()  # the engine's buffer is overwritten by the next frame
+            return net_mask.copy()
         if same_size and self.meta.resize == "stretch":  # nothing to crop or resize
             return mask_from_logits(logits, self.meta.cable_channel, self.threshold_score)
         return self.preprocess.mask(cable_score(logits, self.meta.cable_channel), frame_hw, self.threshold_score)

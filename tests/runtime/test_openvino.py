@@ -149,3 +149,53 @@ def test_parity_checks_the_folded_path_and_catches_a_wrong_fold(tiny_bundle, mon
     assert not report.ok
     assert any("openvino" in p and "preprocess_max_abs" in p for p in report.problems), report.problems
     assert not any("openvino" not in p for p in report.problems), report.problems
+
+
+def test_frames_at_the_networks_size_take_the_mask_only_model(tiny_bundle):
+    """At the network's size the Segmenter runs the compiled model without the logits output, and its mask is the
+    two-output model's mask exactly; a frame of another size goes through the logits (resize, then threshold)."""
+    seg = Segmenter(tiny_bundle, precision="fp32", backend="openvino", inference_precision="f32")
+    net_hw = tuple(seg.preprocess.size)
+    assert seg.engine.mask_hw == net_hw
+    used = []
+    only_mask = seg.engine.infer_mask
+    seg.engine.infer_mask = lambda frame: used.append(frame.shape) or only_mask(frame)
+    rng = np.random.default_rng(5)
+    for _ in range(3):
+        rgb = rng.integers(0, 256, net_hw + (3,), dtype=np.uint8)
+        _, both = seg.engine.infer_frame(seg.frames.prepare(rgb))
+        expected = both.copy()
+        assert np.array_equal(seg.segment(rgb), expected)
+    assert len(used) == 3
+    other = rng.integers(0, 256, (net_hw[0] + 16, net_hw[1] + 16, 3), dtype=np.uint8)
+    assert seg.segment(other).shape == other.shape[:2] and len(used) == 3
+
+
+@pytest.mark.slow
+def test_parity_checks_the_mask_only_model(session_checkpoint, tmp_path, monkeypatch):
+    """Parity runs its 640x480 frames through the mask-only model the robot uses when the network is that size:
+    a wrong mask there (inverted) fails the bundle's verification on OpenVINO."""
+    from ascsw.export.build import build
+    from ascsw.export.options import ExportOptions
+    from ascsw.export.verify import verify
+    from ascsw.runtime.engines import FrameProcessing, _opset
+
+    bundle = tmp_path / "camera-sized"
+    build(ExportOptions(checkpoint=str(session_checkpoint), out=str(bundle), input_size=(480, 640), formats=["onnx"],
+                        precisions=["fp32"], quiet=True, command="pytest"))
+    assert verify(str(bundle)).ok
+
+    good = FrameProcessing.mask_only
+
+    def inverted(self, graph):
+        import openvino as ov
+
+        model = good(self, graph)
+        ops = _opset()
+        flipped = ops.subtract(ops.constant(np.uint8(255)), model.get_results()[0].input_value(0))
+        return ov.Model([ops.result(flipped)], model.get_parameters(), "inverted")
+
+    monkeypatch.setattr(FrameProcessing, "mask_only", inverted)
+    report = verify(str(bundle))
+    assert not report.ok
+    assert any("openvino" in p and "mask" in p for p in report.problems), report.problems
