@@ -126,6 +126,40 @@ def benchmark_app(model_path, threads, seconds=15):
             **{k.lower() + "_ms": float(m.group(1)) for k, m in found.items() if m}}
 
 
+def against_benchmark_app(pipe, frames, model_path, threads, rounds, seconds):
+    """``Pipeline.process`` against benchmark_app on the same file, in alternating rounds of ``seconds`` each
+    (benchmark_app first in even rounds, the pipeline first in odd ones), so that both see the same load: each
+    round's two medians and their ratio. benchmark_app is a process of its own; it cannot be interleaved call by
+    call as the in-process bare call is."""
+    out = []
+    for r in range(rounds):
+        got = {}
+        for step in ("app", "process") if r % 2 == 0 else ("process", "app"):
+            if step == "app":
+                app = benchmark_app(model_path, threads, seconds)
+                if not app.get("median_ms"):
+                    return {"failed": app}
+                got["benchmark_app_ms"] = app["median_ms"]
+                continue
+            times, i, end = [], 0, time.perf_counter() + seconds
+            while time.perf_counter() < end:
+                if i % len(frames) == 0:
+                    pipe.reset()
+                f = frames[i % len(frames)]
+                t0 = time.perf_counter()
+                pipe.process(f.rgb, f.depth)
+                times.append(time.perf_counter() - t0)
+                i += 1
+            got["process_ms"] = float(np.median(times[5:] or times)) * 1e3
+        got["ratio"] = got["process_ms"] / got["benchmark_app_ms"]
+        out.append(got)
+        print(f"round {r + 1}: benchmark_app {got['benchmark_app_ms']:.2f} ms, Pipeline.process "
+              f"{got['process_ms']:.2f} ms ({got['ratio']:.3f}x)", flush=True)
+    ratios = [o["ratio"] for o in out]
+    return {"rounds": out, "seconds": seconds, "ratio_median": float(np.median(ratios)),
+            "ratio_range": [min(ratios), max(ratios)], "command": app.get("command")}
+
+
 def plot(payload, path):
     import matplotlib
 
@@ -159,6 +193,8 @@ def main():
     ap.add_argument("--precisions", nargs="+", default=["int8", "fp32"])
     ap.add_argument("--backends", nargs="+", default=["openvino", "onnxruntime"])
     ap.add_argument("--app-seconds", type=int, default=sized(15, 1))
+    ap.add_argument("--app-rounds", type=int, default=sized(6, 2),
+                    help="alternating rounds of benchmark_app and Pipeline.process (OpenVINO int8), --app-seconds each")
     ap.add_argument("--out", default="overhead", help="results name under benchmarks/results/")
     ap.add_argument("--code-label", default=None, help="which runtime code ran (e.g. a commit before the change)")
     args = ap.parse_args()
@@ -196,6 +232,12 @@ def main():
             path = Path(tmp) / a.file
             path.write_bytes(model)
             app = benchmark_app(path, args.threads, args.app_seconds)
+            if app.get("median_ms") and args.app_rounds > 0:
+                pipe = Pipeline.from_bundle(bundle, precision="int8", backend="openvino", threads=args.threads,
+                                            projector=DepthProjector(k["fx"], k["fy"], k["cx"], k["cy"]))
+                app["alternating"] = against_benchmark_app(pipe, frames, path, args.threads, args.app_rounds,
+                                                           max(1, args.app_seconds // 3))
+                del pipe
     m = machine()
     payload = {"machine": m, "shared_machine": True, "bundle": str(bundle), "frames": "640x480 synthetic oblique "
                "(render_sequence(42, 0), 60 frames, cycled), depth projected", "iterations": args.iterations,
@@ -224,6 +266,17 @@ def main():
                   f"(`{app['command']}`)" + (f"; Pipeline.process / benchmark_app = "
                                              f"{ov['variants']['process']['p50'] / app['median_ms']:.3f}x (not interleaved: "
                                              "the machine's load differs between the two)" if ov else "") + "."]
+        alt = app.get("alternating", {})
+        if alt.get("rounds"):
+            lines += ["", f"The same, alternating: {len(alt['rounds'])} rounds of {alt['seconds']} s, benchmark_app and "
+                      "Pipeline.process (OpenVINO int8) in turn, so that both see the same load:", "",
+                      "| round | benchmark_app median ms | Pipeline.process median ms | ratio |", "|---|---|---|---|"]
+            lines += [f"| {i + 1} | {r['benchmark_app_ms']:.2f} | {r['process_ms']:.2f} | {r['ratio']:.3f}x |"
+                      for i, r in enumerate(alt["rounds"])]
+            lines += ["", f"Pipeline.process / benchmark_app: median of the rounds **{alt['ratio_median']:.3f}x** "
+                      f"(rounds {alt['ratio_range'][0]:.3f}x to {alt['ratio_range'][1]:.3f}x)."]
+        elif alt:
+            lines += ["", f"Alternating rounds: benchmark_app failed: {alt.get('failed')}"]
     elif app:
         lines += ["", f"benchmark_app: {app.get('why') or app.get('failed')}"]
     if args.code_label:
