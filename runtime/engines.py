@@ -121,7 +121,7 @@ class FrameProcessing:
             score = logits
         else:
             # Split, not two Gathers: OpenVINO splits the channels in place, where each Gather copied its channel
-            # (0.6 ms of a 20 ms frame at 480x640 on the 2-core Xeon, benchmarks/results/overhead.md)
+            # (0.6 ms of a 20 ms frame at 480x640 on the 2-core Xeon, the two compiled side by side and interleaved)
             parts = ops.split(logits, ops.constant(np.int64(1)), 2)
             score = ops.subtract(parts.output(self.cable_channel), parts.output(1 - self.cable_channel))
         cable = ops.greater(score, ops.constant(np.float32(self.threshold_score)))
@@ -131,8 +131,8 @@ class FrameProcessing:
 
     def mask_only(self, graph: Any) -> Any:
         """The same graph with the mask as its only output, for frames at the network's size. Without the logits
-        as an output OpenVINO need not write them out (2.4 MB of float32 at 480x640): 0.3-0.9 ms of a 20-28 ms
-        frame on the 2-core Xeon, measured interleaved (benchmarks/results/overhead.md)."""
+        as an output OpenVINO need not write them out (2.4 MB of float32 at 480x640): 0.4-0.7 ms of a 22 ms frame
+        on the 2-core Xeon, the two models interleaved in one process. It costs a second compilation and ~50 MB."""
         import openvino as ov
 
         graph = self(graph)
