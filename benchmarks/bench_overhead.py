@@ -107,6 +107,35 @@ def measure(pipe, frames, iterations, warmup=10):
             "segmenter": seg.describe(), "inference_precision": seg.inference_precision}
 
 
+def in_blocks(pipe, frames, rounds, length=20):
+    """Back-to-back runs, as benchmark_app makes them, without leaving the process: per round a block of
+    ``length`` bare calls, one of ``Pipeline.process``, the blocks' order alternating round by round. The network's
+    time inside the pipeline loop (its ``inference`` stage) against the bare call tells whether the work between
+    frames slows the network itself (caches, idle workers)."""
+    seg = pipe.segmenter
+    bare = (BareOpenVino if seg.backend == "openvino" else BareOnnxruntime)(seg, seg.preprocess(frames[0].rgb))
+    times = {"bare": [], "process": [], "inference": []}
+    i = 0
+    for r in range(rounds):
+        for step in ("bare", "process") if r % 2 == 0 else ("process", "bare"):
+            for j in range(length):
+                f = frames[i % len(frames)]
+                if i % len(frames) == 0:
+                    pipe.reset()
+                i += 1
+                t0 = time.perf_counter()
+                result = bare() if step == "bare" else pipe.process(f.rgb, f.depth)
+                dt = time.perf_counter() - t0
+                if j >= 2:  # the first calls of a block pay for the switch
+                    times[step].append(dt)
+                    if step == "process":
+                        times["inference"].append(result.timings["inference"] / 1e3)
+    res = {k: stats(v) for k, v in times.items()}
+    return {"variants": res, "rounds": rounds, "length": length,
+            "ratio_process_to_bare": res["process"]["p50"] / res["bare"]["p50"],
+            "ratio_inference_to_bare": res["inference"]["p50"] / res["bare"]["p50"]}
+
+
 def benchmark_app(model_path, threads, seconds=15):
     """OpenVINO's benchmark_app on the file, alone: its median latency (ms), or why there is none."""
     exe = shutil.which("benchmark_app") or str(Path(sys.executable).parent / "benchmark_app")
@@ -127,37 +156,51 @@ def benchmark_app(model_path, threads, seconds=15):
 
 
 def against_benchmark_app(pipe, frames, model_path, threads, rounds, seconds):
-    """``Pipeline.process`` against benchmark_app on the same file, in alternating rounds of ``seconds`` each
-    (benchmark_app first in even rounds, the pipeline first in odd ones), so that both see the same load: each
-    round's two medians and their ratio. benchmark_app is a process of its own; it cannot be interleaved call by
-    call as the in-process bare call is."""
+    """``Pipeline.process`` and the in-process bare call against benchmark_app on the same file, in rounds of
+    ``seconds`` each, the order of the three rotating round by round, so that all see the same load: each round's
+    three medians and their ratios. benchmark_app is a process of its own; it cannot be interleaved call by call
+    as the in-process bare call is, so on a shared machine short rounds and the median of many are what hold."""
+    seg = pipe.segmenter
+    bare = (BareOpenVino if seg.backend == "openvino" else BareOnnxruntime)(seg, seg.preprocess(frames[0].rgb))
+
+    def loop(call):
+        times, i, end = [], 0, time.perf_counter() + seconds
+        while time.perf_counter() < end:
+            t0 = time.perf_counter()
+            call(i)
+            times.append(time.perf_counter() - t0)
+            i += 1
+        return float(np.median(times[3:] or times)) * 1e3
+
+    def process(i):
+        if i % len(frames) == 0:
+            pipe.reset()
+        f = frames[i % len(frames)]
+        pipe.process(f.rgb, f.depth)
+
+    steps = ("app", "bare", "process")
     out = []
     for r in range(rounds):
         got = {}
-        for step in ("app", "process") if r % 2 == 0 else ("process", "app"):
+        for step in steps[r % 3:] + steps[:r % 3]:
             if step == "app":
                 app = benchmark_app(model_path, threads, seconds)
                 if not app.get("median_ms"):
                     return {"failed": app}
                 got["benchmark_app_ms"] = app["median_ms"]
-                continue
-            times, i, end = [], 0, time.perf_counter() + seconds
-            while time.perf_counter() < end:
-                if i % len(frames) == 0:
-                    pipe.reset()
-                f = frames[i % len(frames)]
-                t0 = time.perf_counter()
-                pipe.process(f.rgb, f.depth)
-                times.append(time.perf_counter() - t0)
-                i += 1
-            got["process_ms"] = float(np.median(times[5:] or times)) * 1e3
+            elif step == "bare":
+                got["bare_ms"] = loop(lambda i: bare())
+            else:
+                got["process_ms"] = loop(process)
         got["ratio"] = got["process_ms"] / got["benchmark_app_ms"]
+        got["bare_ratio"] = got["bare_ms"] / got["benchmark_app_ms"]
         out.append(got)
-        print(f"round {r + 1}: benchmark_app {got['benchmark_app_ms']:.2f} ms, Pipeline.process "
-              f"{got['process_ms']:.2f} ms ({got['ratio']:.3f}x)", flush=True)
-    ratios = [o["ratio"] for o in out]
+        print(f"round {r + 1}: benchmark_app {got['benchmark_app_ms']:.2f} ms, bare call {got['bare_ms']:.2f} ms, "
+              f"Pipeline.process {got['process_ms']:.2f} ms ({got['ratio']:.3f}x)", flush=True)
+    ratios, bare_ratios = [o["ratio"] for o in out], [o["bare_ratio"] for o in out]
     return {"rounds": out, "seconds": seconds, "ratio_median": float(np.median(ratios)),
-            "ratio_range": [min(ratios), max(ratios)], "command": app.get("command")}
+            "ratio_range": [min(ratios), max(ratios)], "bare_ratio_median": float(np.median(bare_ratios)),
+            "bare_ratio_range": [min(bare_ratios), max(bare_ratios)], "command": app.get("command")}
 
 
 def plot(payload, path):
@@ -193,8 +236,9 @@ def main():
     ap.add_argument("--precisions", nargs="+", default=["int8", "fp32"])
     ap.add_argument("--backends", nargs="+", default=["openvino", "onnxruntime"])
     ap.add_argument("--app-seconds", type=int, default=sized(15, 1))
-    ap.add_argument("--app-rounds", type=int, default=sized(6, 2),
-                    help="alternating rounds of benchmark_app and Pipeline.process (OpenVINO int8), --app-seconds each")
+    ap.add_argument("--app-rounds", type=int, default=sized(18, 3),
+                    help="rounds of benchmark_app, the bare call and Pipeline.process (OpenVINO int8), in turn")
+    ap.add_argument("--round-seconds", type=int, default=sized(2, 1), help="seconds of each of the three per round")
     ap.add_argument("--out", default="overhead", help="results name under benchmarks/results/")
     ap.add_argument("--code-label", default=None, help="which runtime code ran (e.g. a commit before the change)")
     args = ap.parse_args()
@@ -215,6 +259,7 @@ def main():
             pipe = Pipeline.from_bundle(bundle, precision=precision, backend=backend, threads=args.threads,
                                         projector=DepthProjector(k["fx"], k["fy"], k["cx"], k["cy"]))
             r = measure(pipe, frames, args.iterations, warmup=sized(10, 1))
+            r["blocks"] = in_blocks(pipe, frames, sized(16, 2), sized(20, 3))
             r.update(backend=backend, precision=precision, model_file=pipe.segmenter.model_file)
             runs.append(r)
             print(f"{backend} {precision}: bare {r['variants']['bare']['p50']:.2f} ms, score "
@@ -236,7 +281,7 @@ def main():
                 pipe = Pipeline.from_bundle(bundle, precision="int8", backend="openvino", threads=args.threads,
                                             projector=DepthProjector(k["fx"], k["fy"], k["cx"], k["cy"]))
                 app["alternating"] = against_benchmark_app(pipe, frames, path, args.threads, args.app_rounds,
-                                                           max(1, args.app_seconds // 3))
+                                                           args.round_seconds)
                 del pipe
     m = machine()
     payload = {"machine": m, "shared_machine": True, "bundle": str(bundle), "frames": "640x480 synthetic oblique "
@@ -255,6 +300,15 @@ def main():
                      f"{v['bare']['p50']:.2f} / {v['bare']['p99']:.2f} | {v['score']['p50']:.2f} / {v['score']['p99']:.2f} | "
                      f"{v['process']['p50']:.2f} / {v['process']['p99']:.2f} | {r['ratio_score_to_bare']:.3f}x | "
                      f"**{r['ratio_process_to_bare']:.3f}x** |")
+    lines += ["", "Back to back, in blocks (per round 20 bare calls, then 20 Pipeline.process calls, the order "
+              "alternating; the network's own time inside the pipeline loop beside the bare call's):", "",
+              "| backend | precision | bare p50 ms | process p50 ms | network inside the loop p50 ms | process / bare | "
+              "network inside / bare |", "|---|---|---|---|---|---|---|"]
+    for r in runs:
+        b = r["blocks"]
+        lines.append(f"| {r['backend']} | {r['precision']} | {b['variants']['bare']['p50']:.2f} | "
+                     f"{b['variants']['process']['p50']:.2f} | {b['variants']['inference']['p50']:.2f} | "
+                     f"{b['ratio_process_to_bare']:.3f}x | {b['ratio_inference_to_bare']:.3f}x |")
     lines += ["", "Stages inside Pipeline.process (p50 ms):", "",
               "| backend | precision | " + " | ".join(k for k in runs[0]["stages_ms"]) + " |",
               "|---|---|" + "---|" * len(runs[0]["stages_ms"])] if runs else []
@@ -268,13 +322,18 @@ def main():
                                              "the machine's load differs between the two)" if ov else "") + "."]
         alt = app.get("alternating", {})
         if alt.get("rounds"):
-            lines += ["", f"The same, alternating: {len(alt['rounds'])} rounds of {alt['seconds']} s, benchmark_app and "
-                      "Pipeline.process (OpenVINO int8) in turn, so that both see the same load:", "",
-                      "| round | benchmark_app median ms | Pipeline.process median ms | ratio |", "|---|---|---|---|"]
-            lines += [f"| {i + 1} | {r['benchmark_app_ms']:.2f} | {r['process_ms']:.2f} | {r['ratio']:.3f}x |"
-                      for i, r in enumerate(alt["rounds"])]
+            lines += ["", f"The same, in turn: {len(alt['rounds'])} rounds of {alt['seconds']} s each of benchmark_app, "
+                      "the in-process bare call and Pipeline.process (OpenVINO int8), their order rotating, so that "
+                      "all see the same load:", "",
+                      "| round | benchmark_app median ms | bare call median ms | Pipeline.process median ms | "
+                      "bare / benchmark_app | process / benchmark_app |", "|---|---|---|---|---|---|"]
+            lines += [f"| {i + 1} | {r['benchmark_app_ms']:.2f} | {r['bare_ms']:.2f} | {r['process_ms']:.2f} | "
+                      f"{r['bare_ratio']:.3f}x | {r['ratio']:.3f}x |" for i, r in enumerate(alt["rounds"])]
             lines += ["", f"Pipeline.process / benchmark_app: median of the rounds **{alt['ratio_median']:.3f}x** "
-                      f"(rounds {alt['ratio_range'][0]:.3f}x to {alt['ratio_range'][1]:.3f}x)."]
+                      f"(rounds {alt['ratio_range'][0]:.3f}x to {alt['ratio_range'][1]:.3f}x); the bare call / "
+                      f"benchmark_app {alt['bare_ratio_median']:.3f}x ({alt['bare_ratio_range'][0]:.3f}x to "
+                      f"{alt['bare_ratio_range'][1]:.3f}x): how far apart the rounds' loads were, next to the "
+                      "call-by-call interleaved ratios above."]
         elif alt:
             lines += ["", f"Alternating rounds: benchmark_app failed: {alt.get('failed')}"]
     elif app:

@@ -25,11 +25,14 @@ def test_the_bare_call_computes_what_the_runtime_computes(tiny_bundle, backend):
     assert set(r["variants"]) == {"bare", "score", "process"} and all(v["n"] == 6 for v in r["variants"].values())
     assert r["ratio_process_to_bare"] == pytest.approx(r["variants"]["process"]["p50"] / r["variants"]["bare"]["p50"])
     assert {"preprocess", "inference", "sw", "projection", "total"} <= set(r["stages_ms"])
+    b = bench_overhead.in_blocks(pipe, frames, rounds=2, length=4)  # 2 timed calls per block, 2 blocks per step
+    assert all(v["n"] == 4 for v in b["variants"].values())
+    assert b["ratio_inference_to_bare"] == pytest.approx(b["variants"]["inference"]["p50"] / b["variants"]["bare"]["p50"])
 
 
-def test_rounds_against_benchmark_app_alternate_and_divide_their_own_medians(monkeypatch):
-    """Each round's ratio is that round's pipeline median over that round's benchmark_app median, and the order of
-    the two alternates round by round (a stand-in benchmark_app and pipeline record the calls)."""
+def test_rounds_against_benchmark_app_rotate_and_divide_their_own_medians(monkeypatch):
+    """Each round's ratios are that round's medians over that round's benchmark_app median, and the order of the
+    three steps rotates round by round (a stand-in benchmark_app, bare call and pipeline record the calls)."""
     from benchmarks import bench_overhead
 
     calls, medians = [], iter([10.0, 20.0, 40.0])
@@ -38,7 +41,22 @@ def test_rounds_against_benchmark_app_alternate_and_divide_their_own_medians(mon
         calls.append("app")
         return {"median_ms": next(medians), "command": "benchmark_app"}
 
+    class Bare:
+        def __init__(self, seg, x):
+            pass
+
+        def __call__(self):
+            calls.append("bare")
+
+    class Seg:
+        backend = "openvino"
+
+        def preprocess(self, rgb):
+            return rgb
+
     class Pipe:
+        segmenter = Seg()
+
         def reset(self):
             pass
 
@@ -49,11 +67,12 @@ def test_rounds_against_benchmark_app_alternate_and_divide_their_own_medians(mon
         rgb = depth = None
 
     monkeypatch.setattr(bench_overhead, "benchmark_app", fake_app)
+    monkeypatch.setattr(bench_overhead, "BareOpenVino", Bare)
     out = bench_overhead.against_benchmark_app(Pipe(), [Frame()], "model.onnx", 1, rounds=3, seconds=0.05)
-    steps = [c for i, c in enumerate(calls) if c == "app" or i == 0 or calls[i - 1] != c]
-    # rounds app|process, process|app, app|process: the middle two pipeline steps run back to back
-    assert steps == ["app", "process", "app", "app", "process"]
+    steps = [c for i, c in enumerate(calls) if i == 0 or calls[i - 1] != c or c == "app"]
+    assert steps == ["app", "bare", "process", "bare", "process", "app", "process", "app", "bare"]
     assert [r["benchmark_app_ms"] for r in out["rounds"]] == [10.0, 20.0, 40.0]
     for r in out["rounds"]:
         assert r["ratio"] == pytest.approx(r["process_ms"] / r["benchmark_app_ms"])
+        assert r["bare_ratio"] == pytest.approx(r["bare_ms"] / r["benchmark_app_ms"])
     assert out["ratio_median"] == pytest.approx(sorted(r["ratio"] for r in out["rounds"])[1])
