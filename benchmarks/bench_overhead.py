@@ -78,10 +78,23 @@ class BareOnnxruntime:
         return self.binding.get_outputs()[0].numpy()
 
 
+def bare_call(pipe, frames):
+    """The pipeline's backend called bare (BareOpenVino or BareOnnxruntime), its input the first frame's tensor."""
+    seg = pipe.segmenter
+    return (BareOpenVino if seg.backend == "openvino" else BareOnnxruntime)(seg, seg.preprocess(frames[0].rgb))
+
+
+def process_frame(pipe, frames, i):
+    """``Pipeline.process`` on the ``i``-th frame of the cycled sequence; SW starts over where the sequence does."""
+    if i % len(frames) == 0:
+        pipe.reset()  # SW state does not carry across the wrap
+    f = frames[i % len(frames)]
+    return pipe.process(f.rgb, f.depth)
+
+
 def measure(pipe, frames, iterations, warmup=10):
     seg = pipe.segmenter
-    x = seg.preprocess(frames[0].rgb)
-    bare = (BareOpenVino if seg.backend == "openvino" else BareOnnxruntime)(seg, x)
+    bare = bare_call(pipe, frames)
     calls = {"bare": lambda f: bare(), "score": lambda f: seg.score(f.rgb),
              "process": lambda f: pipe.process(f.rgb, f.depth)}
     times = {v: [] for v in VARIANTS}
@@ -112,20 +125,16 @@ def in_blocks(pipe, frames, rounds, length=20):
     ``length`` bare calls, one of ``Pipeline.process``, the blocks' order alternating round by round. The network's
     time inside the pipeline loop (its ``inference`` stage) against the bare call tells whether the work between
     frames slows the network itself (caches, idle workers)."""
-    seg = pipe.segmenter
-    bare = (BareOpenVino if seg.backend == "openvino" else BareOnnxruntime)(seg, seg.preprocess(frames[0].rgb))
+    bare = bare_call(pipe, frames)
     times = {"bare": [], "process": [], "inference": []}
     i = 0
     for r in range(rounds):
         for step in ("bare", "process") if r % 2 == 0 else ("process", "bare"):
             for j in range(length):
-                f = frames[i % len(frames)]
-                if i % len(frames) == 0:
-                    pipe.reset()
-                i += 1
                 t0 = time.perf_counter()
-                result = bare() if step == "bare" else pipe.process(f.rgb, f.depth)
+                result = bare() if step == "bare" else process_frame(pipe, frames, i)
                 dt = time.perf_counter() - t0
+                i += 1
                 if j >= 2:  # the first calls of a block pay for the switch
                     times[step].append(dt)
                     if step == "process":
@@ -160,8 +169,7 @@ def against_benchmark_app(pipe, frames, model_path, threads, rounds, seconds):
     ``seconds`` each, the order of the three rotating round by round, so that all see the same load: each round's
     three medians and their ratios. benchmark_app is a process of its own; it cannot be interleaved call by call
     as the in-process bare call is, so on a shared machine short rounds and the median of many are what hold."""
-    seg = pipe.segmenter
-    bare = (BareOpenVino if seg.backend == "openvino" else BareOnnxruntime)(seg, seg.preprocess(frames[0].rgb))
+    bare = bare_call(pipe, frames)
 
     def loop(call):
         times, i, end = [], 0, time.perf_counter() + seconds
@@ -171,12 +179,6 @@ def against_benchmark_app(pipe, frames, model_path, threads, rounds, seconds):
             times.append(time.perf_counter() - t0)
             i += 1
         return float(np.median(times[3:] or times)) * 1e3
-
-    def process(i):
-        if i % len(frames) == 0:
-            pipe.reset()
-        f = frames[i % len(frames)]
-        pipe.process(f.rgb, f.depth)
 
     steps = ("app", "bare", "process")
     out = []
@@ -191,7 +193,7 @@ def against_benchmark_app(pipe, frames, model_path, threads, rounds, seconds):
             elif step == "bare":
                 got["bare_ms"] = loop(lambda i: bare())
             else:
-                got["process_ms"] = loop(process)
+                got["process_ms"] = loop(lambda i: process_frame(pipe, frames, i))
         got["ratio"] = got["process_ms"] / got["benchmark_app_ms"]
         got["bare_ratio"] = got["bare_ms"] / got["benchmark_app_ms"]
         out.append(got)
