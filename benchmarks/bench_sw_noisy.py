@@ -3,10 +3,11 @@
 Noisy frames: N isolated single pixels (on the even-row, even-column lattice, so that none touch and there are
 exactly N components) drawn afresh every frame at 640x480, which is the hard case for Algorithm 2: nothing
 persists, every component competes for the previous frame's centroids. Each N runs a sequence of frames through
-the filter as it is (the k-d tree path above runtime.filter.DENSE_PAIRS pairs) and, up to a few thousand
-components, through the full distance-table scan (the matching the filter keeps for small frames, as it matched
-before this change; the window bookkeeping is the new one in both), in the same process, alternating frame by
-frame; the two must give the same masks (checked). Both run the spec exactly (max_matched=None); the filter with
+the filter as it is (above runtime.filter.DENSE_PAIRS pairs: the compiled matcher where numba is installed, else
+the k-d tree) and, up to a few thousand components, through the full distance-table scan (the matching the filter
+keeps for small frames), in the same process, alternating frame by frame; they must give the same masks
+(checked). With numba, the k-d tree path is timed beside them too (same masks, checked). All run the spec exactly
+(max_matched=None); the filter with
 its default bound (runtime.filter.MAX_MATCHED: above it the smallest components start new ids unmatched) is timed
 beside them, its masks checked equal to the exact ones wherever a frame is under the bound.
 Then the default bundle's own masks (int8, onnxruntime) of a test sequence, through both, for "no slower than
@@ -53,8 +54,12 @@ def run_pair(frames, settings, dense, before=None):
 
     fast, slow = SlidingWindowFilter(**settings, max_matched=None), SlidingWindowFilter(**settings, max_matched=None)
     bounded = SlidingWindowFilter(**settings)
+    tree = None
+    if fast._compiled is not None:  # numba installed: the exact filter matches compiled; time the k-d tree beside it
+        tree = SlidingWindowFilter(**settings, max_matched=None)
+        tree._compiled = None
     old = before(**settings) if before is not None else None
-    t_fast, t_slow, cpu, t_old, t_bounded, cpu_bounded = [], [], [], [], [], []
+    t_fast, t_slow, cpu, t_old, t_bounded, cpu_bounded, t_tree = [], [], [], [], [], [], []
     limit = sw.DENSE_PAIRS
     for i, m in enumerate(frames):
         out = {}
@@ -87,16 +92,25 @@ def run_pair(frames, settings, dense, before=None):
             cpu_bounded.append(time.process_time() - c0)
             out["bounded_exact"] = bounded.frames_over_bound == over == 0  # never over the bound so far
 
-        calls = [run_fast, run_bounded] + ([run_slow] if dense else []) + ([run_old] if old is not None else [])
+        def run_tree():
+            t0 = time.perf_counter()
+            out["tree"] = tree.update(m)
+            t_tree.append(time.perf_counter() - t0)
+
+        calls = [run_fast, run_bounded] + ([run_slow] if dense else []) + ([run_old] if old is not None else []) \
+            + ([run_tree] if tree is not None else [])
         for k in range(len(calls)):  # the order rotates frame by frame: whoever runs first pays the cold cache
             calls[(i + k) % len(calls)]()
         if "slow" in out and not np.array_equal(out["fast"], out["slow"]):
             raise SystemExit("the k-d tree path and the full scan disagree: the benchmark is void")
+        if "tree" in out and not np.array_equal(out["fast"], out["tree"]):
+            raise SystemExit("the compiled matcher and the k-d tree disagree: the benchmark is void")
         if "old" in out and not np.array_equal(out["fast"], out["old"]):
             raise SystemExit("the earlier filter and this one disagree: the benchmark is void")
         if out["bounded_exact"] and not np.array_equal(out["fast"], out["bounded"]):
             raise SystemExit("the bounded filter differs from the exact one under its bound: the benchmark is void")
     run_pair.cpu, run_pair.before, run_pair.bounded, run_pair.bounded_cpu = cpu, t_old, t_bounded, cpu_bounded
+    run_pair.compiled, run_pair.tree = fast._compiled is not None, t_tree
     return t_fast, t_slow
 
 
@@ -109,8 +123,12 @@ def plot(payload, path):
     rows = payload["noisy"]
     fig, ax = plt.subplots(figsize=(6, 3.6))
     n = [r["components"] for r in rows]
-    ax.loglog(n, [r["filter_ms"]["p50"] for r in rows], "o-", label="exact, the spec (k-d tree above "
+    matcher = "compiled matcher" if payload["compiled"] else "k-d tree"
+    ax.loglog(n, [r["filter_ms"]["p50"] for r in rows], "o-", label=f"exact, the spec ({matcher} above "
                                                                      f"{payload['dense_pairs']} pairs)")
+    t = [r for r in rows if r.get("tree_ms")]
+    if t:
+        ax.loglog([r["components"] for r in t], [r["tree_ms"]["p50"] for r in t], "v-.", label="exact, k-d tree")
     ax.loglog(n, [r["bounded_ms"]["p50"] for r in rows], "^-", label=f"default: at most {payload['max_matched']} "
                                                                       "matched")
     d = [r for r in rows if r.get("full_scan_ms")]
@@ -155,6 +173,8 @@ def main():
             row["full_scan_ms"] = stats(t_slow[1:])
         if run_pair.before:
             row["before_ms"] = stats(run_pair.before[1:])
+        if run_pair.tree:
+            row["tree_ms"] = stats(run_pair.tree[1:])
         rows.append(row)
         print(n, row, flush=True)
     model = None
@@ -178,7 +198,7 @@ def main():
                  "runs": runs}
     m = machine()
     payload = {"machine": m, "shared_machine": True, "dense_pairs": sw.DENSE_PAIRS, "neighbours": sw.NEIGHBOURS,
-               "max_matched": sw.MAX_MATCHED,
+               "max_matched": sw.MAX_MATCHED, "compiled": run_pair.compiled,
                "settings": paper, "noisy": rows, "model_masks": model}
     lines = [f"# SW on noisy masks, {m['cpu']} ({m['cores']} cores, shared with other jobs), {m['date']}\n",
              "640x480 masks of N isolated pixels drawn afresh every frame (nothing persists: every component "
@@ -189,16 +209,23 @@ def main():
              f"{sw.MAX_MATCHED} components a frame (the largest; the rest start new ids): its masks equal the exact "
              "ones under the bound (checked). 640x480 with 8-connectivity holds at most 76,800 isolated pixels. "
              "`python -m benchmarks.bench_sw_noisy BUNDLE`.\n",
-             f"Earlier filter ({args.before_label}): on the same frames, interleaved, its masks checked equal.\n",
+             ("Matching above the full scan's size: the compiled matcher (numba installed, runtime/greedy_compiled.py) "
+              "in the exact and bounded columns; the k-d tree path (the filter without numba) timed beside them, "
+              "its masks checked equal.\n" if run_pair.compiled else
+              "Matching above the full scan's size: the k-d tree path (numba not installed).\n"),
+             *([f"Earlier filter ({args.before_label}): on the same frames, interleaved, its masks checked equal.\n"]
+               if before is not None else []),
              "| components | frames | exact p50 / p99 ms | exact CPU p50 ms | bounded (default) p50 / p99 ms | "
-             f"bounded CPU p50 ms | full-table scan p50 / p99 ms | {args.before_label} p50 / p99 ms |",
-             "|---|---|---|---|---|---|---|---|"]
+             f"bounded CPU p50 ms | exact, k-d tree p50 / p99 ms | full-table scan p50 / p99 ms | "
+             f"{args.before_label} p50 / p99 ms |",
+             "|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         full = f"{r['full_scan_ms']['p50']:.1f} / {r['full_scan_ms']['p99']:.1f}" if "full_scan_ms" in r else "not run (quadratic)"
         old = f"{r['before_ms']['p50']:.1f} / {r['before_ms']['p99']:.1f}" if "before_ms" in r else "not run"
+        tree = f"{r['tree_ms']['p50']:.1f} / {r['tree_ms']['p99']:.1f}" if "tree_ms" in r else "not run"
         lines.append(f"| {r['components']} | {r['frames']} | {r['filter_ms']['p50']:.1f} / {r['filter_ms']['p99']:.1f} | "
                      f"{r['filter_cpu_ms']['p50']:.1f} | {r['bounded_ms']['p50']:.1f} / {r['bounded_ms']['p99']:.1f} | "
-                     f"{r['bounded_cpu_ms']['p50']:.1f} | {full} | {old} |")
+                     f"{r['bounded_cpu_ms']['p50']:.1f} | {tree} | {full} | {old} |")
     if model:
         lines += ["", f"The default bundle's own masks (int8, onnxruntime; test sequence 2026/0, {model['frames']} "
                   f"frames, {model['components_mean']:.1f} components on average, at most {model['components_max']}):", "",

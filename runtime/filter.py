@@ -16,7 +16,9 @@ Bounded in time and memory whatever the mask holds (a noisy mask can have tens o
   previous centroids, ordered by the spec's own distance arithmetic and ties by id; the greedy pass takes the
   first free one. Where a component's list cannot decide (all of it taken, or ties at its edge), that
   component alone is settled by a scan of the free centroids. Small frames (the usual tens of components) use
-  the plain n x m scan, which is cheaper there. Both give the spec's result exactly (tests/runtime/test_filter.py);
+  the plain n x m scan, which is cheaper there. Where numba is installed (the ``fast-sw`` extra), large frames are
+  matched by a compiled grid search instead (runtime/greedy_compiled.py), ~5x faster than the tree on noise. All
+  give the spec's result exactly (tests/runtime/test_filter.py, test_greedy_compiled.py);
   benchmarks/bench_sw_noisy.py times them on noisy masks.
 * The one bound beyond the spec, so that a burst of noise (tens of thousands of specks: a glare, a sensor fault)
   cannot stall the robot: only the first ``max_matched`` components in the spec's visiting order (the largest)
@@ -27,9 +29,11 @@ Bounded in time and memory whatever the mask holds (a noisy mask can have tens o
 """
 from __future__ import annotations
 
+import importlib.util
 import math
+import os
 from collections import deque
-from typing import Deque, Dict, Optional, Tuple
+from typing import Callable, Deque, Dict, Optional, Tuple
 
 import cv2
 import numpy as np
@@ -81,6 +85,9 @@ class SlidingWindowFilter:
         self.max_matched = None if max_matched is None else int(max_matched)
         self.frames_over_bound = 0  # frames whose smallest components started new ids unmatched (max_matched)
         self._element = np.ones(self.kernel, np.uint8)
+        # Loaded and compiled here, not at the first noisy frame, so that numba's import and compilation (~1.7 s, or
+        # ~0.7 s from its cache; once per process) never stall a live frame.
+        self._compiled = compiled_matcher()
         self._buffers: Dict[str, np.ndarray] = {}
         self.reset()
 
@@ -193,6 +200,8 @@ class SlidingWindowFilter:
             match = np.full(n, -1, np.int64)
         elif n * len(prev) <= DENSE_PAIRS:
             match = greedy_match_dense(centroids, prev, visit, limit)
+        elif self._compiled is not None:
+            match = self._compiled(centroids, prev, visit, limit)
         else:
             match = greedy_match(centroids, prev, visit, limit, NEIGHBOURS)
         matched = match >= 0
@@ -214,6 +223,17 @@ class SlidingWindowFilter:
         # the frame at position i (0 = oldest) has i + 1 frames of the window up to it: no id seen there counts more
         top = max(min(a, i + 1) for i, a in enumerate(self._oldest))
         return np.minimum(ages, frames), top
+
+
+def compiled_matcher() -> Optional[Callable[[np.ndarray, np.ndarray, np.ndarray, float], np.ndarray]]:
+    """runtime.greedy_compiled's matcher where numba is installed (the ``fast-sw`` extra), else None (then the
+    k-d tree path: the same ids, ~3x slower at 10,000 components). ``ASCSW_SW_COMPILED=0`` turns it off."""
+    if os.environ.get("ASCSW_SW_COMPILED", "1") == "0" or importlib.util.find_spec("numba") is None:
+        return None
+    from ascsw.runtime.greedy_compiled import greedy_match_compiled, warm_up
+
+    warm_up()
+    return greedy_match_compiled
 
 
 def _plain(v):

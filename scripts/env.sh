@@ -11,7 +11,7 @@ stamp=.venv/.ascsw-installed
 if [ ! -f "$stamp" ] || [ pyproject.toml -nt "$stamp" ] || [ constraints.txt -nt "$stamp" ]; then
   .venv/bin/python -m pip install -q --upgrade pip >/dev/null
   .venv/bin/python -m pip install -q "torch==2.13.0"
-  .venv/bin/python -m pip install -q -c constraints.txt -e ".[export,bags,dev,openvino,cluster]"
+  .venv/bin/python -m pip install -q -c constraints.txt -e ".[export,bags,dev,openvino,cluster,fast-sw]"
   touch "$stamp"
 fi
 export PATH="$PWD/.venv/bin:$PATH"

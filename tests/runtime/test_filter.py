@@ -198,6 +198,7 @@ def test_the_k_d_tree_path_is_bit_exact_against_the_literal_spec(monkeypatch, pa
     exhaustive fallback runs too), against the literal transcription."""
     from ascsw.runtime import filter as sw_module
 
+    monkeypatch.setenv("ASCSW_SW_COMPILED", "0")  # the tree even where numba is installed
     monkeypatch.setattr(sw_module, "DENSE_PAIRS", 0)
     monkeypatch.setattr(sw_module, "NEIGHBOURS", neighbours)
     fast, literal = SlidingWindowFilter(**params), LiteralSW(**params)
@@ -222,6 +223,7 @@ def test_the_k_d_tree_path_is_exercised():
 
     mp = pytest.MonkeyPatch()
     try:
+        mp.setenv("ASCSW_SW_COMPILED", "0")
         mp.setattr(sw_module, "DENSE_PAIRS", 0)
         mp.setattr(sw_module, "NEIGHBOURS", 1)
         mp.setattr(sw_module, "greedy_match", counting_tree)
@@ -257,6 +259,7 @@ def test_noisy_frames_through_the_tree_equal_the_full_scan(monkeypatch):
     from ascsw.runtime import filter as sw_module
 
     frames = noisy_sequence(7, 4, (120, 160), 2500)
+    monkeypatch.setenv("ASCSW_SW_COMPILED", "0")
     fast = SlidingWindowFilter(window=3, tolerance=1)
     fast_out = [fast.update(m) for m in frames]
     monkeypatch.setattr(sw_module, "DENSE_PAIRS", 10 ** 12)

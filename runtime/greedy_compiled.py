@@ -1,0 +1,115 @@
+"""Algorithm 2 (greedy by area, nearest free previous centroid) compiled with numba, for frames with thousands of
+components: the spec's exact result in milliseconds where the numpy path (runtime.filter.greedy_match) takes
+~100 ms at 10,000 components. Optional (``pip install ascsw[fast-sw]``); the filter gives the same ids either way.
+Its price: numba's LLVM adds ~130 MB of resident memory to the process, and ~0.7 s at the first filter's
+construction in a process (~1.7 s the first time ever, before numba's cache holds it).
+
+Why compiled: the matching is sequential by nature, each component's choice depending on every earlier one's (a
+lexicographically-first greedy matching), so numpy cannot do it in bulk, and per component a numpy call costs
+more than the search itself. Compiled, each component searches a uniform grid of the previous centroids ring by
+ring outward from its own cell, over the centroids still free, and stops once every ring left is provably
+farther than the best found (or than the match distance). Distances use the spec's float64 arithmetic
+(sqrt(dx*dx + dy*dy), numba without fast-math, so nothing is fused or reordered) and ties go to the smaller index:
+the result equals runtime.filter.greedy_match_dense's, checked in tests/runtime/test_greedy_compiled.py.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+# At most this many grid cells a side: the grid's memory stays bounded whatever the centroids' spread.
+MAX_CELLS_PER_SIDE = 1024
+# Rings searched at most before the match distance is reached (the cell side is at least limit / this).
+MAX_RINGS = 64
+
+
+def greedy_match_compiled(cur: np.ndarray, prev: np.ndarray, order: np.ndarray, limit: float) -> np.ndarray:
+    """The same result as runtime.filter.greedy_match_dense: for each component in ``order``, the nearest free
+    previous centroid (ties: the smaller index), taken when strictly closer than ``limit``; -1 for none. Only the
+    components in ``order`` are visited; the others stay -1."""
+    cur = np.ascontiguousarray(cur, np.float64)
+    prev = np.ascontiguousarray(prev, np.float64)
+    order = np.ascontiguousarray(order, np.int64)
+    match = np.full(len(cur), -1, np.int64)
+    if len(prev) == 0 or len(order) == 0:
+        return match
+    lo = prev.min(0)
+    span = prev.max(0) - lo
+    # About two centroids a cell; never so fine that the match distance spans more than MAX_RINGS cells, nor so
+    # fine that a side has more than MAX_CELLS_PER_SIDE cells.
+    size = max(math.sqrt(float((span[0] + 1.0) * (span[1] + 1.0)) * 2.0 / len(prev)),
+               float(limit) / MAX_RINGS, float(span.max()) / (MAX_CELLS_PER_SIDE - 1), 1e-6)
+    cell = np.floor((prev - lo) / size).astype(np.int64)
+    nx, ny = int(cell[:, 0].max()) + 1, int(cell[:, 1].max()) + 1
+    key = cell[:, 1] * nx + cell[:, 0]
+    members = np.argsort(key, kind="stable").astype(np.int64)  # by cell, ascending index within a cell
+    starts = np.searchsorted(key[members], np.arange(nx * ny + 1)).astype(np.int64)
+    _match(cur, prev, order, float(limit), size, float(lo[0]), float(lo[1]), nx, ny, key, members, starts, match)
+    return match
+
+
+_warm = False
+
+
+def warm_up() -> None:
+    """Compile (or load from numba's cache) now, once per process: the first call otherwise pays it."""
+    global _warm
+    if not _warm:
+        greedy_match_compiled(np.zeros((1, 2)), np.zeros((1, 2)), np.zeros(1, np.int64), 1.0)
+        _warm = True
+
+
+@njit(cache=True)
+def spec_distance(ax: float, ay: float, bx: float, by: float) -> float:
+    """runtime.filter._distances for one pair, with its arithmetic (dx, dy as current minus previous)."""
+    dx = ax - bx
+    dy = ay - by
+    return math.sqrt(dx * dx + dy * dy)
+
+
+@njit(cache=True)
+def _match(cur, prev, order, limit, size, lo_x, lo_y, nx, ny, key, members, starts, match):
+    taken = np.zeros(prev.shape[0], np.bool_)
+    free = starts[1:] - starts[:-1]  # free centroids per cell: empty cells are skipped without a look inside
+    for t in range(order.shape[0]):
+        c = order[t]
+        x = cur[c, 0]
+        y = cur[c, 1]
+        # The point's cell, clamped into the grid: a cell r rings out is then at least (r - 1) cells away from
+        # the point in x or y (more when the point lies outside the grid).
+        cx = min(max(int(math.floor((x - lo_x) / size)), 0), nx - 1)
+        cy = min(max(int(math.floor((y - lo_y) / size)), 0), ny - 1)
+        last = max(cx, nx - 1 - cx, cy, ny - 1 - cy)
+        best = math.inf
+        best_j = -1
+        for r in range(last + 1):
+            # One ring more than geometry needs, for the rounding of the cell coordinates.
+            reach = (r - 2) * size
+            if reach >= limit or reach > best:
+                break
+            for gy in range(max(cy - r, 0), min(cy + r, ny - 1) + 1):
+                edge_row = gy == cy - r or gy == cy + r
+                gx = max(cx - r, 0)
+                gx_end = min(cx + r, nx - 1)
+                while gx <= gx_end:
+                    if edge_row or gx == cx - r or gx == cx + r:
+                        k = gy * nx + gx
+                        if free[k] > 0:
+                            for s in range(starts[k], starts[k + 1]):
+                                j = members[s]
+                                if not taken[j]:
+                                    d = spec_distance(x, y, prev[j, 0], prev[j, 1])
+                                    if d < best or (d == best and j < best_j):
+                                        best = d
+                                        best_j = j
+                        gx += 1
+                    else:
+                        gx = cx + r  # inside the ring's rows only its two edge cells belong to it
+                        if gx > gx_end:
+                            break
+        if best_j >= 0 and best < limit:
+            taken[best_j] = True
+            free[key[best_j]] -= 1
+            match[c] = best_j

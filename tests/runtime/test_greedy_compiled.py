@@ -1,0 +1,109 @@
+"""The compiled matcher (numba, the fast-sw extra) against the full scan and the literal spec, bit for bit."""
+import numpy as np
+import pytest
+
+pytest.importorskip("numba")
+
+from ascsw.runtime import SlidingWindowFilter  # noqa: E402
+from ascsw.runtime import filter as sw_module  # noqa: E402
+from ascsw.runtime.greedy_compiled import greedy_match_compiled, spec_distance  # noqa: E402
+from tests.runtime.test_filter import LiteralSW, noisy_sequence  # noqa: E402
+
+
+def test_the_distance_is_the_specs_to_the_last_bit():
+    """A fused multiply-add or a reordered sum would move some of these by one ulp, and flip ties the spec
+    breaks by id."""
+    rng = np.random.default_rng(0)
+    a = rng.random((20000, 2)) * 640
+    b = a + rng.normal(0, 1e-3, a.shape) * rng.choice([1, 1e3, 1e6], a.shape)
+    want = sw_module._distances(a, b)
+    got = np.array([spec_distance(p[0], p[1], q[0], q[1]) for p, q in zip(a, b)])
+    assert np.array_equal(got.view(np.uint64), want.view(np.uint64))
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_equals_the_full_scan_with_exact_ties_and_points_off_the_grid(seed):
+    """Integer and half-integer centroids make many exactly equal distances (ties to the smaller index), limits
+    exactly at a distance (strictly less), current points far outside the previous centroids' grid, and
+    visiting orders that leave components out."""
+    rng = np.random.default_rng(seed)
+    for trial in range(40):
+        n, m = int(rng.integers(1, 300)), int(rng.integers(1, 300))
+        if trial % 2:
+            cur, prev = rng.integers(0, 24, (n, 2)) / 2.0, rng.integers(0, 24, (m, 2)) / 2.0
+        else:
+            scale = rng.uniform(1, 700)
+            cur, prev = rng.random((n, 2)) * scale, rng.random((m, 2)) * scale / rng.uniform(1, 50)
+        order = rng.permutation(n)[:int(rng.integers(1, n + 1))]
+        for limit in (0.5, 1.0, float(np.sqrt(2)), 2.5, 40.0, 1e4):
+            a = greedy_match_compiled(cur, prev, order, limit)
+            b = sw_module.greedy_match_dense(cur, prev, order, limit)
+            assert np.array_equal(a, b), f"trial {trial}, limit {limit}: {np.sum(a != b)} components differ"
+
+
+def test_degenerate_inputs():
+    one = np.array([[3.0, 4.0]])
+    same = np.repeat(one, 50, 0)
+    order = np.arange(50)
+    assert np.array_equal(greedy_match_compiled(same, one, order, 1.0), [0] + [-1] * 49)
+    assert np.array_equal(greedy_match_compiled(same, same, order, 1.0), np.arange(50))  # all at distance 0
+    far = np.array([[1e5, -1e5]])
+    assert greedy_match_compiled(far, same, np.array([0]), 10.0).tolist() == [-1]
+    assert greedy_match_compiled(far, same, np.array([0]), 1e9).tolist() == [0]
+    assert greedy_match_compiled(one, np.zeros((0, 2)), np.array([0]), 5.0).tolist() == [-1]
+
+
+def test_noisy_frames_give_the_same_ids_as_the_tree_and_the_full_scan(monkeypatch):
+    """Thousands of components, frame after frame: the filter with the compiled matcher, with the k-d tree and
+    with the full scan hand out the same ids (not only the same masks)."""
+    frames = noisy_sequence(3, 5, (120, 160), 2500)
+    compiled = SlidingWindowFilter(window=3, tolerance=1, max_matched=None)
+    assert compiled._compiled is greedy_match_compiled
+    monkeypatch.setenv("ASCSW_SW_COMPILED", "0")
+    tree = SlidingWindowFilter(window=3, tolerance=1, max_matched=None)
+    assert tree._compiled is None
+    monkeypatch.setattr(sw_module, "DENSE_PAIRS", 10 ** 12)
+    dense = SlidingWindowFilter(window=3, tolerance=1, max_matched=None)
+    monkeypatch.setattr(sw_module, "DENSE_PAIRS", 4096)
+    for i, m in enumerate(frames):
+        a = compiled.update(m)
+        b = tree.update(m)
+        monkeypatch.setattr(sw_module, "DENSE_PAIRS", 10 ** 12)
+        c = dense.update(m)
+        monkeypatch.setattr(sw_module, "DENSE_PAIRS", 4096)
+        assert np.array_equal(a, b) and np.array_equal(a, c), f"frame {i}: masks differ"
+        assert np.array_equal(compiled._prev_ids, tree._prev_ids), f"frame {i}: ids differ from the tree's"
+        assert np.array_equal(compiled._prev_ids, dense._prev_ids), f"frame {i}: ids differ from the full scan's"
+    assert len(compiled._prev_ids) > 1000
+
+
+@pytest.mark.parametrize("params", [
+    {"window": 6, "tolerance": 2},
+    {"window": 4, "tolerance": 1, "match_distance": 2.5},
+    {"window": 5, "tolerance": 0, "kernel": (2, 1), "morph": "dilate", "match_distance": 1.0},
+])
+def test_the_compiled_path_is_bit_exact_against_the_literal_spec(monkeypatch, params):
+    calls = []
+    monkeypatch.setattr(sw_module, "DENSE_PAIRS", 0)
+    fast, literal = SlidingWindowFilter(**params), LiteralSW(**params)
+    matcher = fast._compiled
+    fast._compiled = lambda *a: calls.append(1) or matcher(*a)
+    for i, m in enumerate(noisy_sequence(5, 8, (40, 50), 300)):
+        assert np.array_equal(fast.update(m), literal.update(m)), f"frame {i} differs"
+    assert len(calls) == 7  # every frame after the first went through it
+
+
+def test_ties_go_to_the_smaller_index():
+    """Two previous centroids at exactly the same distance, listed in both orders: index 0 (the smaller id) both
+    times; a larger-index tie rule would give 1."""
+    cur = np.array([[0.0, 0.0]])
+    prev = np.array([[1.0, 0.0], [-1.0, 0.0]])
+    assert greedy_match_compiled(cur, prev, np.array([0]), 5.0).tolist() == [0]
+    assert greedy_match_compiled(cur, prev[::-1].copy(), np.array([0]), 5.0).tolist() == [0]
+
+
+def test_it_can_be_turned_off(monkeypatch):
+    monkeypatch.setenv("ASCSW_SW_COMPILED", "0")
+    assert sw_module.compiled_matcher() is None
+    monkeypatch.setenv("ASCSW_SW_COMPILED", "1")
+    assert sw_module.compiled_matcher() is greedy_match_compiled
