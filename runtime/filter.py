@@ -104,15 +104,24 @@ class SlidingWindowFilter:
         self._shape: Optional[Tuple[int, int]] = None
         self.kept_pixels: Optional[np.ndarray] = None  # the last output's nonzero pixels, flat (see update)
 
-    def _morph(self, m: np.ndarray) -> np.ndarray:
+    def _morph(self, m: np.ndarray, dst: np.ndarray) -> np.ndarray:
         if self.kernel == (1, 1):
             return m
-        dst = self._scratch(m.shape, np.uint8, "morph")
         if self.morph == "erode":
             return cv2.erode(m, self._element, dst=dst)
         if self.morph == "dilate":
             return cv2.dilate(m, self._element, dst=dst)
         return cv2.morphologyEx(m, cv2.MORPH_CLOSE, self._element, dst=dst)
+
+    def _box(self, m: np.ndarray) -> Tuple[slice, slice]:
+        """Rows and columns around the mask's foreground that the morphology can reach (empty for an empty
+        mask). Twice the kernel: a closing dilates, then erodes what the dilation reached."""
+        x, y, w, h = cv2.boundingRect(m)
+        if w == 0:
+            return slice(0, 0), slice(0, 0)
+        kh, kw = self.kernel if self.kernel != (1, 1) else (0, 0)
+        return (slice(max(y - 2 * kh, 0), min(y + h + 2 * kh, m.shape[0])),
+                slice(max(x - 2 * kw, 0), min(x + w + 2 * kw, m.shape[1])))
 
     def _scratch(self, shape: Tuple[int, int], dtype: type, name: str) -> np.ndarray:
         """A work buffer kept between frames (what the morphology and labelling write): a frame's worth of fresh
@@ -143,19 +152,25 @@ class SlidingWindowFilter:
         # Morphology with a flat kernel commutes with "nonzero": a uint8 mask is filtered as it is (min/max of its
         # values), which saves a binarising pass over the frame; other dtypes are made 0/1 first.
         src = mask if mask.dtype == np.uint8 else (mask != 0).view(np.uint8)
-        morphed = self._morph(src)
+        # Only the box around the foreground is morphed and labelled, with a margin the morphology can reach into
+        # and out of: a mask holds a few thousand cable pixels of a 300,000-pixel frame, and right after inference,
+        # with the caches cold, each full-frame pass costs 0.2-0.5 ms. Results are the full frame's.
+        rows, cols = self._box(src)
+        morphed = src[rows, cols]
+        if morphed.size:
+            morphed = self._morph(morphed, self._scratch(mask.shape, np.uint8, "morph")[rows, cols])
         # Labels only (connectedComponentsWithStats costs ~5x more); area, centroid and first pixel come from
         # the sparse foreground coordinates, which findNonZero returns in row-major scan order. There are never
         # more components than foreground pixels: under 65535 of them, 16-bit labels halve what labelling writes.
-        pts = cv2.findNonZero(morphed)
+        pts = cv2.findNonZero(morphed) if morphed.size else None
         pts = pts.reshape(-1, 2) if pts is not None else np.zeros((0, 2), np.int32)  # (N,1,2) in 4.x, (N,2) in 5.x
-        xs, ys = pts[:, 0], pts[:, 1]
+        xs, ys = pts[:, 0] + cols.start, pts[:, 1] + rows.start
         flat = ys.astype(np.int64) * mask.shape[1] + xs
         if len(flat):
             ltype = cv2.CV_16U if len(flat) < 65535 else cv2.CV_32S
-            labels = self._scratch(mask.shape, np.uint16 if ltype == cv2.CV_16U else np.int32, "labels")
+            labels = self._scratch(mask.shape, np.uint16 if ltype == cv2.CV_16U else np.int32, "labels")[rows, cols]
             n_labels, labels = cv2.connectedComponents(morphed, labels, connectivity=self.connectivity, ltype=ltype)
-            lab = labels.ravel()[flat].astype(np.intp) - 1
+            lab = labels[pts[:, 1], pts[:, 0]].astype(np.intp) - 1
         else:
             n_labels, lab = 1, np.zeros(0, np.intp)
         n = n_labels - 1
@@ -171,13 +186,11 @@ class SlidingWindowFilter:
         keep = (counts >= top - self.tolerance) & (counts <= top)
         self._prev_ids, self._prev_ages, self._prev_centroids = ids, ages, centroids
         on = 255 if mask.dtype == np.uint8 else 1
-        if n == 0 or keep.all():
-            # every component kept: the morphed mask as {0, on}; a new array, never the caller's mask
-            out = cv2.threshold(morphed, 0, on, cv2.THRESH_BINARY)[1]
-        else:
-            kept = keep[lab]
-            flat = flat[kept]
-            out = np.zeros(mask.shape, np.uint8)
+        out = np.zeros(mask.shape, np.uint8)  # a new array, never the caller's mask
+        if n and keep.all():  # every component kept: the morphed box as {0, on}
+            cv2.threshold(morphed, 0, on, cv2.THRESH_BINARY, dst=out[rows, cols])
+        elif n:
+            flat = flat[keep[lab]]
             out.ravel()[flat] = on
         self.kept_pixels = flat
         return out.astype(mask.dtype, copy=False)

@@ -107,6 +107,25 @@ def test_bit_exact_against_the_literal_spec(seed, params):
         assert np.array_equal(a, b), f"frame {i} differs"
 
 
+@pytest.mark.parametrize("morph", ["erode", "dilate", "close"])
+@pytest.mark.parametrize("kernel", [(3, 2), (1, 3), (4, 4)])
+def test_morphology_on_the_foregrounds_box_is_the_full_frames(morph, kernel):
+    """SW morphs and labels only a box around the foreground: blobs on the frame's edges and corners, gaps a
+    closing fills across, a single pixel, an empty frame, against the literal spec (which morphs the whole frame)."""
+    rng = np.random.default_rng(sum(kernel) + len(morph))
+    params = {"window": 3, "tolerance": 1, "kernel": kernel, "morph": morph}
+    fast, literal = SlidingWindowFilter(**params), LiteralSW(**params)
+    h, w = 30, 40
+    for t in range(40):
+        m = np.zeros((h, w), np.uint8)
+        for _ in range(rng.integers(0, 4)):
+            y, x = rng.choice([0, 1, h - 2, h - 1, rng.integers(0, h)]), rng.choice([0, 1, w - 2, w - 1, rng.integers(0, w)])
+            m[max(y - rng.integers(0, 4), 0):y + rng.integers(1, 4), max(x - rng.integers(0, 4), 0):x + rng.integers(1, 4)] = 255
+        if t % 7 == 3:
+            m[10, 5:30:2] = 255  # a dotted line: a closing joins it
+        assert np.array_equal(fast.update(m), literal.update(m)), f"frame {t} differs"
+
+
 def test_bool_masks_and_reset():
     f = SlidingWindowFilter(window=4, tolerance=0)
     frames = [m > 0 for m in sequence(3, frames=10)]
