@@ -17,8 +17,8 @@ Bounded in time and memory whatever the mask holds (a noisy mask can have tens o
   first free one. Where a component's list cannot decide (all of it taken, or ties at its edge), that
   component alone is settled by a scan of the free centroids. Small frames (the usual tens of components) use
   the plain n x m scan, which is cheaper there. Where numba is installed (the ``fast-sw`` extra), large frames are
-  matched by a compiled grid search instead (runtime/greedy_compiled.py), ~5x faster than the tree on noise. All
-  give the spec's result exactly (tests/runtime/test_filter.py, test_greedy_compiled.py);
+  matched by a compiled grid search instead (runtime/greedy_compiled.py), ~12x faster than the tree at 10,000
+  components. All give the spec's result exactly (tests/runtime/test_filter.py, test_greedy_compiled.py);
   benchmarks/bench_sw_noisy.py times them on noisy masks.
 * The one bound beyond the spec, so that a burst of noise (tens of thousands of specks: a glare, a sensor fault)
   cannot stall the robot: only the first ``max_matched`` components in the spec's visiting order (the largest)
@@ -32,6 +32,7 @@ from __future__ import annotations
 import importlib.util
 import math
 import os
+import warnings
 from collections import deque
 from typing import Callable, Deque, Dict, Optional, Tuple
 
@@ -240,12 +241,20 @@ class SlidingWindowFilter:
 
 def compiled_matcher() -> Optional[Callable[[np.ndarray, np.ndarray, np.ndarray, float], np.ndarray]]:
     """runtime.greedy_compiled's matcher where numba is installed (the ``fast-sw`` extra), else None (then the
-    k-d tree path: the same ids, ~3x slower at 10,000 components). ``ASCSW_SW_COMPILED=0`` turns it off."""
+    k-d tree path: the same ids, ~12x slower at 10,000 components). ``ASCSW_SW_COMPILED=0`` turns it off.
+    A numba that cannot load or compile here (one built for another numpy, say) only costs speed: a warning, and
+    the tree."""
     if os.environ.get("ASCSW_SW_COMPILED", "1") == "0" or importlib.util.find_spec("numba") is None:
         return None
-    from ascsw.runtime.greedy_compiled import greedy_match_compiled, warm_up
+    try:
+        from ascsw.runtime.greedy_compiled import greedy_match_compiled, warm_up
 
-    warm_up()
+        warm_up()
+    except Exception as e:  # noqa: BLE001 - an optional accelerator: any failure falls back to the same result
+        warnings.warn(f"SW: numba is installed but its compiled matcher failed to load ({type(e).__name__}: {e}); "
+                      "using the k-d tree (the same ids, slower on noisy masks). Install a numba that matches this "
+                      "numpy, or set ASCSW_SW_COMPILED=0.", RuntimeWarning, stacklevel=3)
+        return None
     return greedy_match_compiled
 
 

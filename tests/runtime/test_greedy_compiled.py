@@ -107,3 +107,16 @@ def test_it_can_be_turned_off(monkeypatch):
     assert sw_module.compiled_matcher() is None
     monkeypatch.setenv("ASCSW_SW_COMPILED", "1")
     assert sw_module.compiled_matcher() is greedy_match_compiled
+
+
+def test_a_numba_that_cannot_load_falls_back_to_the_tree_with_a_warning(monkeypatch):
+    import sys
+
+    monkeypatch.setitem(sys.modules, "ascsw.runtime.greedy_compiled", None)  # import now raises ImportError
+    with pytest.warns(RuntimeWarning, match="ASCSW_SW_COMPILED=0"):
+        f = SlidingWindowFilter(window=3, tolerance=1)
+    assert f._compiled is None
+    m = np.zeros((40, 50), np.uint8)
+    m[::2, ::2] = 255
+    f.update(m)
+    assert f.update(m).any()  # the tree path ran
