@@ -102,7 +102,7 @@ def run_pair(frames, settings, dense, before=None):
         for k in range(len(calls)):  # the order rotates frame by frame: whoever runs first pays the cold cache
             calls[(i + k) % len(calls)]()
         if "slow" in out and not np.array_equal(out["fast"], out["slow"]):
-            raise SystemExit("the k-d tree path and the full scan disagree: the benchmark is void")
+            raise SystemExit("the filter (compiled matcher or k-d tree) and the full scan disagree: the benchmark is void")
         if "tree" in out and not np.array_equal(out["fast"], out["tree"]):
             raise SystemExit("the compiled matcher and the k-d tree disagree: the benchmark is void")
         if "old" in out and not np.array_equal(out["fast"], out["old"]):

@@ -29,6 +29,7 @@ Bounded in time and memory whatever the mask holds (a noisy mask can have tens o
 """
 from __future__ import annotations
 
+import functools
 import importlib.util
 import math
 import os
@@ -116,7 +117,8 @@ class SlidingWindowFilter:
 
     def _box(self, m: np.ndarray) -> Tuple[slice, slice]:
         """Rows and columns around the mask's foreground that the morphology can reach (empty for an empty
-        mask). Twice the kernel: a closing dilates, then erodes what the dilation reached."""
+        mask). Twice the kernel, deliberately generous: erosion and dilation reach a kernel less one beyond the
+        foreground, a closing (dilation, then erosion) twice that."""
         x, y, w, h = cv2.boundingRect(m)
         if w == 0:
             return slice(0, 0), slice(0, 0)
@@ -246,6 +248,12 @@ def compiled_matcher() -> Optional[Callable[[np.ndarray, np.ndarray, np.ndarray,
     the tree."""
     if os.environ.get("ASCSW_SW_COMPILED", "1") == "0" or importlib.util.find_spec("numba") is None:
         return None
+    return _load_compiled()
+
+
+@functools.lru_cache(maxsize=None)
+def _load_compiled() -> Optional[Callable[[np.ndarray, np.ndarray, np.ndarray, float], np.ndarray]]:
+    """Once per process: the compiled matcher, or None with one warning."""
     try:
         from ascsw.runtime.greedy_compiled import greedy_match_compiled, warm_up
 
@@ -253,7 +261,7 @@ def compiled_matcher() -> Optional[Callable[[np.ndarray, np.ndarray, np.ndarray,
     except Exception as e:  # noqa: BLE001 - an optional accelerator: any failure falls back to the same result
         warnings.warn(f"SW: numba is installed but its compiled matcher failed to load ({type(e).__name__}: {e}); "
                       "using the k-d tree (the same ids, slower on noisy masks). Install a numba that matches this "
-                      "numpy, or set ASCSW_SW_COMPILED=0.", RuntimeWarning, stacklevel=3)
+                      "numpy, or set ASCSW_SW_COMPILED=0.", RuntimeWarning, stacklevel=4)
         return None
     return greedy_match_compiled
 

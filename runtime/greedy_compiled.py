@@ -21,8 +21,17 @@ from numba import njit
 
 # At most this many grid cells a side: the grid's memory stays bounded whatever the centroids' spread.
 MAX_CELLS_PER_SIDE = 1024
-# Rings searched at most before the match distance is reached (the cell side is at least limit / this).
+# The cell side is at least limit / MAX_RINGS: a search reaches the match distance within MAX_RINGS + 2 rings.
 MAX_RINGS = 64
+
+
+def _compiled(fn):
+    """numba's compilation, cached on disk where numba finds a writable place (the package's __pycache__, or
+    NUMBA_CACHE_DIR); a read-only install without one compiles once per process instead (~1 s at start)."""
+    try:
+        return njit(cache=True)(fn)
+    except RuntimeError:  # "cannot cache function ...: no locator available"
+        return njit(fn)
 
 
 def greedy_match_compiled(cur: np.ndarray, prev: np.ndarray, order: np.ndarray, limit: float) -> np.ndarray:
@@ -61,7 +70,7 @@ def warm_up() -> None:
         _warm = True
 
 
-@njit(cache=True)
+@_compiled
 def spec_distance(ax: float, ay: float, bx: float, by: float) -> float:
     """runtime.filter._distances for one pair, with its arithmetic (dx, dy as current minus previous)."""
     dx = ax - bx
@@ -69,7 +78,7 @@ def spec_distance(ax: float, ay: float, bx: float, by: float) -> float:
     return math.sqrt(dx * dx + dy * dy)
 
 
-@njit(cache=True)
+@_compiled
 def _match(cur, prev, order, limit, size, lo_x, lo_y, nx, ny, key, members, starts, match):
     taken = np.zeros(prev.shape[0], np.bool_)
     free = starts[1:] - starts[:-1]  # free centroids per cell: empty cells are skipped without a look inside
@@ -85,7 +94,8 @@ def _match(cur, prev, order, limit, size, lo_x, lo_y, nx, ny, key, members, star
         best = math.inf
         best_j = -1
         for r in range(last + 1):
-            # One ring more than geometry needs, for the rounding of the cell coordinates.
+            # Geometry bounds ring r's distance below by (r - 1) cells; one cell less is slack for the rounding of
+            # the cell coordinates (a search that goes one ring too far costs little, one that stops short is wrong).
             reach = (r - 2) * size
             if reach >= limit or reach > best:
                 break

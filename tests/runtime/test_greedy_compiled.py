@@ -1,4 +1,6 @@
 """The compiled matcher (numba, the fast-sw extra) against the full scan and the literal spec, bit for bit."""
+import warnings
+
 import numpy as np
 import pytest
 
@@ -113,10 +115,30 @@ def test_a_numba_that_cannot_load_falls_back_to_the_tree_with_a_warning(monkeypa
     import sys
 
     monkeypatch.setitem(sys.modules, "ascsw.runtime.greedy_compiled", None)  # import now raises ImportError
-    with pytest.warns(RuntimeWarning, match="ASCSW_SW_COMPILED=0"):
-        f = SlidingWindowFilter(window=3, tolerance=1)
-    assert f._compiled is None
+    sw_module._load_compiled.cache_clear()
+    try:
+        with pytest.warns(RuntimeWarning, match="ASCSW_SW_COMPILED=0"):
+            f = SlidingWindowFilter(window=3, tolerance=1)
+        assert f._compiled is None
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")
+            SlidingWindowFilter(window=3, tolerance=1)  # one warning per process, not per filter
+    finally:
+        sw_module._load_compiled.cache_clear()
     m = np.zeros((40, 50), np.uint8)
     m[::2, ::2] = 255
     f.update(m)
-    assert f.update(m).any()  # the tree path ran
+    assert np.array_equal(f.update(m), m)  # and it filters, through the tree (500 components, all kept)
+
+
+def test_without_a_writable_cache_it_compiles_per_process(monkeypatch):
+    """numba refuses cache=True where it finds no writable folder (a read-only install, no NUMBA_CACHE_DIR)."""
+    from ascsw.runtime import greedy_compiled
+
+    def njit(fn=None, cache=False):
+        if cache:
+            raise RuntimeError("cannot cache function 'f': no locator available for file 'x.py'")
+        return lambda *a: "compiled without a cache"
+
+    monkeypatch.setattr(greedy_compiled, "njit", njit)
+    assert greedy_compiled._compiled(lambda: None)() == "compiled without a cache"
