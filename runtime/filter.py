@@ -340,23 +340,30 @@ def greedy_match(cur: np.ndarray, prev: np.ndarray, order: np.ndarray, limit: fl
     return np.asarray(match, np.int64)
 
 
+def grid_cells(points: np.ndarray, size: float):
+    """``points`` bucketed in square cells of side ``size`` from their minimum corner: (that corner, cells across,
+    cells down, each point's cell key (row * across + column), the point indices by cell (ascending within a
+    cell), and where each cell's run starts in them (one more entry than there are cells))."""
+    lo = points.min(0)
+    cell = np.floor((points - lo) / size).astype(np.int64)
+    nx, ny = int(cell[:, 0].max()) + 1, int(cell[:, 1].max()) + 1
+    key = cell[:, 1] * nx + cell[:, 0]
+    members = np.argsort(key, kind="stable")
+    starts = np.searchsorted(key[members], np.arange(nx * ny + 1))
+    return lo, nx, ny, key, members, starts
+
+
 class _Cells:
     """Previous centroids bucketed in square cells at least ``limit`` wide: every centroid closer than ``limit``
     to a point lies in the 3 x 3 cells around the point's own, so the exhaustive fallback looks only there. Each
     cell's 3 x 3 neighbourhood (indices ascending, x, y) is gathered once, when first asked for."""
 
     def __init__(self, prev: np.ndarray, limit: float):
-        lo = prev.min(0)
-        span = prev.max(0) - lo
+        span = prev.max(0) - prev.min(0)
         self.limit = float(limit)
         self.size = max(float(limit), float(span.max()) / 512 + 1e-9)  # at most ~512 x 512 cells
-        self.lo = lo
         self.prev = prev
-        cell = np.floor((prev - lo) / self.size).astype(np.int64)
-        self.nx, self.ny = int(cell[:, 0].max()) + 1, int(cell[:, 1].max()) + 1
-        key = cell[:, 1] * self.nx + cell[:, 0]
-        self.order = np.argsort(key, kind="stable")
-        self.starts = np.searchsorted(key[self.order], np.arange(self.nx * self.ny + 1))
+        self.lo, self.nx, self.ny, _, self.order, self.starts = grid_cells(prev, self.size)
         self._near: Dict[Tuple[int, int], Tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
 
     def near(self, point: np.ndarray) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -19,6 +19,8 @@ import math
 import numpy as np
 from numba import njit
 
+from ascsw.runtime.filter import grid_cells
+
 # At most this many grid cells a side: the grid's memory stays bounded whatever the centroids' spread.
 MAX_CELLS_PER_SIDE = 1024
 # The cell side is at least limit / MAX_RINGS: a search reaches the match distance within MAX_RINGS + 2 rings.
@@ -44,30 +46,21 @@ def greedy_match_compiled(cur: np.ndarray, prev: np.ndarray, order: np.ndarray, 
     match = np.full(len(cur), -1, np.int64)
     if len(prev) == 0 or len(order) == 0:
         return match
-    lo = prev.min(0)
-    span = prev.max(0) - lo
+    span = prev.max(0) - prev.min(0)
     # About two centroids a cell; never so fine that the match distance spans more than MAX_RINGS cells, nor so
     # fine that a side has more than MAX_CELLS_PER_SIDE cells.
     size = max(math.sqrt(float((span[0] + 1.0) * (span[1] + 1.0)) * 2.0 / len(prev)),
                float(limit) / MAX_RINGS, float(span.max()) / (MAX_CELLS_PER_SIDE - 1), 1e-6)
-    cell = np.floor((prev - lo) / size).astype(np.int64)
-    nx, ny = int(cell[:, 0].max()) + 1, int(cell[:, 1].max()) + 1
-    key = cell[:, 1] * nx + cell[:, 0]
-    members = np.argsort(key, kind="stable").astype(np.int64)  # by cell, ascending index within a cell
-    starts = np.searchsorted(key[members], np.arange(nx * ny + 1)).astype(np.int64)
+    lo, nx, ny, key, members, starts = grid_cells(prev, size)
+    members, starts = members.astype(np.int64, copy=False), starts.astype(np.int64, copy=False)
     _match(cur, prev, order, float(limit), size, float(lo[0]), float(lo[1]), nx, ny, key, members, starts, match)
     return match
 
 
-_warm = False
-
-
 def warm_up() -> None:
-    """Compile (or load from numba's cache) now, once per process: the first call otherwise pays it."""
-    global _warm
-    if not _warm:
-        greedy_match_compiled(np.zeros((1, 2)), np.zeros((1, 2)), np.zeros(1, np.int64), 1.0)
-        _warm = True
+    """Compile (or load from numba's cache) now: the first call otherwise pays it (runtime.filter calls this once
+    per process)."""
+    greedy_match_compiled(np.zeros((1, 2)), np.zeros((1, 2)), np.zeros(1, np.int64), 1.0)
 
 
 @_compiled
