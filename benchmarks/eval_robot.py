@@ -2,8 +2,8 @@
 
 1. Validation sequences (seed 2025, the ones the bundled checkpoint's SW was tuned on): SW off, the bundle's
    recommended SW (chosen by the surest mIoU gain), and the frontier's SW grid (4 kernels x windows 5/15/35 x
-   tolerances 2/5/10, match 160 px) plus the erosion alone (a one-frame window) for each kernel that erodes, every
-   point scored for obstacles; the host profile's [objective] chooses (the erosion alone a candidate, labelled).
+   tolerances 2/5/10, match 160 px) plus the erosion alone (a one-frame window) for each of those kernels that
+   erodes and the wider erosions of ascsw.evaluation.scoring.EROSION_KERNELS, every point scored for obstacles; the host profile's [objective] chooses (the erosion alone a candidate, labelled).
 2. Test sequences (seed 2026), scored once, never used to choose: SW off, the bundle's recommended SW, and the
    robot objective's choice (when it chose one; "SW off" is a choice too). Each SW effect on each obstacle metric
    with the 95% interval of its mean per-sequence change.
@@ -50,6 +50,7 @@ def brief_sweep(rows, off, objective):
 
 def evaluate(bundle, data, workers, plot_stem, sw=None, sweep=False):
     from ascsw.evaluation.job import EvalOptions, run_evaluation
+    from ascsw.evaluation.scoring import EROSION_KERNELS
     from ascsw.frontier import grid
 
     opts = EvalOptions(data=str(data), bundles=[str(bundle)], sw_overrides=sw or {}, workers=workers, quiet=False,
@@ -58,6 +59,7 @@ def evaluate(bundle, data, workers, plot_stem, sw=None, sweep=False):
         opts.sweep, opts.sweep_kernels = True, grid.SW_KERNELS
         opts.sweep_windows, opts.sweep_tolerances = grid.SW_WINDOWS, grid.SW_TOLERANCES
         opts.sweep_match_distances = grid.SW_MATCH_DISTANCES
+        opts.sweep_erosion_kernels = tuple(grid.SW_KERNELS) + EROSION_KERNELS
     t0 = time.perf_counter()
     report = run_evaluation(opts)
     report["seconds"] = round(time.perf_counter() - t0, 1)

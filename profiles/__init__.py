@@ -36,9 +36,10 @@ POSITIVE_HARDWARE = ("memory_bandwidth_gbs", "cpu_slowdown_vs_host")
 OBJECTIVE_KINDS = ("robot", "iou")
 PHANTOM_METRICS = ("phantom_cells_per_frame", "phantom_obstacles_per_frame", "phantom_frame_rate",
                    "phantom_frame_rate_near")
+OBJECTIVE_PREFER = ("fewer_phantoms", "recall")
 OBJECTIVE_POSITIVE = ("tolerance_m", "near_m", "cell_m")
-OBJECTIVE_KEYS = ("kind", "phantom_metric", "max_phantom", "recall_loss_max", "erosion_only", "bands_m", "min_points",
-                  "decay_frames") + OBJECTIVE_POSITIVE
+OBJECTIVE_KEYS = ("kind", "phantom_metric", "max_phantom", "recall_loss_max", "erosion_only", "prefer", "bands_m",
+                  "min_points", "decay_frames") + OBJECTIVE_POSITIVE
 
 
 def list_profiles() -> List[str]:
@@ -145,6 +146,8 @@ def _validate_objective(obj: Any, path: Path) -> None:
     for key in OBJECTIVE_POSITIVE:
         if key in obj and (not _number(obj[key]) or obj[key] <= 0):
             _fail(path, f"objective.{key} must be a positive number of metres, got {obj[key]!r}")
+    if obj.get("prefer", OBJECTIVE_PREFER[0]) not in OBJECTIVE_PREFER:
+        _fail(path, f"objective.prefer must be one of {', '.join(OBJECTIVE_PREFER)}, got {obj.get('prefer')!r}")
     if "erosion_only" in obj and not isinstance(obj["erosion_only"], bool):
         _fail(path, f"objective.erosion_only must be true or false, got {obj['erosion_only']!r}")
     if "max_phantom" in obj and (not _number(obj["max_phantom"]) or obj["max_phantom"] < 0):

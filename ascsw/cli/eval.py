@@ -39,7 +39,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="also sweep the SW match distance over these values, in pixels (default: the filter's "
                         "0.05 x mask diagonal only)")
     p.add_argument("--sweep-kernels", type=int, nargs="+", metavar="RxC", help="only these kernels in the sweep, as "
-                   "ROWS COLS pairs (e.g. 1 1 2 1; default the paper's four)")
+                   "ROWS COLS pairs (e.g. 1 1 2 1; default the paper's four; where given, the erosion alone, a robot "
+                   "objective's candidate, is tried on these only, else on wider erosions too)")
     p.add_argument("--sweep-windows", type=int, nargs="+", metavar="N", help="only these windows (default 5 ... 65)")
     p.add_argument("--sweep-tolerances", type=int, nargs="+", metavar="K", help="only these tolerances (default 2 5 10 20)")
     p.add_argument("--profile", default="host", help="whose [objective] the sweep's choice follows (default host)")

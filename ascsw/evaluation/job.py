@@ -31,6 +31,9 @@ class EvalOptions:
     sweep_kernels: Optional[Sequence[tuple]] = None  # None: the paper's grid (sw_sweep.SWEEP_*)
     sweep_windows: Optional[Sequence[int]] = None
     sweep_tolerances: Optional[Sequence[int]] = None
+    # the erosion alone's kernels (robot objective); None: the sweep's kernels where given, else the paper's grid's
+    # and the wider erosions (scoring.EROSION_KERNELS)
+    sweep_erosion_kernels: Optional[Sequence[tuple]] = None
     workers: int = 1
     ray_address: Optional[str] = None  # the sweep as Ray tasks on this cluster (the [cluster] extra)
     plot_stem: Optional[Path] = None  # sweep plots go to STEM_NAME_sweep.png, obstacle pictures beside them
@@ -130,8 +133,9 @@ def run_evaluation(opts: EvalOptions) -> Dict[str, Any]:
                         tolerances=tuple(opts.sweep_tolerances or sw_sweep.SWEEP_TOLERANCES))
             robot = objective.kind == "robot" and truths is not None
             # the erosion alone (a one-frame window) is a candidate of its own where the objective allows it
+            erosion = opts.sweep_erosion_kernels or (grid["kernels"] if opts.sweep_kernels else None)
             points = sw_sweep.sweep_points(match_distances=distances, morphology_only=robot and objective.erosion_only,
-                                           **grid)
+                                           erosion_kernels=erosion, **grid)
             with progress_bar(len(points), f"SW sweep {m.name}", disable=opts.quiet) as bar:
                 sweep_execution[m.name] = {}
                 sweeps[m.name] = sw_sweep.sweep(masks, progress=bar.update, points=points,

@@ -2,19 +2,25 @@
 
 A profile names it (``[objective]``, ascsw.profiles; the default below when a profile has none):
 
-- ``kind = "robot"``: maximise cable recall within ``near_m`` (2 m) subject to SW cutting phantom obstacles and
-  never lowering that recall. A SW setting is eligible when, against SW off on the same sequences,
+- ``kind = "robot"``: keep cable recall within ``near_m`` (2 m) and cut phantom obstacles. A SW setting is eligible
+  when, against SW off on the same sequences,
   (1) recall within near_m is not lowered: the 95% interval of the mean per-sequence change reaches zero or
   above, and the pooled recall falls by no more than ``recall_loss_max``;
   (2) phantoms are cut: the 95% interval of the mean per-sequence change in ``phantom_metric`` lies below zero;
   (3) where ``max_phantom`` (the r of "phantom-obstacle frames <= r") is set, the pooled phantom metric is at
   most r.
-  Of the eligible settings the one with the highest pooled recall within near_m wins (ties: fewer phantoms,
-  then the shorter window: less lag). With none eligible the recommendation is SW off, and why.
+  Of the eligible settings, ``prefer`` picks:
+  ``"fewer_phantoms"`` (default): the fewest phantoms (pooled phantom_metric; ties: the higher recall, then the
+  shorter window: less lag). Recall is the constraint, already kept by every eligible setting; the phantoms are
+  what is left to cut. ``"recall"``: the highest pooled recall within near_m (ties: fewer phantoms, then the
+  shorter window), the issue's "maximise recall subject to phantoms <= r" with ``max_phantom`` as r; without a
+  cap it picks the weakest filter that still cuts phantoms, since differences in recall among settings that all
+  keep it are mostly noise. With none eligible the recommendation is SW off, and why.
   ``erosion_only`` (default true): the erosion alone, SW's morphology step without the vote (a one-frame window,
   scoring.MORPHOLOGY_ONLY), is a candidate too, judged by the same criteria and labelled "erosion only" wherever it
   is chosen. It is what the robot would run when it meets the objective: a cheaper filter with no lag, not the
-  paper's temporal SW, and said to be so. Settings whose vote cannot drop anything are that same filter and are
+  paper's temporal SW, and said to be so. Being cheap, it is tried on more kernels than the vote's grid
+  (scoring.EROSION_KERNELS). Settings whose vote cannot drop anything are that same filter and are
   judged as it (ties go to the one-frame window). false: voting settings only (the paper's convention).
 - ``kind = "iou"``: the paper's measure, the surest 2-class mIoU gain (scoring.most_consistent), among voting
   settings only, as before.
@@ -32,6 +38,7 @@ from ascsw.errors import AscswError
 from ascsw.evaluation.obstacle_scoring import obstacle_effect
 from ascsw.evaluation.obstacles import ObstacleSettings
 from ascsw.profiles import OBJECTIVE_KINDS as KINDS  # the profile schema's one definition
+from ascsw.profiles import OBJECTIVE_PREFER as PREFER  # which eligible setting wins (module docstring)
 from ascsw.profiles import PHANTOM_METRICS
 from ascsw.profiles.profile import Profile
 
@@ -48,6 +55,7 @@ class Objective:
     max_phantom: Optional[float] = None
     recall_loss_max: float = 0.01  # one (cable, frame) pair in a hundred within near_m
     erosion_only: bool = True  # the morphology alone may be chosen (robot kind), labelled as such
+    prefer: str = "fewer_phantoms"
     obstacles: ObstacleSettings = dataclasses.field(default_factory=ObstacleSettings)
 
     def __post_init__(self):
@@ -56,6 +64,8 @@ class Objective:
         if self.phantom_metric not in PHANTOM_METRICS:
             raise AscswError(f"objective phantom_metric {self.phantom_metric!r} unknown; valid: "
                              f"{', '.join(PHANTOM_METRICS)}")
+        if self.prefer not in PREFER:
+            raise AscswError(f"objective prefer {self.prefer!r} unknown; valid: {', '.join(PREFER)}")
         if not isinstance(self.erosion_only, bool):
             raise AscswError(f"objective erosion_only must be true or false, got {self.erosion_only!r}")
         for name in ("max_phantom", "recall_loss_max"):
@@ -70,7 +80,7 @@ class Objective:
         """From a profile's [objective] table (every key optional)."""
         if not isinstance(table, dict):
             raise AscswError(f"{where} must be a table")
-        own = ("kind", "phantom_metric", "max_phantom", "recall_loss_max", "erosion_only")
+        own = ("kind", "phantom_metric", "max_phantom", "recall_loss_max", "erosion_only", "prefer")
         known = set(own) | set(OBSTACLE_KEYS)
         unknown = sorted(set(table) - known)
         if unknown:
@@ -93,15 +103,17 @@ class Objective:
         if self.kind == "iou":
             return "the surest 2-class mIoU gain across sequences (the paper's measure)"
         cap = "" if self.max_phantom is None else f", {self.phantom_metric} <= {self.max_phantom:g}"
-        return (f"maximise cable recall within {self.obstacles.near_m:g} m subject to SW cutting "
-                f"{self.phantom_metric} (95% interval of the per-sequence change below zero{cap}) and not lowering "
-                f"that recall (its interval reaching zero, pooled loss <= {self.recall_loss_max:g}); candidates: the "
+        near = f"cable recall within {self.obstacles.near_m:g} m"
+        goal = f"minimise {self.phantom_metric}" if self.prefer == "fewer_phantoms" else f"maximise {near}"
+        return (f"{goal} subject to SW cutting {self.phantom_metric} (95% interval of the per-sequence change below "
+                f"zero{cap}) and not lowering {near} (its interval reaching zero, pooled loss <= "
+                f"{self.recall_loss_max:g}); candidates: the "
                 + ("voting settings and the erosion alone (no vote, labelled erosion only)" if self.erosion_only else
                    "voting settings only"))
 
     def to_dict(self) -> Dict[str, Any]:
         return {"kind": self.kind, "phantom_metric": self.phantom_metric, "max_phantom": self.max_phantom,
-                "recall_loss_max": self.recall_loss_max, "erosion_only": self.erosion_only,
+                "recall_loss_max": self.recall_loss_max, "erosion_only": self.erosion_only, "prefer": self.prefer,
                 "obstacles": self.obstacles.to_dict(),
                 "rule": self.describe()}
 
@@ -179,7 +191,8 @@ def choose_sw(sweep_rows: List[Dict[str, Any]], without: Dict[str, Any], objecti
     def key(item):
         r, _ = item
         o = r["obstacles"]
-        return (o["near_recall"], -(o[objective.phantom_metric] or 0.0), -r["window"])
+        recall, fewer = o["near_recall"], -(o[objective.phantom_metric] or 0.0)
+        return (fewer, recall, -r["window"]) if objective.prefer == "fewer_phantoms" else (recall, fewer, -r["window"])
 
     row, v = max(eligible, key=key)
     p = v[objective.phantom_metric]

@@ -165,8 +165,16 @@ def morphology_only(sw: Dict[str, Any]) -> bool:
     return not votes(sw) and tuple(sw["kernel"]) != (1, 1)
 
 
+# the kernels the erosion alone is tried with, beyond the vote's grid: it has no window or tolerance to sweep, so a
+# wider erosion costs one SW run; on the oblique sequences the floor's seams and grout read as cable near the
+# robot are thinner in the image than a cable there, and only kernels beyond 2x2 remove them
+EROSION_KERNELS = ((1, 2), (2, 1), (2, 2), (1, 3), (3, 1), (2, 3), (3, 2), (3, 3), (2, 4), (4, 2), (3, 4), (4, 3),
+                   (4, 4))
+
+
 def morphology_only_points(kernels: Sequence[Sequence[int]], morph: str = "erode") -> List[Dict[str, Any]]:
-    """The morphology alone for every kernel that changes the mask, as the candidates a sweep adds."""
+    """The morphology alone for every kernel that changes the mask (each once), as the candidates a sweep adds."""
     extra = {} if morph == "erode" else {"morph": morph}
-    return [{"kernel": tuple(k), **MORPHOLOGY_ONLY, **extra} for k in kernels if tuple(k) != (1, 1)]
+    unique = dict.fromkeys(tuple(int(v) for v in k) for k in kernels)
+    return [{"kernel": k, **MORPHOLOGY_ONLY, **extra} for k in unique if k != (1, 1)]
 

@@ -52,17 +52,21 @@ def _sweep_point(sw: Dict[str, Any]) -> Dict[str, Any]:
 
 def sweep_points(kernels: Sequence[tuple] = SWEEP_KERNELS, windows: Sequence[int] = SWEEP_WINDOWS,
                  tolerances: Sequence[int] = SWEEP_TOLERANCES, match_distances: Sequence[Optional[float]] = (None,),
-                 morphology_only: bool = False, voting_only: bool = False) -> List[Dict[str, Any]]:
+                 morphology_only: bool = False, voting_only: bool = False,
+                 erosion_kernels: Optional[Sequence[tuple]] = None) -> List[Dict[str, Any]]:
     """The grid's settings (kernel x window x tolerance x match distance; ``None``: the filter's default distance).
     ``voting_only`` leaves out the settings whose vote drops nothing; ``morphology_only`` adds the morphology alone
-    (a one-frame window) for every kernel that changes the mask, the candidate a robot objective may choose."""
-    from ascsw.evaluation.scoring import morphology_only_points, votes
+    (a one-frame window), the candidate a robot objective may choose, for every kernel of ``erosion_kernels`` that
+    changes the mask (None: the grid's and scoring.EROSION_KERNELS)."""
+    from ascsw.evaluation.scoring import EROSION_KERNELS, morphology_only_points, votes
 
     points = [{"kernel": tuple(k), "window": w, "tolerance": t, **({} if d is None else {"match_distance": d})}
               for d in match_distances for k in kernels for w in windows for t in tolerances]
     if voting_only:
         points = [p for p in points if votes(p)]
-    return points + (morphology_only_points(kernels) if morphology_only else [])
+    if erosion_kernels is None:
+        erosion_kernels = list(kernels) + list(EROSION_KERNELS)
+    return points + (morphology_only_points(erosion_kernels) if morphology_only else [])
 
 
 def sweep(masks, kernels: Sequence[tuple] = SWEEP_KERNELS, windows: Sequence[int] = SWEEP_WINDOWS,

@@ -191,7 +191,7 @@ def test_the_sweep_is_chosen_by_the_profiles_objective(tiny_bundle, data, patche
                                                               "only) meets the objective")
     assert choice == choose_sw(rows, off, objective)
     # the two sequences with shadows and perfect cables: a vote that removes the flicker and keeps every cable
-    # is there to be chosen; the one chosen meets the objective and no eligible one has a higher recall
+    # is there to be chosen; the one chosen meets the objective and no eligible one has fewer phantoms
     both = tmp_path / "shadows"
     for name in ("seq_001", "seq_002"):
         shutil.copytree(data / name, both / name)
@@ -209,7 +209,7 @@ def test_the_sweep_is_chosen_by_the_profiles_objective(tiny_bundle, data, patche
     assert chosen["obstacles"]["phantom_cells_per_frame"] < off["obstacles"]["phantom_cells_per_frame"]
     for r in rows:
         if verdict(off["obstacles"], r["obstacles"], objective)["eligible"]:
-            assert r["obstacles"]["near_recall"] <= chosen["obstacles"]["near_recall"]
+            assert r["obstacles"]["phantom_cells_per_frame"] >= chosen["obstacles"]["phantom_cells_per_frame"]
     assert any(not verdict(off["obstacles"], r["obstacles"], objective)["eligible"] for r in rows)
 
     # a profile whose [objective] is the paper's measure: the surest mIoU gain, as before

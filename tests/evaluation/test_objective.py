@@ -1,5 +1,6 @@
 """The robot objective's choice on hand-made sweep rows: a setting that lowers near-range recall is never chosen,
-however many phantoms it cuts; none eligible means SW off, said so; among the eligible, the highest recall."""
+however many phantoms it cuts; none eligible means SW off, said so; among the eligible, the fewest phantoms (or,
+by ``prefer = "recall"``, the highest recall)."""
 import pytest
 
 from ascsw.errors import AscswError
@@ -45,13 +46,29 @@ def test_none_eligible_is_sw_off_and_says_why():
                               "not surely cut phantom_cells_per_frame)")
 
 
-def test_the_highest_recall_wins_then_fewer_phantoms_then_the_shorter_window():
+def test_by_default_the_fewest_phantoms_win_then_the_higher_recall_then_the_shorter_window():
     keep = [0.9, 0.8, 0.95, 0.85, 0.9]
+    rows = [row(15, keep, [8, 9, 7, 8, 9]), row(35, keep, [5, 6, 4, 5, 6]),  # both keep recall: 35 cuts more
+            row(5, [0.92, 0.82, 0.95, 0.86, 0.9], [9, 11, 7, 8, 10])]  # recall a little up, fewest cut
+    choice = choose_sw(rows, OFF, Objective())
+    assert choice["sw"]["window"] == 35 and choice["rule"].startswith("minimise phantom_cells_per_frame subject to")
+    # the same phantoms: the higher recall, then the shorter window (less lag)
+    up = [0.91, 0.8, 0.95, 0.85, 0.9]
+    assert choose_sw(rows + [row(55, up, [5, 6, 4, 5, 6])], OFF, Objective())["sw"]["window"] == 55
+    assert choose_sw(rows + [row(55, keep, [5, 6, 4, 5, 6])], OFF, Objective())["sw"]["window"] == 35
+
+
+def test_prefer_recall_takes_the_highest_recall_then_fewer_phantoms_then_the_shorter_window():
+    keep = [0.9, 0.8, 0.95, 0.85, 0.9]
+    recall = Objective(prefer="recall")
     rows = [row(35, keep, [5, 6, 4, 5, 6]), row(15, keep, [8, 9, 7, 8, 9]),
             row(5, [0.92, 0.82, 0.95, 0.86, 0.9], [9, 11, 7, 8, 10])]  # recall a little up, fewest cut
-    assert choose_sw(rows, OFF, Objective())["sw"]["window"] == 5
+    choice = choose_sw(rows, OFF, recall)
+    assert choice["sw"]["window"] == 5 and choice["rule"].startswith("maximise cable recall within 2 m subject to")
     rows = rows[:2] + [row(55, keep, [5, 6, 4, 5, 6])]
-    assert choose_sw(rows, OFF, Objective())["sw"]["window"] == 35  # the same scores: less lag
+    assert choose_sw(rows, OFF, recall)["sw"]["window"] == 35  # the same scores: less lag
+    with pytest.raises(AscswError, match="objective prefer 'most' unknown; valid: fewer_phantoms, recall"):
+        Objective.from_table({"prefer": "most"})
 
 
 def test_a_pooled_loss_beyond_the_allowance_or_a_cap_on_phantoms_rules_a_setting_out():

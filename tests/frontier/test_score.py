@@ -7,6 +7,7 @@ import pytest
 
 from ascsw import evaluation as ev
 from ascsw.data.io import find_sequences, read_mask, write_oblique
+from ascsw.evaluation import scoring
 from ascsw.evaluation.ground_truth import TruthCollector, pack_truths
 from ascsw.evaluation.objective import Objective
 from ascsw.frontier import score
@@ -59,8 +60,10 @@ def scored(path, detector):
 
 @pytest.fixture
 def small_grid(monkeypatch):
-    """Two kernels, one window, two tolerances: the rule is what is tested, not the grid's size."""
+    """Two kernels, one window, two tolerances, the erosion alone on the grid's kernel only: the rule is what is
+    tested, not the grid's size."""
     monkeypatch.setattr(score, "SW_KERNELS", ((1, 1), (2, 1)))
+    monkeypatch.setattr(scoring, "EROSION_KERNELS", ())
     monkeypatch.setattr(score, "SW_WINDOWS", (5,))
     monkeypatch.setattr(score, "SW_TOLERANCES", (1, 2))
 
