@@ -3,7 +3,8 @@
 1. Validation sequences (seed 2025, the ones the bundled checkpoint's SW was tuned on): SW off, the bundle's
    recommended SW (chosen by the surest mIoU gain), and the frontier's SW grid (4 kernels x windows 5/15/35 x
    tolerances 2/5/10, match 160 px) plus the erosion alone (a one-frame window) for each of those kernels that
-   erodes and the wider erosions of ascsw.evaluation.scoring.EROSION_KERNELS, every point scored for obstacles; the host profile's [objective] chooses (the erosion alone a candidate, labelled).
+   erodes and the wider erosions of ascsw.evaluation.scoring.EROSION_KERNELS, every point scored for obstacles;
+   the host profile's [objective] chooses (the erosion alone a candidate, labelled).
 2. Test sequences (seed 2026), scored once, never used to choose: SW off, the bundle's recommended SW, and the
    robot objective's choice (when it chose one; "SW off" is a choice too). Each SW effect on each obstacle metric
    with the 95% interval of its mean per-sequence change.

@@ -133,7 +133,8 @@ def run_evaluation(opts: EvalOptions) -> Dict[str, Any]:
                         tolerances=tuple(opts.sweep_tolerances or sw_sweep.SWEEP_TOLERANCES))
             robot = objective.kind == "robot" and truths is not None
             # the erosion alone (a one-frame window) is a candidate of its own where the objective allows it
-            erosion = opts.sweep_erosion_kernels or (grid["kernels"] if opts.sweep_kernels else None)
+            erosion = opts.sweep_erosion_kernels if opts.sweep_erosion_kernels is not None else \
+                (grid["kernels"] if opts.sweep_kernels else None)
             points = sw_sweep.sweep_points(match_distances=distances, morphology_only=robot and objective.erosion_only,
                                            erosion_kernels=erosion, **grid)
             with progress_bar(len(points), f"SW sweep {m.name}", disable=opts.quiet) as bar:

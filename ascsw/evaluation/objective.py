@@ -20,7 +20,7 @@ A profile names it (``[objective]``, ascsw.profiles; the default below when a pr
   scoring.MORPHOLOGY_ONLY), is a candidate too, judged by the same criteria and labelled "erosion only" wherever it
   is chosen. It is what the robot would run when it meets the objective: a cheaper filter with no lag, not the
   paper's temporal SW, and said to be so. Being cheap, it is tried on more kernels than the vote's grid
-  (scoring.EROSION_KERNELS). Settings whose vote cannot drop anything are that same filter and are
+  (scoring.EROSION_KERNELS), unless the sweep's kernels are given. Settings whose vote cannot drop anything are that same filter and are
   judged as it (ties go to the one-frame window). false: voting settings only (the paper's convention).
 - ``kind = "iou"``: the paper's measure, the surest 2-class mIoU gain (scoring.most_consistent), among voting
   settings only, as before.
@@ -55,7 +55,7 @@ class Objective:
     max_phantom: Optional[float] = None
     recall_loss_max: float = 0.01  # one (cable, frame) pair in a hundred within near_m
     erosion_only: bool = True  # the morphology alone may be chosen (robot kind), labelled as such
-    prefer: str = "fewer_phantoms"
+    prefer: str = "fewer_phantoms"  # which eligible setting wins: PREFER (module docstring)
     obstacles: ObstacleSettings = dataclasses.field(default_factory=ObstacleSettings)
 
     def __post_init__(self):
@@ -191,7 +191,8 @@ def choose_sw(sweep_rows: List[Dict[str, Any]], without: Dict[str, Any], objecti
     def key(item):
         r, _ = item
         o = r["obstacles"]
-        recall, fewer = o["near_recall"], -(o[objective.phantom_metric] or 0.0)
+        phantoms = o[objective.phantom_metric]
+        recall, fewer = o["near_recall"], -(math.inf if phantoms is None else phantoms)  # unknown: never the fewest
         return (fewer, recall, -r["window"]) if objective.prefer == "fewer_phantoms" else (recall, fewer, -r["window"])
 
     row, v = max(eligible, key=key)

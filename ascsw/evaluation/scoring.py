@@ -175,6 +175,6 @@ EROSION_KERNELS = ((1, 2), (2, 1), (2, 2), (1, 3), (3, 1), (2, 3), (3, 2), (3, 3
 def morphology_only_points(kernels: Sequence[Sequence[int]], morph: str = "erode") -> List[Dict[str, Any]]:
     """The morphology alone for every kernel that changes the mask (each once), as the candidates a sweep adds."""
     extra = {} if morph == "erode" else {"morph": morph}
-    unique = dict.fromkeys(tuple(int(v) for v in k) for k in kernels)
+    unique = dict.fromkeys(tuple(k) for k in kernels)
     return [{"kernel": k, **MORPHOLOGY_ONLY, **extra} for k in unique if k != (1, 1)]
 

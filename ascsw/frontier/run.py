@@ -175,6 +175,9 @@ def run_frontier(profile_name: str, checkpoint: Optional[str], data: Optional[st
     sw_rule = ("the surest 2-class mIoU gain (highest lower end of the 95% sequence-bootstrap interval of the mean "
                "mIoU change; ascsw.evaluation.most_consistent), voting settings only" if objective.kind == "iou" else
                objective.describe()) + ", on validation"
+    from ascsw.evaluation.scoring import EROSION_KERNELS, morphology_only_points
+
+    robot_erosion = objective.kind == "robot" and objective.erosion_only  # the erosion alone a candidate (kernels)
     return {
         "profile": profile.name, "device": profile.device_name, "on_target": on_target,
         "budget_ms": budget, "budget_source": "--budget-ms" if budget_ms is not None else f"profile {profile.name} "
@@ -184,7 +187,10 @@ def run_frontier(profile_name: str, checkpoint: Optional[str], data: Optional[st
                  "default_test_seed": DEFAULT_SEED, "validation_seed": VALIDATION_SEED},
         "sw_grid": {"kernels": [list(k) for k in grid.SW_KERNELS], "windows": list(grid.SW_WINDOWS),
                     "tolerances": list(grid.SW_TOLERANCES), "match_distances": list(grid.SW_MATCH_DISTANCES),
-                    "erosion_only": objective.kind == "robot" and objective.erosion_only, "rule": sw_rule},
+                    "erosion_only": robot_erosion,
+                    "erosion_kernels": [list(p["kernel"]) for p in morphology_only_points(
+                        list(grid.SW_KERNELS) + list(EROSION_KERNELS))] if robot_erosion else [],
+                    "rule": sw_rule},
         "objective": objective.to_dict(),
         "obstacle_notes": sorted({n for p in points for n in p["acc"].get("obstacle_notes", [])}),
         "host": {k: v for k, v in measured_on.items() if k != "where"}, "latency_measured_on": measured_by,

@@ -191,7 +191,8 @@ def test_the_sweep_is_chosen_by_the_profiles_objective(tiny_bundle, data, patche
                                                               "only) meets the objective")
     assert choice == choose_sw(rows, off, objective)
     # the two sequences with shadows and perfect cables: a vote that removes the flicker and keeps every cable
-    # is there to be chosen; the one chosen meets the objective and no eligible one has fewer phantoms
+    # is there to be chosen; the one chosen meets the objective and no eligible one has fewer phantoms (the rule
+    # itself, against rows where it and the old one differ, is test_objective's)
     both = tmp_path / "shadows"
     for name in ("seq_001", "seq_002"):
         shutil.copytree(data / name, both / name)

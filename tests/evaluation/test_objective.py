@@ -69,6 +69,16 @@ def test_prefer_recall_takes_the_highest_recall_then_fewer_phantoms_then_the_sho
     assert choose_sw(rows, OFF, recall)["sw"]["window"] == 35  # the same scores: less lag
     with pytest.raises(AscswError, match="objective prefer 'most' unknown; valid: fewer_phantoms, recall"):
         Objective.from_table({"prefer": "most"})
+    assert recall.to_dict()["prefer"] == "recall" and Objective().to_dict()["prefer"] == "fewer_phantoms"
+
+
+def test_a_profile_with_an_unknown_prefer_is_refused_naming_the_key(tmp_path):
+    from ascsw.profiles import PROFILE_DIR, load_profile
+
+    path = tmp_path / "p.toml"
+    path.write_text((PROFILE_DIR / "host.toml").read_text().replace('prefer = "fewer_phantoms"', 'prefer = "most"'))
+    with pytest.raises(AscswError, match="objective.prefer must be one of fewer_phantoms, recall, got 'most'"):
+        load_profile(str(path))
 
 
 def test_a_pooled_loss_beyond_the_allowance_or_a_cap_on_phantoms_rules_a_setting_out():

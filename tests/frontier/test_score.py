@@ -95,6 +95,13 @@ def test_the_erosion_alone_is_chosen_where_only_it_meets_the_robot_objective(set
     assert iou["sweep_points"] == 4
 
 
+def test_the_frontier_tries_the_erosion_alone_on_the_wider_kernels_too(sets, small_grid, monkeypatch):
+    monkeypatch.setattr(scoring, "EROSION_KERNELS", ((2, 1), (3, 3)))
+    robot = tune(sets, threshold, Objective())
+    assert robot["sweep_points"] == 6  # 4 that vote, the erosion alone with (2, 1) once and with (3, 3)
+    assert robot["sw_kind"] == "erosion only"
+
+
 def test_a_setting_that_loses_near_cables_is_never_chosen_and_the_point_goes_without_sw(sets, small_grid):
     robot = tune(sets, flickering_cable, Objective())
     assert robot["sw"] is None and robot["sw_kind"] == "off"
