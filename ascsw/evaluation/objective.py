@@ -20,8 +20,8 @@ A profile names it (``[objective]``, ascsw.profiles; the default below when a pr
   scoring.MORPHOLOGY_ONLY), is a candidate too, judged by the same criteria and labelled "erosion only" wherever it
   is chosen. It is what the robot would run when it meets the objective: a cheaper filter with no lag, not the
   paper's temporal SW, and said to be so. Being cheap, it is tried on more kernels than the vote's grid
-  (scoring.EROSION_KERNELS), unless the sweep's kernels are given. Settings whose vote cannot drop anything are that same filter and are
-  judged as it (ties go to the one-frame window). false: voting settings only (the paper's convention).
+  (scoring.EROSION_KERNELS), unless the sweep's kernels are given. Settings whose vote cannot drop anything are
+  that same filter and are judged as it (ties go to the one-frame window). false: voting settings only (the paper's convention).
 - ``kind = "iou"``: the paper's measure, the surest 2-class mIoU gain (scoring.most_consistent), among voting
   settings only, as before.
 

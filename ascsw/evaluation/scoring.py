@@ -167,7 +167,8 @@ def morphology_only(sw: Dict[str, Any]) -> bool:
 
 # the kernels the erosion alone is tried with, beyond the vote's grid: it has no window or tolerance to sweep, so a
 # wider erosion costs one SW run; on the oblique sequences the floor's seams and grout read as cable near the
-# robot are thinner in the image than a cable there, and only kernels beyond 2x2 remove them
+# robot are thinner in the image than a cable there, and kernels beyond 2x2 remove more of them (at a cost in thin
+# far cables, which the objective's recall constraint weighs)
 EROSION_KERNELS = ((1, 2), (2, 1), (2, 2), (1, 3), (3, 1), (2, 3), (3, 2), (3, 3), (2, 4), (4, 2), (3, 4), (4, 3),
                    (4, 4))
 
