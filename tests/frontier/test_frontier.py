@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 
 from ascsw.errors import AscswError
+from ascsw.evaluation.scoring import EROSION_KERNELS, morphology_only_points
 from ascsw.frontier import grid
 from ascsw.frontier.run import pareto_flags, recommend
 
@@ -197,14 +198,18 @@ def test_a_small_frontier_end_to_end(tmp_path, small_data, session_checkpoint, m
     robot = json.loads((tmp_path / "robot.json").read_text())
     assert robot["objective"]["kind"] == "robot" and robot["recommended"]["objective"] == "robot"
     assert len(robot["rows"]) == 3 * 2 and all(x["sw"] is None and x["sw_kind"] == "off" for x in robot["rows"])
+    # the grid's 28 voting settings and the erosion alone on its kernels and the wider ones, each kernel once
+    erosions = len(morphology_only_points(list(grid.SW_KERNELS) + list(EROSION_KERNELS)))
+    settings = f"{28 + erosions} SW settings (28 voting, {erosions} erosion only)"
+    assert erosions == 13
     for x in robot["rows"]:
-        assert x["sw_choice"]["note"].startswith("SW off: none of the 31 SW settings (28 voting, 3 erosion only)")
+        assert x["sw_choice"]["note"].startswith(f"SW off: none of the {settings}")
         assert x["obstacles"]["near_in_view"] > 0 and x["obstacles"]["near_recall"] == 0.0
         assert x["validation"]["obstacle_sequence_counts"]["near_recall"]
     assert robot["recommended"]["point"] in robot["recommended"]["within_noise"]
     text = (tmp_path / "robot.md").read_text()
     assert "## What the robot gets, per point" in text and "test recall within 2 m (n)" in text
-    assert "SW off: none of the 31 SW settings" in text
+    assert f"SW off: none of the {settings}" in text
     assert "near_recall" in (tmp_path / "robot.csv").read_text().splitlines()[0]
     assert sorted((tmp_path / "cache" / "frontier" / "masks").iterdir()) == masks  # all from the cache
     assert cli.main(common + ["--profile", "host", "-o", str(tmp_path / "host"), "--record", "--budget-ms", "1000",
