@@ -12,6 +12,8 @@ from pathlib import Path
 
 import pytest
 
+from ascsw.evaluation.scoring import EROSION_KERNELS, morphology_only_points
+from ascsw.evaluation.sw_sweep import SWEEP_KERNELS
 from ascsw.testbeds.cluster import NamespacedCluster, available
 
 pytestmark = pytest.mark.slow
@@ -197,8 +199,10 @@ def test_sweep_and_frontier_on_the_cluster_give_the_local_figures(bed, corpus, l
     ray = bed.run("driver", sweep + ["-o", str(tmp_path / "sweep-ray.json"), "--ray", bed.address])
     assert ray.returncode == 0, ray.stderr
     a, b = (json.loads((tmp_path / f"sweep-{k}.json").read_text()) for k in ("local", "ray"))
-    # the default grid: 112 voting settings, and the erosion alone at its 3 kernels (the robot objective's candidates)
-    assert a["sweep"] == b["sweep"] and len(b["sweep"]["ascnet"]) == 112 + 3
+    # the default grid: 112 settings, and the erosion alone (the robot objective's candidates) on its kernels and
+    # the wider ones, each kernel once
+    erosions = len(morphology_only_points(list(SWEEP_KERNELS) + list(EROSION_KERNELS)))
+    assert a["sweep"] == b["sweep"] and len(b["sweep"]["ascnet"]) == 112 + erosions and erosions == 13
     chunks = b["sweep_execution"]["ascnet"]
     assert len(chunks["units"]) == chunks["chunks"] == 4 and set(chunks["hosts"]) <= {bed.addresses["w1"],
                                                                                        bed.addresses["w2"]}
