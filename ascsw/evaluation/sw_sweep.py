@@ -58,15 +58,22 @@ def sweep_points(kernels: Sequence[tuple] = SWEEP_KERNELS, windows: Sequence[int
     ``voting_only`` leaves out the settings whose vote drops nothing; ``morphology_only`` adds the morphology alone
     (a one-frame window), the candidate a robot objective may choose, for every kernel of ``erosion_kernels`` that
     changes the mask (None: the grid's and scoring.EROSION_KERNELS)."""
-    from ascsw.evaluation.scoring import EROSION_KERNELS, morphology_only_points, votes
+    from ascsw.evaluation.scoring import morphology_only_points, votes
 
     points = [{"kernel": tuple(k), "window": w, "tolerance": t, **({} if d is None else {"match_distance": d})}
               for d in match_distances for k in kernels for w in windows for t in tolerances]
     if voting_only:
         points = [p for p in points if votes(p)]
     if erosion_kernels is None:
-        erosion_kernels = list(kernels) + list(EROSION_KERNELS)
+        erosion_kernels = default_erosion_kernels(kernels)
     return points + (morphology_only_points(erosion_kernels) if morphology_only else [])
+
+
+def default_erosion_kernels(kernels: Sequence[tuple]) -> List[tuple]:
+    """The kernels the erosion alone is tried on when none are given: the grid's and scoring.EROSION_KERNELS."""
+    from ascsw.evaluation.scoring import EROSION_KERNELS
+
+    return list(kernels) + list(EROSION_KERNELS)
 
 
 def sweep(masks, kernels: Sequence[tuple] = SWEEP_KERNELS, windows: Sequence[int] = SWEEP_WINDOWS,

@@ -175,7 +175,8 @@ def run_frontier(profile_name: str, checkpoint: Optional[str], data: Optional[st
     sw_rule = ("the surest 2-class mIoU gain (highest lower end of the 95% sequence-bootstrap interval of the mean "
                "mIoU change; ascsw.evaluation.most_consistent), voting settings only" if objective.kind == "iou" else
                objective.describe()) + ", on validation"
-    from ascsw.evaluation.scoring import EROSION_KERNELS, morphology_only_points
+    from ascsw.evaluation.scoring import morphology_only_points
+    from ascsw.evaluation.sw_sweep import default_erosion_kernels
 
     robot_erosion = objective.kind == "robot" and objective.erosion_only  # the erosion alone a candidate (kernels)
     return {
@@ -189,7 +190,7 @@ def run_frontier(profile_name: str, checkpoint: Optional[str], data: Optional[st
                     "tolerances": list(grid.SW_TOLERANCES), "match_distances": list(grid.SW_MATCH_DISTANCES),
                     "erosion_only": robot_erosion,
                     "erosion_kernels": [list(p["kernel"]) for p in morphology_only_points(
-                        list(grid.SW_KERNELS) + list(EROSION_KERNELS))] if robot_erosion else [],
+                        default_erosion_kernels(grid.SW_KERNELS))] if robot_erosion else [],
                     "rule": sw_rule},
         "objective": objective.to_dict(),
         "obstacle_notes": sorted({n for p in points for n in p["acc"].get("obstacle_notes", [])}),
