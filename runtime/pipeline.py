@@ -3,16 +3,26 @@
 :meth:`Pipeline.from_bundle` is the one way a pipeline is made, for applications and for ascsw-run,
 ascsw-eval and ascsw-bench alike: the bundle's recommended SW setting with any overrides, and a projector from
 a camera_info (or given outright).
+
+Two ways to run frames. :meth:`Pipeline.process` does one frame start to end on the caller's thread: the lowest
+latency for a frame that arrives alone (a live camera slower than the pipeline). :meth:`Pipeline.stream` (and
+:meth:`Pipeline.submit` / :meth:`Pipeline.finish` under it) overlaps the network's work on the next frame with SW
+and projection of this one, for frames that are already waiting (a bag, a camera faster than the pipeline): the
+network runs on a worker thread, one frame at a time in submission order, and SW and the projector on the
+caller's, so a frame costs about the larger of the two rather than their sum. The results are the same either way.
 """
 from __future__ import annotations
 
 import dataclasses
 import time
+from collections import deque
+from concurrent.futures import Future, ThreadPoolExecutor
 from pathlib import Path
-from typing import Any, Dict, Optional, Sequence, Union
+from typing import Any, Deque, Dict, Iterable, Iterator, Optional, Sequence, Tuple, Union
 
 import numpy as np
 
+from ascsw.errors import AscswError
 from ascsw.runtime.contract import PAPER_SW, SWSettings
 from ascsw.runtime.filter import SlidingWindowFilter
 from ascsw.runtime.projector import DepthProjector
@@ -43,10 +53,19 @@ def sw_settings(recommended: Optional[SWSettings], sw: Union[bool, Dict[str, Any
     return base.replace(**sw)
 
 
+class Pending:
+    """A frame whose segmentation was started by :meth:`Pipeline.submit`; :meth:`Pipeline.finish` completes it."""
+
+    def __init__(self, future: "Future[Tuple[np.ndarray, Dict[str, float], float]]"):
+        self._future = future
+
+
 class Pipeline:
     def __init__(self, segmenter: Segmenter, sw: Optional[SlidingWindowFilter] = None,
                  projector: Optional[DepthProjector] = None):
         self.segmenter, self.sw, self.projector = segmenter, sw, projector
+        self._worker: Optional[ThreadPoolExecutor] = None  # made at the first submit
+        self._in_flight: Deque[Pending] = deque()  # submitted, not finished, oldest first: the segmenter is the worker's
 
     @classmethod
     def from_bundle(cls, path: Union[str, Path], precision: str = "auto", backend: str = "auto",
@@ -72,8 +91,75 @@ class Pipeline:
             self.sw.reset()
 
     def process(self, rgb: np.ndarray, depth: Optional[np.ndarray] = None, stamp: Optional[float] = None) -> PipelineResult:
+        """One frame, start to end, on this thread."""
+        if self._in_flight:
+            raise AscswError(f"{len(self._in_flight)} submitted frame(s) are not finished: finish() them before process(), "
+                             "which would otherwise run the network beside them")
         t0 = time.perf_counter()
         mask, timings = self.segmenter.segment_timed(rgb)
+        return self._after_network(mask, timings, t0, depth, stamp)
+
+    def submit(self, rgb: np.ndarray) -> Pending:
+        """Start segmenting ``rgb`` on the pipeline's worker thread and return at once. Frames are segmented one at a
+        time, in the order submitted; ``rgb`` is read until its segmentation is done, so it must not be written
+        to before :meth:`finish`. Finish every submitted frame, in order, before calling :meth:`process`."""
+        if self._worker is None:
+            self._worker = ThreadPoolExecutor(max_workers=1, thread_name_prefix="ascsw-network")
+        pending = Pending(self._worker.submit(self._segment, rgb))
+        self._in_flight.append(pending)
+        return pending
+
+    def finish(self, pending: Pending, depth: Optional[np.ndarray] = None,
+               stamp: Optional[float] = None) -> PipelineResult:
+        """Wait for a submitted frame's mask, then run SW and the projector on it here. Frames must be finished in
+        the order they were submitted (SW's state runs frame to frame); a frame whose segmentation failed raises
+        its error here."""
+        if pending not in self._in_flight:
+            raise AscswError("this frame was already finished or discarded")
+        if pending is not self._in_flight[0]:
+            raise AscswError("frames must be finished in the order they were submitted: SW's state runs frame to frame")
+        self._in_flight.popleft()
+        mask, timings, t0 = pending._future.result()
+        return self._after_network(mask, timings, t0, depth, stamp)
+
+    def discard(self, pending: Pending) -> None:
+        """Give up on a submitted frame: wait for its segmentation to end and drop it (SW is not advanced)."""
+        if pending in self._in_flight:
+            self._in_flight.remove(pending)
+            pending._future.exception()  # waits; any error is the dropped frame's
+
+    def stream(self, frames: Iterable[Tuple[np.ndarray, Optional[np.ndarray], Optional[float]]]
+               ) -> Iterator[PipelineResult]:
+        """Results of (rgb, depth, stamp) frames, in order, one frame ahead: frame t+1's network runs while SW
+        and the projector work on frame t (and while the next frame is read from ``frames``). The same results
+        as :meth:`process` on each in turn; a frame whose processing fails raises here and ends the stream."""
+        ahead: Optional[Tuple[Pending, Optional[np.ndarray], Optional[float]]] = None
+        try:
+            for rgb, depth, stamp in frames:
+                done, ahead = ahead, (self.submit(rgb), depth, stamp)
+                if done is not None:
+                    yield self.finish(*done)
+            if ahead is not None:
+                done, ahead = ahead, None
+                yield self.finish(*done)
+        finally:
+            if ahead is not None:  # the caller stopped early, or a frame failed: the worker is left idle
+                self.discard(ahead[0])
+
+    def close(self) -> None:
+        """Stop the worker thread (made by submit/stream); the pipeline can still process() afterwards."""
+        if self._worker is not None:
+            self._worker.shutdown(wait=True)
+            self._worker = None
+
+    def _segment(self, rgb: np.ndarray) -> Tuple[np.ndarray, Dict[str, float], float]:
+        t0 = time.perf_counter()
+        mask, timings = self.segmenter.segment_timed(rgb)
+        return mask, timings, t0
+
+    def _after_network(self, mask: np.ndarray, timings: Dict[str, float], t0: float, depth: Optional[np.ndarray],
+                       stamp: Optional[float]) -> PipelineResult:
+        """SW and projection of a frame whose mask the network gave; ``total`` counts from its segmentation's start."""
         t1 = time.perf_counter()
         filtered = self.sw.update(mask) if self.sw is not None else mask
         t2 = time.perf_counter()

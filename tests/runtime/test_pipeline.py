@@ -1,0 +1,117 @@
+"""Pipeline.stream / submit / finish: the same results as process, the network one frame ahead on a worker."""
+import threading
+
+import numpy as np
+import pytest
+
+from ascsw.errors import AscswError
+from ascsw.runtime import DepthProjector, Pipeline, SlidingWindowFilter
+
+
+def frames(count=6):
+    from ascsw.data.oblique import render_sequence
+
+    return [(f.rgb, f.depth, float(i)) for i, f in
+            enumerate(render_sequence(45, 0, frames=count, width=320, height=240, supersample=1))]
+
+
+def backends():
+    from ascsw.runtime.sessions import openvino_available
+
+    return ["onnxruntime"] + (["openvino"] if openvino_available() else [])
+
+
+def pipeline(bundle, backend):
+    return Pipeline.from_bundle(bundle, backend=backend, threads=1, sw={"kernel": (2, 1), "window": 3},
+                                projector=DepthProjector(200, 200, 160, 120))
+
+
+@pytest.mark.parametrize("backend", backends())
+def test_stream_gives_what_process_gives_frame_by_frame(lively_bundle, backend):
+    seq = frames()
+    one_by_one = pipeline(lively_bundle, backend)
+    expected = [one_by_one.process(*f) for f in seq]
+    streamed = pipeline(lively_bundle, backend)
+    got = list(streamed.stream(iter(seq)))
+    assert [r.stamp for r in got] == [f[2] for f in seq]
+    assert any(not np.array_equal(r.mask, r.filtered_mask) for r in expected)  # SW does something here
+    for e, g in zip(expected, got):
+        np.testing.assert_array_equal(g.mask, e.mask)
+        np.testing.assert_array_equal(g.filtered_mask, e.filtered_mask)
+        np.testing.assert_array_equal(g.points, e.points)
+        assert set(g.timings) == set(e.timings)
+        assert sum(v for k, v in g.timings.items() if k != "total") <= g.timings["total"] * 1.001 + 0.05
+    # the worker is idle again: the pipeline can be used frame by frame, and closed
+    np.testing.assert_array_equal(streamed.process(*seq[0]).mask, expected[0].mask)
+    streamed.close()
+
+
+class _Recorder:
+    """A segmenter whose frame 1 waits until SW has started on frame 0: only an overlapping pipeline gets past it."""
+
+    def __init__(self):
+        self.sw_started = threading.Event()
+        self.threads = []
+        self.overlapped = False
+
+    def segment_timed(self, rgb):
+        self.threads.append(threading.current_thread().name)
+        if int(rgb[0, 0, 0]) == 1:
+            self.overlapped = self.sw_started.wait(timeout=10)
+        return (rgb[..., 0] > 0).astype(np.uint8) * 255, {"preprocess": 0.0, "inference": 0.0, "resize_back": 0.0}
+
+
+class _SignallingFilter(SlidingWindowFilter):
+    def __init__(self, started):
+        super().__init__(kernel=(1, 1), window=1, tolerance=0)
+        self.started = started
+
+    def update(self, mask):
+        self.started.set()
+        return super().update(mask)
+
+
+def test_sw_on_a_frame_runs_while_the_network_works_on_the_next():
+    seg = _Recorder()
+    pipe = Pipeline(seg, _SignallingFilter(seg.sw_started))
+    seq = [(np.full((8, 8, 3), i, np.uint8), None, None) for i in range(3)]
+    results = list(pipe.stream(seq))
+    assert seg.overlapped, "frame 1's network did not run while SW worked on frame 0"
+    assert len(results) == 3 and all(t.startswith("ascsw-network") for t in seg.threads)
+    assert threading.current_thread().name not in seg.threads
+
+
+def test_frames_are_finished_in_order_and_once(lively_bundle):
+    pipe = pipeline(lively_bundle, "onnxruntime")
+    seq = frames(3)
+    a, b = pipe.submit(seq[0][0]), pipe.submit(seq[1][0])
+    with pytest.raises(AscswError, match="in the order they were submitted"):
+        pipe.finish(b)
+    with pytest.raises(AscswError, match="finish\\(\\) them before process"):
+        pipe.process(*seq[2])
+    pipe.finish(a, seq[0][1])
+    with pytest.raises(AscswError, match="already finished"):
+        pipe.finish(a)
+    pipe.discard(b)
+    assert pipe.process(*seq[2]).points is not None
+
+
+def test_a_failing_frame_raises_at_its_place_and_leaves_nothing_in_flight(lively_bundle):
+    pipe = pipeline(lively_bundle, "onnxruntime")
+    seq = frames(3)
+    bad = [seq[0], (np.zeros((240, 320), np.uint8), None, 1.0), seq[2]]  # a 2-D "colour" frame
+    got = []
+    with pytest.raises(AscswError):
+        for r in pipe.stream(bad):
+            got.append(r.stamp)
+    assert got == [0.0]
+    assert pipe.process(*seq[2]).mask.shape == (240, 320)
+
+
+def test_a_stream_stopped_early_leaves_nothing_in_flight(lively_bundle):
+    pipe = pipeline(lively_bundle, "onnxruntime")
+    seq = frames(4)
+    for r in pipe.stream(seq):
+        break
+    pipe.reset()
+    assert pipe.process(*seq[0]).stamp == 0.0
