@@ -122,14 +122,30 @@ def measure(pipe, frames, iterations, warmup=10):
 
 def in_blocks(pipe, frames, rounds, length=20):
     """Back-to-back runs, as benchmark_app makes them, without leaving the process: per round a block of
-    ``length`` bare calls, one of ``Pipeline.process``, the blocks' order alternating round by round. The network's
-    time inside the pipeline loop (its ``inference`` stage) against the bare call tells whether the work between
-    frames slows the network itself (caches, idle workers)."""
+    ``length`` bare calls, one of ``Pipeline.process`` and one of ``Pipeline.stream`` (the network one frame ahead on
+    a worker thread while SW and the projector work on the frame before), the blocks' order rotating round by round.
+    A streamed frame's time is the interval between results, what a caller with frames waiting sees; its latency
+    (the frame's own network, SW and projection) is its ``total``. The network's time inside the pipeline loop (its
+    ``inference`` stage) against the bare call tells whether the work between frames slows the network itself
+    (caches, idle workers)."""
     bare = bare_call(pipe, frames)
-    times = {"bare": [], "process": [], "inference": []}
+    times = {"bare": [], "process": [], "inference": [], "stream": [], "stream_latency": []}
+    steps = ("bare", "process", "stream")
     i = 0
     for r in range(rounds):
-        for step in ("bare", "process") if r % 2 == 0 else ("process", "bare"):
+        for step in steps[r % 3:] + steps[:r % 3]:
+            if step == "stream":
+                pipe.reset()  # a block's frames are one sequence; SW starts over with it
+                block = [(f.rgb, f.depth, None) for f in (frames[(i + j) % len(frames)] for j in range(length))]
+                i += length
+                t0 = time.perf_counter()
+                for j, result in enumerate(pipe.stream(block)):
+                    t1 = time.perf_counter()
+                    if j >= 2:  # the first results pay for the switch and for filling the pipeline
+                        times["stream"].append(t1 - t0)
+                        times["stream_latency"].append(result.timings["total"] / 1e3)
+                    t0 = t1
+                continue
             for j in range(length):
                 t0 = time.perf_counter()
                 result = bare() if step == "bare" else process_frame(pipe, frames, i)
@@ -142,6 +158,7 @@ def in_blocks(pipe, frames, rounds, length=20):
     res = {k: stats(v) for k, v in times.items()}
     return {"variants": res, "rounds": rounds, "length": length,
             "ratio_process_to_bare": res["process"]["p50"] / res["bare"]["p50"],
+            "ratio_stream_to_bare": res["stream"]["p50"] / res["bare"]["p50"],
             "ratio_inference_to_bare": res["inference"]["p50"] / res["bare"]["p50"]}
 
 
@@ -212,7 +229,7 @@ def plot(payload, path):
     import matplotlib.pyplot as plt
 
     rows = payload["runs"]
-    fig, ax = plt.subplots(figsize=(8, 3.6))
+    fig, (ax, bx) = plt.subplots(1, 2, figsize=(11, 3.8))
     names = [f"{r['backend']}\n{r['precision']} ({r['inference_precision']})" for r in rows]
     xs = np.arange(len(rows))
     for k, (v, colour) in enumerate(zip(VARIANTS, ("#999999", "#4c72b0", "#dd8452"))):
@@ -224,8 +241,21 @@ def plot(payload, path):
                 va="bottom", fontsize=8)
     ax.set_xticks(xs, names, fontsize=8)
     ax.set_ylabel("ms per frame (p50)")
-    ax.set_title(f"Pipeline vs bare backend call, interleaved ({payload['machine']['cpu']}, shared)", fontsize=9)
+    ax.set_title("call by call, interleaved", fontsize=9)
     ax.legend(fontsize=8)
+    for k, (v, colour, label) in enumerate((("bare", "#999999", "bare backend call"),
+                                            ("process", "#dd8452", "Pipeline.process"),
+                                            ("stream", "#55a868", "Pipeline.stream (interval)"))):
+        vals = [r["blocks"]["variants"][v]["p50"] for r in rows]
+        bx.bar(xs + (k - 1) * 0.27, vals, 0.27, label=label, color=colour)
+    for x, r in zip(xs, rows):
+        for k, v in ((0, "process"), (1, "stream")):
+            bx.text(x + k * 0.27, r["blocks"]["variants"][v]["p50"], f"{r['blocks'][f'ratio_{v}_to_bare']:.2f}x",
+                    ha="center", va="bottom", fontsize=8)
+    bx.set_xticks(xs, names, fontsize=8)
+    bx.set_title("in blocks of 20, back to back", fontsize=9)
+    bx.legend(fontsize=8)
+    fig.suptitle(f"Pipeline vs bare backend call ({payload['machine']['cpu']}, shared)", fontsize=9)
     fig.tight_layout()
     fig.savefig(path, dpi=120)
 
@@ -266,7 +296,8 @@ def main():
             runs.append(r)
             print(f"{backend} {precision}: bare {r['variants']['bare']['p50']:.2f} ms, score "
                   f"{r['variants']['score']['p50']:.2f} ms, process {r['variants']['process']['p50']:.2f} ms "
-                  f"({r['ratio_process_to_bare']:.3f}x)", flush=True)
+                  f"({r['ratio_process_to_bare']:.3f}x); in blocks: process {r['blocks']['ratio_process_to_bare']:.3f}x,"
+                  f" stream {r['blocks']['ratio_stream_to_bare']:.3f}x", flush=True)
             del pipe
     app = {}
     if openvino_available():
@@ -302,15 +333,19 @@ def main():
                      f"{v['bare']['p50']:.2f} / {v['bare']['p99']:.2f} | {v['score']['p50']:.2f} / {v['score']['p99']:.2f} | "
                      f"{v['process']['p50']:.2f} / {v['process']['p99']:.2f} | {r['ratio_score_to_bare']:.3f}x | "
                      f"**{r['ratio_process_to_bare']:.3f}x** |")
-    lines += ["", "Back to back, in blocks (per round 20 bare calls, then 20 Pipeline.process calls, the order "
-              "alternating; the network's own time inside the pipeline loop beside the bare call's):", "",
-              "| backend | precision | bare p50 ms | process p50 ms | network inside the loop p50 ms | process / bare | "
-              "network inside / bare |", "|---|---|---|---|---|---|---|"]
+    lines += ["", "Back to back, in blocks (per round 20 bare calls, 20 Pipeline.process calls and 20 frames through "
+              "Pipeline.stream, the order rotating; the network's own time inside the process loop beside the bare "
+              "call's; a streamed frame's time is the interval between results, its latency the frame's own "
+              "network, SW and projection):", "",
+              "| backend | precision | bare p50 ms | process p50 ms | network inside the loop p50 ms | "
+              "stream p50 / p99 ms per frame | stream latency p50 ms | process / bare | stream / bare | "
+              "network inside / bare |", "|---|---|---|---|---|---|---|---|---|---|"]
     for r in runs:
-        b = r["blocks"]
-        lines.append(f"| {r['backend']} | {r['precision']} | {b['variants']['bare']['p50']:.2f} | "
-                     f"{b['variants']['process']['p50']:.2f} | {b['variants']['inference']['p50']:.2f} | "
-                     f"{b['ratio_process_to_bare']:.3f}x | {b['ratio_inference_to_bare']:.3f}x |")
+        b, v = r["blocks"], r["blocks"]["variants"]
+        lines.append(f"| {r['backend']} | {r['precision']} | {v['bare']['p50']:.2f} | {v['process']['p50']:.2f} | "
+                     f"{v['inference']['p50']:.2f} | {v['stream']['p50']:.2f} / {v['stream']['p99']:.2f} | "
+                     f"{v['stream_latency']['p50']:.2f} | **{b['ratio_process_to_bare']:.3f}x** | "
+                     f"**{b['ratio_stream_to_bare']:.3f}x** | {b['ratio_inference_to_bare']:.3f}x |")
     lines += ["", "Stages inside Pipeline.process (p50 ms):", "",
               "| backend | precision | " + " | ".join(k for k in runs[0]["stages_ms"]) + " |",
               "|---|---|" + "---|" * len(runs[0]["stages_ms"])] if runs else []

@@ -110,51 +110,69 @@ def _run(source, pipeline, bag_dir: Path, save_masks: bool, save_overlays: bool,
     follower = _CameraInfoFollower(source, pipeline) if follow_camera_info and pipeline.projector is not None else None
     camera_notes = list(pipeline.projector.notes) if pipeline.projector is not None else []
     t_start = time.perf_counter()
-    try:
+
+    def complete(f, pending) -> None:
+        """Frame ``f``'s depth checked, SW and projection run on its mask (``pending``: its network, started one
+        frame earlier) and its outputs written; a frame that fails is counted and named."""
+        nonlocal shape, points_total, with_points
+        kind = "undecodable"
+        if f.depth is not None and follower is not None and f.camera_info is not None:
+            problem = follower.problem(f.camera_info)
+            if problem is not None:
+                f.depth, f.depth_error, kind = None, problem, "geometry"
+            camera_notes.extend([n for n in pipeline.projector.notes if n not in camera_notes])
+        if f.depth is not None and pipeline.projector is not None:
+            problem = pipeline.projector.geometry_error(f.depth.shape, f.rgb.shape[:2])
+            if problem is not None and follower is not None and follower.key is not None:
+                problem += (f"; no camera_info on {source.info_topic} seen for a "
+                            f"{f.depth.shape[1]}x{f.depth.shape[0]} image")
+            if problem is not None:  # the mask is still good; points would land in the wrong place
+                f.depth, f.depth_error, kind = None, problem, "geometry"
+        if f.depth_error:
+            depth_failed.append({"index": f.index, "stamp": f.stamp, "kind": kind, "error": f.depth_error})
+        try:
+            if shape is not None and f.rgb.shape != shape:
+                pipeline.reset()  # a new camera mode: SW state does not carry over
+            shape = f.rgb.shape
+            r = pipeline.finish(pending, f.depth, f.stamp)
+        except Exception as exc:  # one bad frame must not cost the good ones: count it, name it, go on
+            reason = str(exc) if isinstance(exc, AscswError) else f"{type(exc).__name__}: {exc}"
+            failed.append({"index": f.index, "stamp": f.stamp, "error": reason[:300]})
+            return
+        for k, v in r.timings.items():
+            stages.setdefault(k, []).append(v)
+        writer.write_mask(f.log_time, f.stamp_ns, f.frame_id, r.filtered_mask)
+        if r.points is not None:
+            with_points += 1
+            points_total += len(r.points)
+            writer.write_cloud(f.log_time, f.stamp_ns, base_frame if in_base else f.frame_id, r.points)
+        if "masks" in extra:  # checked writes: a full disk fails the run (cv2.imwrite only returns False)
+            write_png(extra["masks"] / f"{f.index:06d}.png", r.filtered_mask)
+        if "overlays" in extra:
+            write_png(extra["overlays"] / f"{f.index:06d}.png",
+                      cv2.cvtColor(overlay(f.rgb, r.filtered_mask), cv2.COLOR_RGB2BGR))
+
+    ahead = None  # (frame, its network under way): a bag's frames are all waiting, so the next frame's network
+    try:          # runs while SW, projection and writing work on this one (Pipeline.submit / finish)
         with progress_bar(source.count or 0, "replay", disable=not progress) as bar:
             for f in source.frames():
                 frames += 1
                 bar.update(1)
                 if f.error:
+                    if ahead is not None:  # failures stay in frame order
+                        done, ahead = ahead, None
+                        complete(*done)
                     failed.append({"index": f.index, "stamp": f.stamp, "error": f.error})
                     continue
-                kind = "undecodable"
-                if f.depth is not None and follower is not None and f.camera_info is not None:
-                    problem = follower.problem(f.camera_info)
-                    if problem is not None:
-                        f.depth, f.depth_error, kind = None, problem, "geometry"
-                    camera_notes += [n for n in pipeline.projector.notes if n not in camera_notes]
-                if f.depth is not None and pipeline.projector is not None:
-                    problem = pipeline.projector.geometry_error(f.depth.shape, f.rgb.shape[:2])
-                    if problem is not None and follower is not None and follower.key is not None:
-                        problem += (f"; no camera_info on {source.info_topic} seen for a "
-                                    f"{f.depth.shape[1]}x{f.depth.shape[0]} image")
-                    if problem is not None:  # the mask is still good; points would land in the wrong place
-                        f.depth, f.depth_error, kind = None, problem, "geometry"
-                if f.depth_error:
-                    depth_failed.append({"index": f.index, "stamp": f.stamp, "kind": kind, "error": f.depth_error})
-                try:
-                    if shape is not None and f.rgb.shape != shape:
-                        pipeline.reset()  # a new camera mode: SW state does not carry over
-                    shape = f.rgb.shape
-                    r = pipeline.process(f.rgb, f.depth, f.stamp)
-                except Exception as exc:  # one bad frame must not cost the good ones: count it, name it, go on
-                    reason = str(exc) if isinstance(exc, AscswError) else f"{type(exc).__name__}: {exc}"
-                    failed.append({"index": f.index, "stamp": f.stamp, "error": reason[:300]})
-                    continue
-                for k, v in r.timings.items():
-                    stages.setdefault(k, []).append(v)
-                writer.write_mask(f.log_time, f.stamp_ns, f.frame_id, r.filtered_mask)
-                if r.points is not None:
-                    with_points += 1
-                    points_total += len(r.points)
-                    writer.write_cloud(f.log_time, f.stamp_ns, base_frame if in_base else f.frame_id, r.points)
-                if "masks" in extra:  # checked writes: a full disk fails the run (cv2.imwrite only returns False)
-                    write_png(extra["masks"] / f"{f.index:06d}.png", r.filtered_mask)
-                if "overlays" in extra:
-                    write_png(extra["overlays"] / f"{f.index:06d}.png",
-                              cv2.cvtColor(overlay(f.rgb, r.filtered_mask), cv2.COLOR_RGB2BGR))
+                done, ahead = ahead, (f, pipeline.submit(f.rgb))
+                if done is not None:
+                    complete(*done)
+            if ahead is not None:
+                done, ahead = ahead, None
+                complete(*done)
     finally:
+        if ahead is not None:  # the run failed as a whole: the frame whose network was under way is dropped
+            pipeline.discard(ahead[1])
         writer.close()
     if frames == 0:
         raise AscswError(f"{source.path}: the input holds no colour frames")
@@ -177,6 +195,7 @@ def _run(source, pipeline, bag_dir: Path, save_masks: bool, save_overlays: bool,
         source.depth_refused
     processed = frames - len(failed)
     total_ms = sum(stages.get("total", [0.0]))
+    wall_s = time.perf_counter() - t_start
     return {"frames": frames, "container_frames": source.count, "processed": processed, "failed": len(failed),
             "failures": failed[:MAX_LISTED], "depth_failed": len(depth_failed), "depth_failures": depth_failed[:MAX_LISTED],
             "depth_undecodable": sum(d["kind"] == "undecodable" for d in depth_failed),
@@ -184,8 +203,9 @@ def _run(source, pipeline, bag_dir: Path, save_masks: bool, save_overlays: bool,
             "unpaired": source.stats.get("unpaired", 0), "depth_unmatched": source.stats.get("depth_secondary_unmatched", 0),
             "frames_with_points": with_points, "points": points_total,
             "stages_ms": {k: summarize_ms(v) for k, v in stages.items() if v},
-            "pipeline_fps": processed / (total_ms / 1e3) if total_ms else 0.0,
-            "wall_s": time.perf_counter() - t_start, "python": sys.version.split()[0],
+            "pipeline_fps": processed / (total_ms / 1e3) if total_ms else 0.0,  # 1 / the mean per-frame latency
+            "replay_fps": processed / wall_s if wall_s > 0 else 0.0,  # end to end: decoding and writing in it
+            "wall_s": wall_s, "python": sys.version.split()[0],
             "segmenter": pipeline.segmenter.describe(), "notes": notes,
             "complete": not failed and not depth_failed and not lost}
 

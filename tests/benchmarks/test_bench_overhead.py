@@ -25,8 +25,9 @@ def test_the_bare_call_computes_what_the_runtime_computes(tiny_bundle, backend):
     assert set(r["variants"]) == {"bare", "score", "process"} and all(v["n"] == 6 for v in r["variants"].values())
     assert r["ratio_process_to_bare"] == pytest.approx(r["variants"]["process"]["p50"] / r["variants"]["bare"]["p50"])
     assert {"preprocess", "inference", "sw", "projection", "total"} <= set(r["stages_ms"])
-    b = bench_overhead.in_blocks(pipe, frames, rounds=2, length=4)  # 2 timed calls per block, 2 blocks per step
-    assert all(v["n"] == 4 for v in b["variants"].values())
+    b = bench_overhead.in_blocks(pipe, frames, rounds=3, length=4)  # 2 timed calls per block, 1 block per step a round
+    assert all(v["n"] == 6 for v in b["variants"].values())
+    assert b["ratio_stream_to_bare"] == pytest.approx(b["variants"]["stream"]["p50"] / b["variants"]["bare"]["p50"])
     assert b["ratio_inference_to_bare"] == pytest.approx(b["variants"]["inference"]["p50"] / b["variants"]["bare"]["p50"])
 
 
