@@ -182,10 +182,11 @@ def benchmark_app(model_path, threads, seconds=15):
 
 
 def against_benchmark_app(pipe, frames, model_path, threads, rounds, seconds):
-    """``Pipeline.process`` and the in-process bare call against benchmark_app on the same file, in rounds of
-    ``seconds`` each, the order of the three rotating round by round, so that all see the same load: each round's
-    three medians and their ratios. benchmark_app is a process of its own; it cannot be interleaved call by call
-    as the in-process bare call is, so on a shared machine short rounds and the median of many are what hold."""
+    """``Pipeline.process``, ``Pipeline.stream`` and the in-process bare call against benchmark_app on the same file,
+    in rounds of ``seconds`` each, the order of the four rotating round by round, so that all see the same load:
+    each round's four medians and their ratios (a streamed frame's time is the interval between its results).
+    benchmark_app is a process of its own; it cannot be interleaved call by call as the in-process bare call is, so
+    on a shared machine short rounds and the median of many are what hold."""
     bare = bare_call(pipe, frames)
 
     def loop(call):
@@ -197,11 +198,29 @@ def against_benchmark_app(pipe, frames, model_path, threads, rounds, seconds):
             i += 1
         return float(np.median(times[3:] or times)) * 1e3
 
-    steps = ("app", "bare", "process")
+    def streamed():
+        end = time.perf_counter() + seconds
+
+        def feed():
+            i = 0
+            while time.perf_counter() < end:
+                f = frames[i % len(frames)]
+                i += 1
+                yield f.rgb, f.depth, None
+
+        pipe.reset()
+        intervals, t0 = [], time.perf_counter()
+        for _ in pipe.stream(feed()):
+            t1 = time.perf_counter()
+            intervals.append(t1 - t0)
+            t0 = t1
+        return float(np.median(intervals[3:] or intervals)) * 1e3
+
+    steps = ("app", "bare", "process", "stream")
     out = []
     for r in range(rounds):
         got = {}
-        for step in steps[r % 3:] + steps[:r % 3]:
+        for step in steps[r % 4:] + steps[:r % 4]:
             if step == "app":
                 app = benchmark_app(model_path, threads, seconds)
                 if not app.get("median_ms"):
@@ -209,17 +228,23 @@ def against_benchmark_app(pipe, frames, model_path, threads, rounds, seconds):
                 got["benchmark_app_ms"] = app["median_ms"]
             elif step == "bare":
                 got["bare_ms"] = loop(lambda i: bare())
-            else:
+            elif step == "process":
                 got["process_ms"] = loop(lambda i: process_frame(pipe, frames, i))
+            else:
+                got["stream_ms"] = streamed()
         got["ratio"] = got["process_ms"] / got["benchmark_app_ms"]
+        got["stream_ratio"] = got["stream_ms"] / got["benchmark_app_ms"]
         got["bare_ratio"] = got["bare_ms"] / got["benchmark_app_ms"]
         out.append(got)
         print(f"round {r + 1}: benchmark_app {got['benchmark_app_ms']:.2f} ms, bare call {got['bare_ms']:.2f} ms, "
-              f"Pipeline.process {got['process_ms']:.2f} ms ({got['ratio']:.3f}x)", flush=True)
-    ratios, bare_ratios = [o["ratio"] for o in out], [o["bare_ratio"] for o in out]
-    return {"rounds": out, "seconds": seconds, "ratio_median": float(np.median(ratios)),
-            "ratio_range": [min(ratios), max(ratios)], "bare_ratio_median": float(np.median(bare_ratios)),
-            "bare_ratio_range": [min(bare_ratios), max(bare_ratios)], "command": app.get("command")}
+              f"Pipeline.process {got['process_ms']:.2f} ms ({got['ratio']:.3f}x), Pipeline.stream "
+              f"{got['stream_ms']:.2f} ms ({got['stream_ratio']:.3f}x)", flush=True)
+    summary = {"rounds": out, "seconds": seconds, "command": app.get("command")}
+    for key, name in (("ratio", "ratio"), ("stream_ratio", "stream_ratio"), ("bare_ratio", "bare_ratio")):
+        values = [o[key] for o in out]
+        summary[f"{name}_median"] = float(np.median(values))
+        summary[f"{name}_range"] = [min(values), max(values)]
+    return summary
 
 
 def plot(payload, path):
@@ -360,14 +385,18 @@ def main():
         alt = app.get("alternating", {})
         if alt.get("rounds"):
             lines += ["", f"The same, in turn: {len(alt['rounds'])} rounds of {alt['seconds']} s each of benchmark_app, "
-                      "the in-process bare call and Pipeline.process (OpenVINO int8), their order rotating, so that "
-                      "all see the same load:", "",
+                      "the in-process bare call, Pipeline.process and Pipeline.stream (OpenVINO int8), their order "
+                      "rotating, so that all see the same load:", "",
                       "| round | benchmark_app median ms | bare call median ms | Pipeline.process median ms | "
-                      "bare / benchmark_app | process / benchmark_app |", "|---|---|---|---|---|---|"]
+                      "Pipeline.stream median ms per frame | bare / benchmark_app | process / benchmark_app | "
+                      "stream / benchmark_app |", "|---|---|---|---|---|---|---|---|"]
             lines += [f"| {i + 1} | {r['benchmark_app_ms']:.2f} | {r['bare_ms']:.2f} | {r['process_ms']:.2f} | "
-                      f"{r['bare_ratio']:.3f}x | {r['ratio']:.3f}x |" for i, r in enumerate(alt["rounds"])]
+                      f"{r['stream_ms']:.2f} | {r['bare_ratio']:.3f}x | {r['ratio']:.3f}x | {r['stream_ratio']:.3f}x |"
+                      for i, r in enumerate(alt["rounds"])]
             lines += ["", f"Pipeline.process / benchmark_app: median of the rounds **{alt['ratio_median']:.3f}x** "
-                      f"(rounds {alt['ratio_range'][0]:.3f}x to {alt['ratio_range'][1]:.3f}x); the bare call / "
+                      f"(rounds {alt['ratio_range'][0]:.3f}x to {alt['ratio_range'][1]:.3f}x); Pipeline.stream / "
+                      f"benchmark_app **{alt['stream_ratio_median']:.3f}x** ({alt['stream_ratio_range'][0]:.3f}x to "
+                      f"{alt['stream_ratio_range'][1]:.3f}x); the bare call / "
                       f"benchmark_app {alt['bare_ratio_median']:.3f}x ({alt['bare_ratio_range'][0]:.3f}x to "
                       f"{alt['bare_ratio_range'][1]:.3f}x): how far apart the rounds' loads were, next to the "
                       "call-by-call interleaved ratios above."]

@@ -64,6 +64,11 @@ def test_rounds_against_benchmark_app_rotate_and_divide_their_own_medians(monkey
         def process(self, rgb, depth):
             calls.append("process")
 
+        def stream(self, frames):
+            for _ in frames:
+                calls.append("stream")
+                yield None
+
     class Frame:
         rgb = depth = None
 
@@ -71,9 +76,11 @@ def test_rounds_against_benchmark_app_rotate_and_divide_their_own_medians(monkey
     monkeypatch.setattr(bench_overhead, "BareOpenVino", Bare)
     out = bench_overhead.against_benchmark_app(Pipe(), [Frame()], "model.onnx", 1, rounds=3, seconds=0.05)
     steps = [c for i, c in enumerate(calls) if i == 0 or calls[i - 1] != c or c == "app"]
-    assert steps == ["app", "bare", "process", "bare", "process", "app", "process", "app", "bare"]
+    assert steps == ["app", "bare", "process", "stream", "bare", "process", "stream", "app",
+                     "process", "stream", "app", "bare"]
     assert [r["benchmark_app_ms"] for r in out["rounds"]] == [10.0, 20.0, 40.0]
     for r in out["rounds"]:
         assert r["ratio"] == pytest.approx(r["process_ms"] / r["benchmark_app_ms"])
+        assert r["stream_ratio"] == pytest.approx(r["stream_ms"] / r["benchmark_app_ms"])
         assert r["bare_ratio"] == pytest.approx(r["bare_ms"] / r["benchmark_app_ms"])
     assert out["ratio_median"] == pytest.approx(sorted(r["ratio"] for r in out["rounds"])[1])
