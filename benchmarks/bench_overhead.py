@@ -139,7 +139,7 @@ def in_blocks(pipe, frames, rounds, length=20):
                 block = [(f.rgb, f.depth, None) for f in (frames[(i + j) % len(frames)] for j in range(length))]
                 i += length
                 t0 = time.perf_counter()
-                for j, result in enumerate(pipe.stream(block)):
+                for j, result in enumerate(pipe.stream(block, overlap=True)):
                     t1 = time.perf_counter()
                     if j >= 2:  # the first results pay for the switch and for filling the pipeline
                         times["stream"].append(t1 - t0)
@@ -210,7 +210,7 @@ def against_benchmark_app(pipe, frames, model_path, threads, rounds, seconds):
 
         pipe.reset()
         intervals, t0 = [], time.perf_counter()
-        for _ in pipe.stream(feed()):
+        for _ in pipe.stream(feed(), overlap=True):
             t1 = time.perf_counter()
             intervals.append(t1 - t0)
             t0 = t1

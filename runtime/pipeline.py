@@ -9,11 +9,16 @@ latency for a frame that arrives alone (a live camera slower than the pipeline).
 :meth:`Pipeline.submit` / :meth:`Pipeline.finish` under it) overlaps the network's work on the next frame with SW
 and projection of this one, for frames that are already waiting (a bag, a camera faster than the pipeline): the
 network runs on a worker thread, one frame at a time in submission order, and SW and the projector on the
-caller's, so a frame costs about the larger of the two rather than their sum. The results are the same either way.
+caller's, so a frame costs about the larger of the two rather than their sum, where the network leaves the
+hardware for the rest (:meth:`Pipeline.overlap_pays`: a GPU, or CPU threads to spare). On a CPU whose every core
+the network already uses, SW and the projector only take turns with it: on the 2-core Xeon this was measured on,
+the overlap did not pay on OpenVINO and cost onnxruntime (benchmarks/results/overhead_stream_int8.md), so there
+:meth:`Pipeline.stream` processes frame by frame. The results are the same either way.
 """
 from __future__ import annotations
 
 import dataclasses
+import os
 import time
 from collections import deque
 from concurrent.futures import Future, ThreadPoolExecutor
@@ -128,11 +133,28 @@ class Pipeline:
             self._in_flight.remove(pending)
             pending._future.exception()  # waits; any error is the dropped frame's
 
-    def stream(self, frames: Iterable[Tuple[np.ndarray, Optional[np.ndarray], Optional[float]]]
-               ) -> Iterator[PipelineResult]:
-        """Results of (rgb, depth, stamp) frames, in order, one frame ahead: frame t+1's network runs while SW
-        and the projector work on frame t (and while the next frame is read from ``frames``). The same results
-        as :meth:`process` on each in turn; a frame whose processing fails raises here and ends the stream."""
+    def overlap_pays(self) -> bool:
+        """Whether running the network one frame ahead can make frames cheaper here: where it runs on a GPU, or on
+        fewer CPU threads than this process may use. Where it already takes every core (the CPU backends' default),
+        SW and the projector would only take turns with it."""
+        engine = self.segmenter.engine
+        if getattr(engine, "device", "CPU") == "GPU":
+            return True
+        threads = getattr(engine, "threads", None)
+        cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+        return threads is not None and threads < cores
+
+    def stream(self, frames: Iterable[Tuple[np.ndarray, Optional[np.ndarray], Optional[float]]],
+               overlap: Optional[bool] = None) -> Iterator[PipelineResult]:
+        """Results of (rgb, depth, stamp) frames, in order. With ``overlap`` (None: :meth:`overlap_pays`), one frame
+        ahead: frame t+1's network runs while SW and the projector work on frame t (and while the next frame is
+        read from ``frames``, so each frame's rgb must be an array of its own, not a buffer the source refills);
+        without, :meth:`process` on each. The same results either way; a frame whose processing fails raises here
+        and ends the stream."""
+        if not (self.overlap_pays() if overlap is None else overlap):
+            for rgb, depth, stamp in frames:
+                yield self.process(rgb, depth, stamp)
+            return
         ahead: Optional[Tuple[Pending, Optional[np.ndarray], Optional[float]]] = None
         try:
             for rgb, depth, stamp in frames:

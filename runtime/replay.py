@@ -31,11 +31,14 @@ MAX_LISTED = 20  # failures named in the summary; all are counted
 
 def replay(source, pipeline, out: str, force: bool = False, save_masks: bool = False, save_overlays: bool = False,
            base_frame: Optional[str] = None, progress: bool = True, notes: Optional[List[str]] = None,
-           inputs: Optional[List[str]] = None, follow_camera_info: bool = True) -> Dict[str, Any]:
+           inputs: Optional[List[str]] = None, follow_camera_info: bool = True,
+           overlap: Optional[bool] = None) -> Dict[str, Any]:
     """Run every frame of ``source`` through ``pipeline`` (built by the caller, e.g. Pipeline.from_bundle) and
     write the output bag; returns the summary. ``inputs`` are paths the output must not overwrite.
     ``follow_camera_info``: a frame that carries its own camera_info (bags) is projected with it, the projector
-    rebuilt and SW reset when it changes; False keeps the caller's projector (--intrinsics)."""
+    rebuilt and SW reset when it changes; False keeps the caller's projector (--intrinsics).
+    ``overlap``: run each frame's network while the frame before it is finished (Pipeline.submit / finish; None:
+    where ``pipeline.overlap_pays()``, a GPU or CPU threads to spare); the outputs are the same either way."""
     from ascsw.fsutil import check_writable, fsync_file, replace_with, staging
     from ascsw.progress import progress_bar
 
@@ -44,7 +47,7 @@ def replay(source, pipeline, out: str, force: bool = False, save_masks: bool = F
     with staging(out_path) as stage:
         bag_dir = stage / out_path.name
         summary = _run(source, pipeline, bag_dir, save_masks, save_overlays, base_frame, progress, progress_bar,
-                       follow_camera_info)
+                       follow_camera_info, pipeline.overlap_pays() if overlap is None else overlap)
         summary.update(input=str(source.path), notes=list(notes or []) + summary.pop("notes"), **source.describe())
         (bag_dir / "summary.json").write_text(json.dumps(summary, indent=2))
         for f in bag_dir.iterdir():  # the bag and summary synced: late write errors fail the run, not the reader
@@ -94,7 +97,7 @@ class _CameraInfoFollower:
 
 
 def _run(source, pipeline, bag_dir: Path, save_masks: bool, save_overlays: bool, base_frame: Optional[str],
-         progress: bool, progress_bar, follow_camera_info: bool = True) -> Dict[str, Any]:
+         progress: bool, progress_bar, follow_camera_info: bool = True, overlap: bool = False) -> Dict[str, Any]:
     from ascsw.runtime.io.bags import McapBagWriter
 
     writer = McapBagWriter(bag_dir)
@@ -112,8 +115,8 @@ def _run(source, pipeline, bag_dir: Path, save_masks: bool, save_overlays: bool,
     t_start = time.perf_counter()
 
     def complete(f, pending) -> None:
-        """Frame ``f``'s depth checked, SW and projection run on its mask (``pending``: its network, started one
-        frame earlier) and its outputs written; a frame that fails is counted and named."""
+        """Frame ``f``'s depth checked, the pipeline run on it (``pending``: its network, started one frame earlier;
+        None: the whole frame here) and its outputs written; a frame that fails is counted and named."""
         nonlocal shape, points_total, with_points
         kind = "undecodable"
         if f.depth is not None and follower is not None and f.camera_info is not None:
@@ -134,7 +137,8 @@ def _run(source, pipeline, bag_dir: Path, save_masks: bool, save_overlays: bool,
             if shape is not None and f.rgb.shape != shape:
                 pipeline.reset()  # a new camera mode: SW state does not carry over
             shape = f.rgb.shape
-            r = pipeline.finish(pending, f.depth, f.stamp)
+            r = pipeline.finish(pending, f.depth, f.stamp) if pending is not None else \
+                pipeline.process(f.rgb, f.depth, f.stamp)
         except Exception as exc:  # one bad frame must not cost the good ones: count it, name it, go on
             reason = str(exc) if isinstance(exc, AscswError) else f"{type(exc).__name__}: {exc}"
             failed.append({"index": f.index, "stamp": f.stamp, "error": reason[:300]})
@@ -152,8 +156,8 @@ def _run(source, pipeline, bag_dir: Path, save_masks: bool, save_overlays: bool,
             write_png(extra["overlays"] / f"{f.index:06d}.png",
                       cv2.cvtColor(overlay(f.rgb, r.filtered_mask), cv2.COLOR_RGB2BGR))
 
-    ahead = None  # (frame, its network under way): a bag's frames are all waiting, so the next frame's network
-    try:          # runs while SW, projection and writing work on this one (Pipeline.submit / finish)
+    ahead = None  # with overlap, (frame, its network under way): a bag's frames are all waiting, so the next
+    try:          # frame's network runs while SW, projection and writing work on this one
         with progress_bar(source.count or 0, "replay", disable=not progress) as bar:
             for f in source.frames():
                 frames += 1
@@ -163,6 +167,9 @@ def _run(source, pipeline, bag_dir: Path, save_masks: bool, save_overlays: bool,
                         done, ahead = ahead, None
                         complete(*done)
                     failed.append({"index": f.index, "stamp": f.stamp, "error": f.error})
+                    continue
+                if not overlap:
+                    complete(f, None)
                     continue
                 done, ahead = ahead, (f, pipeline.submit(f.rgb))
                 if done is not None:
@@ -205,6 +212,7 @@ def _run(source, pipeline, bag_dir: Path, save_masks: bool, save_overlays: bool,
             "stages_ms": {k: summarize_ms(v) for k, v in stages.items() if v},
             "pipeline_fps": processed / (total_ms / 1e3) if total_ms else 0.0,  # 1 / the mean per-frame latency
             "replay_fps": processed / wall_s if wall_s > 0 else 0.0,  # end to end: decoding and writing in it
+            "overlap": overlap,
             "wall_s": wall_s, "python": sys.version.split()[0],
             "segmenter": pipeline.segmenter.describe(), "notes": notes,
             "complete": not failed and not depth_failed and not lost}

@@ -107,8 +107,9 @@ def replay_command(argv: Optional[List[str]]) -> int:
         print(f"note: {note}")
     for stage, p in s["stages_ms"].items():
         print(f"  {stage:12s} p50 {p['median']:7.2f} ms   p99 {p['p99']:7.2f} ms")
+    ahead = ", the network one frame ahead" if s["overlap"] else ""
     print(f"  pipeline {s['pipeline_fps']:.1f} FPS by its per-frame latency, the replay {s['replay_fps']:.1f} FPS end to "
-          f"end (decoding and writing included, the network one frame ahead) on {s['segmenter']}")
+          f"end (decoding and writing included{ahead}) on {s['segmenter']}")
     for f in s["failures"][:5] + s["depth_failures"][:5]:
         print(f"  frame {f['index']}: {f['error']}")
     if not s["processed"]:

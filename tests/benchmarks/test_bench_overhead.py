@@ -64,7 +64,7 @@ def test_rounds_against_benchmark_app_rotate_and_divide_their_own_medians(monkey
         def process(self, rgb, depth):
             calls.append("process")
 
-        def stream(self, frames):
+        def stream(self, frames, overlap=None):
             for _ in frames:
                 calls.append("stream")
                 yield None

@@ -26,13 +26,14 @@ def pipeline(bundle, backend):
                                 projector=DepthProjector(200, 200, 160, 120))
 
 
+@pytest.mark.parametrize("overlap", [True, False])
 @pytest.mark.parametrize("backend", backends())
-def test_stream_gives_what_process_gives_frame_by_frame(lively_bundle, backend):
+def test_stream_gives_what_process_gives_frame_by_frame(lively_bundle, backend, overlap):
     seq = frames()
     one_by_one = pipeline(lively_bundle, backend)
     expected = [one_by_one.process(*f) for f in seq]
     streamed = pipeline(lively_bundle, backend)
-    got = list(streamed.stream(iter(seq)))
+    got = list(streamed.stream(iter(seq), overlap=overlap))
     assert [r.stamp for r in got] == [f[2] for f in seq]
     assert any(not np.array_equal(r.mask, r.filtered_mask) for r in expected)  # SW does something here
     for e, g in zip(expected, got):
@@ -75,7 +76,7 @@ def test_sw_on_a_frame_runs_while_the_network_works_on_the_next():
     seg = _Recorder()
     pipe = Pipeline(seg, _SignallingFilter(seg.sw_started))
     seq = [(np.full((8, 8, 3), i, np.uint8), None, None) for i in range(3)]
-    results = list(pipe.stream(seq))
+    results = list(pipe.stream(seq, overlap=True))
     assert seg.overlapped, "frame 1's network did not run while SW worked on frame 0"
     assert len(results) == 3 and all(t.startswith("ascsw-network") for t in seg.threads)
     assert threading.current_thread().name not in seg.threads
@@ -102,7 +103,7 @@ def test_a_failing_frame_raises_at_its_place_and_leaves_nothing_in_flight(lively
     bad = [seq[0], (np.zeros((240, 320), np.uint8), None, 1.0), seq[2]]  # a 2-D "colour" frame
     got = []
     with pytest.raises(AscswError):
-        for r in pipe.stream(bad):
+        for r in pipe.stream(bad, overlap=True):
             got.append(r.stamp)
     assert got == [0.0]
     assert pipe.process(*seq[2]).mask.shape == (240, 320)
@@ -111,7 +112,20 @@ def test_a_failing_frame_raises_at_its_place_and_leaves_nothing_in_flight(lively
 def test_a_stream_stopped_early_leaves_nothing_in_flight(lively_bundle):
     pipe = pipeline(lively_bundle, "onnxruntime")
     seq = frames(4)
-    for r in pipe.stream(seq):
+    for r in pipe.stream(seq, overlap=True):
         break
     pipe.reset()
     assert pipe.process(*seq[0]).stamp == 0.0
+
+
+@pytest.mark.parametrize("device, threads, pays", [("GPU", None, True), ("CPU", None, False), ("CPU", 1, True),
+                                                   ("CPU", 10_000, False)])
+def test_the_network_runs_ahead_only_where_it_leaves_the_hardware_for_the_rest(device, threads, pays):
+    class Engine:
+        pass
+
+    class Seg:
+        engine = Engine()
+
+    Seg.engine.device, Seg.engine.threads = device, threads
+    assert Pipeline(Seg()).overlap_pays() is pays

@@ -139,3 +139,28 @@ def test_unknown_encoding_frames_are_counted_not_dropped(tmp_path, tiny_bundle, 
 
     with pytest.raises(AscswError, match="unsupported image encoding 'yuv422'; supported: rgb8"):
         decode_image(Msg(), "/t")
+
+
+def test_the_network_one_frame_ahead_writes_what_frame_by_frame_writes(tmp_path, tiny_bundle, frames, monkeypatch):
+    """Replay with the overlap (Pipeline.submit / finish) and without it: the same masks and clouds on the same
+    stamps, a frame without depth included, with an eroding SW setting whose state runs frame to frame."""
+    from ascsw.runtime import Pipeline
+
+    fs, k = frames
+    bag = tmp_path / "in_bag"
+    write_realsense_bag(bag, fs, k, ros=2, skip_depth=[3])
+    outputs = {}
+    for overlap in (True, False):
+        monkeypatch.setattr(Pipeline, "overlap_pays", lambda self, v=overlap: v)
+        out = tmp_path / f"out_{overlap}"
+        assert run_cli.main([str(bag), "--bundle", str(tiny_bundle), "-o", str(out), "-q",
+                             "--sw-kernel", "2", "1", "--sw-window", "3"]) == 3  # frame 3 without depth
+        assert json.loads((out / "summary.json").read_text())["overlap"] is overlap
+        outputs[overlap] = read_output(out)
+    (masks_a, clouds_a), (masks_b, clouds_b) = outputs[True], outputs[False]
+    assert [m[0] for m in masks_a] == [m[0] for m in masks_b] == expected_stamps(N)
+    assert [c[0] for c in clouds_a] == [c[0] for c in clouds_b] and len(clouds_a) == N - 1
+    for a, b in zip(masks_a, masks_b):
+        np.testing.assert_array_equal(a[3], b[3])
+    for a, b in zip(clouds_a, clouds_b):
+        np.testing.assert_array_equal(a[2], b[2])

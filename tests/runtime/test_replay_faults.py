@@ -130,11 +130,14 @@ def test_a_bad_camera_info_is_named_by_where_it_came_from(tmp_path, tiny_bundle,
 RUN_SLOWLY = """
 import sys, time
 from ascsw.runtime import pipeline
-real = pipeline.Pipeline.finish  # what replay calls per frame (the network one frame ahead)
-def slow(self, *a, **k):
-    time.sleep(0.2)
-    return real(self, *a, **k)
-pipeline.Pipeline.finish = slow
+def slowed(real):
+    def slow(self, *a, **k):
+        time.sleep(0.2)
+        return real(self, *a, **k)
+    return slow
+# what replay calls per frame: process, or finish where the network runs one frame ahead
+pipeline.Pipeline.process = slowed(pipeline.Pipeline.process)
+pipeline.Pipeline.finish = slowed(pipeline.Pipeline.finish)
 from ascsw.cli.run import main
 sys.exit(main(sys.argv[1:]))
 """
@@ -260,14 +263,17 @@ def test_a_full_disk_while_writing_the_eval_report_is_one_message(tmp_path, tiny
 RUN_UNTIL_FLAG = """
 import os, sys, time
 from ascsw.runtime import pipeline
-real = pipeline.Pipeline.finish  # what replay calls per frame
 flag = os.environ["ASCSW_TEST_GO"]
-def waiting(self, *a, **k):
-    deadline = time.time() + 300
-    while not os.path.exists(flag) and time.time() < deadline:
-        time.sleep(0.05)
-    return real(self, *a, **k)
-pipeline.Pipeline.finish = waiting
+def waiting(real):
+    def wait(self, *a, **k):
+        deadline = time.time() + 300
+        while not os.path.exists(flag) and time.time() < deadline:
+            time.sleep(0.05)
+        return real(self, *a, **k)
+    return wait
+# what replay calls per frame: process, or finish where the network runs one frame ahead
+pipeline.Pipeline.process = waiting(pipeline.Pipeline.process)
+pipeline.Pipeline.finish = waiting(pipeline.Pipeline.finish)
 from ascsw.cli.run import main
 sys.exit(main(sys.argv[1:]))
 """
