@@ -64,6 +64,10 @@ class Pending:
     def __init__(self, future: "Future[Tuple[np.ndarray, Dict[str, float], float]]"):
         self._future = future
 
+    def wait(self) -> None:
+        """Until the frame's network is done (its errors are raised by finish)."""
+        self._future.exception()
+
 
 class Pipeline:
     def __init__(self, segmenter: Segmenter, sw: Optional[SlidingWindowFilter] = None,
@@ -131,7 +135,7 @@ class Pipeline:
         """Give up on a submitted frame: wait for its segmentation to end and drop it (SW is not advanced)."""
         if pending in self._in_flight:
             self._in_flight.remove(pending)
-            pending._future.exception()  # waits; any error is the dropped frame's
+            pending.wait()  # any error is the dropped frame's
 
     def overlap_pays(self) -> bool:
         """Whether running the network one frame ahead can make frames cheaper here: where it runs on a GPU, or on

@@ -13,7 +13,8 @@ what the node does is here, and tested without ROS:
   ``depth_timeout`` the node stops waiting and publishes masks only (said once); when it returns, pairing resumes.
 - **Latest frame.** One worker thread processes frames; at most one frame waits for it. A frame that arrives
   while another waits replaces it, and the replaced one is counted as dropped: under load the node drops,
-  never queues, so latency stays bounded.
+  never queues, so latency stays bounded. Where the overlap pays (a GPU: ``Pipeline.overlap_pays``), the waiting
+  frame's network starts when the network is free, beside SW and publishing of the frame before it.
 - **Faults.** A frame that fails to decode or process is counted with its reason and the node goes on; a depth
   that cannot be used costs only that frame's points.
 
@@ -63,6 +64,15 @@ class _Frame:
         self.colour, self.depth, self.stamp, self.arrival = colour, depth, stamp, arrival
 
 
+class _InFlight:
+    """A frame taken by the worker: its decoded colour and, with the overlap, its network under way."""
+
+    __slots__ = ("frame", "rgb", "pending")
+
+    def __init__(self, frame: _Frame, rgb: np.ndarray, pending: Any):
+        self.frame, self.rgb, self.pending = frame, rgb, pending
+
+
 class NodeCore:
     def __init__(self, pipeline, settings: NodeSettings, outputs: Outputs, stamp_clock: Callable[[], float] = time.time,
                  clock: Callable[[], float] = time.monotonic, max_wait: float = 0.1, depth_timeout: float = 1.0,
@@ -89,6 +99,7 @@ class NodeCore:
         self._shape: Optional[Tuple[int, ...]] = None
         self._threads: List[threading.Thread] = []
         self._next_diag = 0.0
+        self._overlap = bool(pipeline.overlap_pays())  # the next frame's network beside this one's SW (see _work)
 
     # ---- inputs: called from the adapter's callbacks ----------------------------------------------------------
     def on_camera_info(self, msg: Any) -> None:
@@ -228,39 +239,75 @@ class NodeCore:
             self.tick()
 
     def _work(self) -> None:
+        """Frames one at a time. Where the network leaves the hardware for the rest (``Pipeline.overlap_pays``: a GPU,
+        or CPU threads to spare), a frame that is already waiting when the network ends has its network started
+        before SW, the projector and publishing run on the frame before it: a camera faster than the pipeline gets
+        frames at about the larger of the two stages' rates instead of their sum. A frame that arrives to an idle
+        worker runs start to end at once, as without the overlap: nothing waits for a later frame."""
+        ahead: Optional[_InFlight] = None  # a frame whose network is under way (overlap only)
         while True:
             with self._lock:
-                while self._slot is None and not self._stopping:
+                while ahead is None and self._slot is None and not self._stopping:
                     self._wake.wait()
-                if self._slot is None:  # stopping, nothing left
-                    return
                 frame, self._slot = self._slot, None
+                if frame is None and ahead is None:  # stopping, nothing left
+                    return
                 self._busy = True
-                if self._projector_new:
-                    self.pipeline.projector, self._projector_new = self._projector, False
-                    if self._shape is not None:
-                        self.pipeline.reset()
+                projector = self._projector if frame is not None and self._projector_new else None
+                self._projector_new = self._projector_new and projector is None
             try:
-                self._process(frame)
+                if not self._overlap:
+                    self._use_projector(projector)
+                    started = self._start(frame, overlap=False)
+                    if started is not None:
+                        self._finish(started)
+                    continue
+                started = self._start(frame, overlap=True) if frame is not None else None
+                if ahead is not None:
+                    self._finish(ahead)  # on the projector it was taken with: the new one is the next frame's
+                self._use_projector(projector)
+                ahead = started
+                if ahead is not None:
+                    ahead.pending.wait()  # its network is done: is there a frame to start before finishing it?
+                    with self._lock:
+                        next_waiting = self._slot is not None and not self._stopping
+                    if not next_waiting:
+                        done, ahead = ahead, None
+                        self._finish(done)
             finally:
-                with self._lock:
-                    self._busy = False
+                if ahead is None:
+                    with self._lock:
+                        self._busy = False
+
+    def _use_projector(self, projector) -> None:
+        """A projector from a new camera_info, taken with the frame it is for: in use from that frame, SW reset."""
+        if projector is not None:
+            self.pipeline.projector = projector
+            if self._shape is not None:
+                self.pipeline.reset()
 
     def idle(self) -> bool:
         """Nothing waiting for depth, nothing waiting for the worker, nothing in flight."""
         with self._lock:
             return self._slot is None and not self._busy and not self._pairer.waiting
 
-    def _process(self, frame: _Frame) -> None:
+    def _start(self, frame: _Frame, overlap: bool) -> Optional["_InFlight"]:
+        """The frame's colour decoded and, with the overlap, its network started; None (counted) when it cannot be
+        decoded."""
         s = self.settings
         try:
             rgb = decode_image(frame.colour, s.colour_topic, expect="colour")
         except AscswError as exc:
             self.stats.fail("colour undecodable", str(exc))
-            return
+            return None
         except Exception as exc:  # noqa: BLE001 - a message that breaks the decoder is one failed frame
             self.stats.fail("colour undecodable", f"{type(exc).__name__}: {exc}")
-            return
+            return None
+        return _InFlight(frame, rgb, self.pipeline.submit(rgb) if overlap else None)
+
+    def _finish(self, job: "_InFlight") -> None:
+        """The frame's depth, the pipeline (the rest of it, where its network was started), publishing, statistics."""
+        s, frame, rgb = self.settings, job.frame, job.rgb
         depth = None
         if frame.depth is not None:
             depth = self._usable_depth(frame.depth, rgb.shape[:2])
@@ -270,7 +317,10 @@ class NodeCore:
         self._shape = rgb.shape
         over = getattr(self.pipeline.sw, "frames_over_bound", 0)
         try:
-            result = self.pipeline.process(rgb, depth, frame.stamp)
+            if job.pending is not None:
+                result = self.pipeline.finish(job.pending, depth, frame.stamp)
+            else:
+                result = self.pipeline.process(rgb, depth, frame.stamp)
         except Exception as exc:  # noqa: BLE001 - one bad frame must not end the node
             reason = str(exc) if isinstance(exc, AscswError) else f"{type(exc).__name__}: {exc}"
             self.stats.fail("processing", reason)

@@ -91,6 +91,9 @@ class HeldPipeline:
     def reset(self):
         self.pipe.reset()
 
+    def overlap_pays(self):
+        return False  # frame by frame: process() is what it holds
+
     def process(self, rgb, depth=None, stamp=None):
         self.calls += 1
         self.entered.set()
@@ -325,3 +328,44 @@ def test_a_binned_camera_info_gives_the_binned_image_its_intrinsics(tiny_bundle,
     assert len(rec.clouds) == 2 and not snap["depth_failed_by_reason"]
     p = core.pipeline.projector
     assert (p.fx, p.cx, p.image_size) == (k["fx"], k["cx"], (k["height"], k["width"]))
+
+
+def test_with_frames_waiting_the_next_network_runs_beside_this_frames_sw_and_the_output_is_unchanged(
+        tiny_bundle, sequence):
+    """Frames faster than a (slowed) network, on a pipeline where the overlap pays: a frame already waiting when
+    the network ends has its network started before the frame before it is finished, and what is published is
+    what the offline pipeline gives on the frames that were processed, in their order (SW's state included)."""
+    frames, k = sequence
+    pipe = build_pipeline(settings(tiny_bundle))
+    assert pipe.overlap_pays()  # threads=1 on this machine's cores; the rule itself: tests/runtime/test_pipeline.py
+    segment = pipe.segmenter.segment_timed
+
+    def slow_network(rgb):
+        time.sleep(0.05)
+        return segment(rgb)
+
+    pipe.segmenter.segment_timed = slow_network
+    beside = []
+    finish = pipe.finish
+
+    def recording_finish(pending, depth=None, stamp=None):
+        beside.append(len(pipe._in_flight) > 1)  # another frame's network already submitted
+        return finish(pending, depth, stamp)
+
+    pipe.finish = recording_finish
+    core, rec = core_for(tiny_bundle, pipeline=pipe)
+    core.on_camera_info(camera_info(k))
+    stamps = [T0 + i / 100 for i in range(N)]
+    for f, t in zip(frames, stamps):
+        core.on_colour(image(f.rgb, t))
+        core.on_depth(image(f.depth, t + 0.001))
+        time.sleep(0.02)
+    wait_for(core.idle)
+    snap = core.stop()
+    assert accounted(snap) and snap["failed"] == 0 and any(beside)
+    published = [m[0].stamp.sec + m[0].stamp.nanosec * 1e-9 for m in rec.masks]
+    order = [min(range(N), key=lambda i: abs(stamps[i] - p)) for p in published]
+    assert order == sorted(order) and len(order) == snap["processed"] >= 2
+    offline = Pipeline.from_bundle(tiny_bundle, backend="onnxruntime", threads=1, camera_info=camera_info(k).__dict__)
+    for i, (_, mask) in zip(order, rec.masks):
+        np.testing.assert_array_equal(mask, offline.process(frames[i].rgb, frames[i].depth).filtered_mask)
