@@ -124,12 +124,12 @@ def in_blocks(pipe, frames, rounds, length=20):
     """Back-to-back runs, as benchmark_app makes them, without leaving the process: per round a block of
     ``length`` bare calls, one of ``Pipeline.process`` and one of ``Pipeline.stream`` (the network one frame ahead on
     a worker thread while SW and the projector work on the frame before), the blocks' order rotating round by round.
-    A streamed frame's time is the interval between results, what a caller with frames waiting sees; its latency
-    (the frame's own network, SW and projection) is its ``total``. The network's time inside the pipeline loop (its
+    A streamed frame's time is the interval between results, what a caller with frames waiting sees; its own work
+    (its network, SW and projection, each slowed by what runs beside it) is its ``total``. The network's time inside the pipeline loop (its
     ``inference`` stage) against the bare call tells whether the work between frames slows the network itself
     (caches, idle workers)."""
     bare = bare_call(pipe, frames)
-    times = {"bare": [], "process": [], "inference": [], "stream": [], "stream_latency": []}
+    times = {"bare": [], "process": [], "inference": [], "stream": [], "stream_work": []}
     steps = ("bare", "process", "stream")
     i = 0
     for r in range(rounds):
@@ -143,7 +143,7 @@ def in_blocks(pipe, frames, rounds, length=20):
                     t1 = time.perf_counter()
                     if j >= 2:  # the first results pay for the switch and for filling the pipeline
                         times["stream"].append(t1 - t0)
-                        times["stream_latency"].append(result.timings["total"] / 1e3)
+                        times["stream_work"].append(result.timings["total"] / 1e3)
                     t0 = t1
                 continue
             for j in range(length):
@@ -360,16 +360,16 @@ def main():
                      f"**{r['ratio_process_to_bare']:.3f}x** |")
     lines += ["", "Back to back, in blocks (per round 20 bare calls, 20 Pipeline.process calls and 20 frames through "
               "Pipeline.stream, the order rotating; the network's own time inside the process loop beside the bare "
-              "call's; a streamed frame's time is the interval between results, its latency the frame's own "
-              "network, SW and projection):", "",
+              "call's; a streamed frame's time is the interval between results, its own work its network, SW and "
+              "projection, each slowed by what runs beside it):", "",
               "| backend | precision | bare p50 ms | process p50 ms | network inside the loop p50 ms | "
-              "stream p50 / p99 ms per frame | stream latency p50 ms | process / bare | stream / bare | "
+              "stream p50 / p99 ms per frame | a streamed frame's own work p50 ms | process / bare | stream / bare | "
               "network inside / bare |", "|---|---|---|---|---|---|---|---|---|---|"]
     for r in runs:
         b, v = r["blocks"], r["blocks"]["variants"]
         lines.append(f"| {r['backend']} | {r['precision']} | {v['bare']['p50']:.2f} | {v['process']['p50']:.2f} | "
                      f"{v['inference']['p50']:.2f} | {v['stream']['p50']:.2f} / {v['stream']['p99']:.2f} | "
-                     f"{v['stream_latency']['p50']:.2f} | **{b['ratio_process_to_bare']:.3f}x** | "
+                     f"{v['stream_work']['p50']:.2f} | **{b['ratio_process_to_bare']:.3f}x** | "
                      f"**{b['ratio_stream_to_bare']:.3f}x** | {b['ratio_inference_to_bare']:.3f}x |")
     lines += ["", "Stages inside Pipeline.process (p50 ms):", "",
               "| backend | precision | " + " | ".join(k for k in runs[0]["stages_ms"]) + " |",

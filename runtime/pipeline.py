@@ -19,9 +19,12 @@ from __future__ import annotations
 
 import dataclasses
 import os
+import queue
+import threading
 import time
+import weakref
 from collections import deque
-from concurrent.futures import Future, ThreadPoolExecutor
+from concurrent.futures import Future
 from pathlib import Path
 from typing import Any, Deque, Dict, Iterable, Iterator, Optional, Sequence, Tuple, Union
 
@@ -62,7 +65,7 @@ class Pending:
     """A frame whose segmentation was started by :meth:`Pipeline.submit`; :meth:`Pipeline.finish` completes it."""
 
     def __init__(self, future: "Future[Tuple[np.ndarray, Dict[str, float], float]]"):
-        self._future = future
+        self._future = future  # (mask, stage timings, the network's own milliseconds)
 
     def wait(self) -> None:
         """Until the frame's network is done (its errors are raised by finish)."""
@@ -73,7 +76,8 @@ class Pipeline:
     def __init__(self, segmenter: Segmenter, sw: Optional[SlidingWindowFilter] = None,
                  projector: Optional[DepthProjector] = None):
         self.segmenter, self.sw, self.projector = segmenter, sw, projector
-        self._worker: Optional[ThreadPoolExecutor] = None  # made at the first submit
+        self._calls: Optional["queue.SimpleQueue[Any]"] = None  # the network worker's, made at the first submit
+        self._worker: Optional[threading.Thread] = None
         self._in_flight: Deque[Pending] = deque()  # submitted, not finished, oldest first: the segmenter is the worker's
 
     @classmethod
@@ -104,17 +108,23 @@ class Pipeline:
         if self._in_flight:
             raise AscswError(f"{len(self._in_flight)} submitted frame(s) are not finished: finish() them before process(), "
                              "which would otherwise run the network beside them")
-        t0 = time.perf_counter()
-        mask, timings = self.segmenter.segment_timed(rgb)
-        return self._after_network(mask, timings, t0, depth, stamp)
+        mask, timings, network_ms = self._segment(rgb)
+        return self._after_network(mask, timings, network_ms, depth, stamp)
 
     def submit(self, rgb: np.ndarray) -> Pending:
         """Start segmenting ``rgb`` on the pipeline's worker thread and return at once. Frames are segmented one at a
         time, in the order submitted; ``rgb`` is read until its segmentation is done, so it must not be written
         to before :meth:`finish`. Finish every submitted frame, in order, before calling :meth:`process`."""
         if self._worker is None:
-            self._worker = ThreadPoolExecutor(max_workers=1, thread_name_prefix="ascsw-network")
-        pending = Pending(self._worker.submit(self._segment, rgb))
+            self._calls = queue.SimpleQueue()
+            # a daemon, unlike a ThreadPoolExecutor's threads (which the interpreter joins at exit), so that a network
+            # that hangs (a driver, a GPU) cannot keep a stopped node's process alive; it ends with the pipeline
+            self._worker = threading.Thread(target=_serve, args=(self._calls,), name="ascsw-network", daemon=True)
+            self._worker.start()
+            weakref.finalize(self, self._calls.put, None)
+        future: Future = Future()
+        self._calls.put((future, self._segment, rgb))
+        pending = Pending(future)
         self._in_flight.append(pending)
         return pending
 
@@ -127,15 +137,21 @@ class Pipeline:
             raise AscswError("this frame was already finished or discarded")
         if pending is not self._in_flight[0]:
             raise AscswError("frames must be finished in the order they were submitted: SW's state runs frame to frame")
+        pending.wait()  # first: interrupted here, the frame is still in flight (the segmenter still the worker's)
         self._in_flight.popleft()
-        mask, timings, t0 = pending._future.result()
-        return self._after_network(mask, timings, t0, depth, stamp)
+        mask, timings, network_ms = pending._future.result()
+        return self._after_network(mask, timings, network_ms, depth, stamp)
 
     def discard(self, pending: Pending) -> None:
         """Give up on a submitted frame: wait for its segmentation to end and drop it (SW is not advanced)."""
         if pending in self._in_flight:
-            self._in_flight.remove(pending)
             pending.wait()  # any error is the dropped frame's
+            self._in_flight.remove(pending)
+
+    def discard_all(self) -> None:
+        """Give up on every frame still in flight (a caller that stops part way)."""
+        for pending in list(self._in_flight):
+            self.discard(pending)
 
     def overlap_pays(self) -> bool:
         """Whether running the network one frame ahead can make frames cheaper here: where it runs on a GPU, or on
@@ -160,6 +176,7 @@ class Pipeline:
                 yield self.process(rgb, depth, stamp)
             return
         ahead: Optional[Tuple[Pending, Optional[np.ndarray], Optional[float]]] = None
+        done: Optional[Tuple[Pending, Optional[np.ndarray], Optional[float]]] = None
         try:
             for rgb, depth, stamp in frames:
                 done, ahead = ahead, (self.submit(rgb), depth, stamp)
@@ -168,24 +185,28 @@ class Pipeline:
             if ahead is not None:
                 done, ahead = ahead, None
                 yield self.finish(*done)
-        finally:
-            if ahead is not None:  # the caller stopped early, or a frame failed: the worker is left idle
-                self.discard(ahead[0])
+        finally:  # the caller stopped early, or a frame failed: none of this stream's frames is left in flight
+            for left in (done, ahead):
+                if left is not None:
+                    self.discard(left[0])
 
     def close(self) -> None:
-        """Stop the worker thread (made by submit/stream); the pipeline can still process() afterwards."""
+        """Stop the network's worker thread (made by submit/stream) once the frames given to it are done; the pipeline
+        can still process() afterwards, and submit() makes a new one."""
         if self._worker is not None:
-            self._worker.shutdown(wait=True)
-            self._worker = None
+            self._calls.put(None)
+            self._worker.join()
+            self._worker = self._calls = None
 
     def _segment(self, rgb: np.ndarray) -> Tuple[np.ndarray, Dict[str, float], float]:
         t0 = time.perf_counter()
         mask, timings = self.segmenter.segment_timed(rgb)
-        return mask, timings, t0
+        return mask, timings, (time.perf_counter() - t0) * 1e3
 
-    def _after_network(self, mask: np.ndarray, timings: Dict[str, float], t0: float, depth: Optional[np.ndarray],
-                       stamp: Optional[float]) -> PipelineResult:
-        """SW and projection of a frame whose mask the network gave; ``total`` counts from its segmentation's start."""
+    def _after_network(self, mask: np.ndarray, timings: Dict[str, float], network_ms: float,
+                       depth: Optional[np.ndarray], stamp: Optional[float]) -> PipelineResult:
+        """SW and projection of a frame whose mask the network gave. ``total`` is the frame's own work (its network,
+        SW and projection), the same whether or not other frames' work ran between them."""
         t1 = time.perf_counter()
         filtered = self.sw.update(mask) if self.sw is not None else mask
         t2 = time.perf_counter()
@@ -194,5 +215,20 @@ class Pipeline:
             # SW's kept pixels are the filtered mask's: the projector need not scan the frame for them again
             points = self.projector.project(filtered, depth, self.sw.kept_pixels if self.sw is not None else None)
         t3 = time.perf_counter()
-        timings.update(sw=(t2 - t1) * 1e3, projection=(t3 - t2) * 1e3, total=(t3 - t0) * 1e3)
+        timings.update(sw=(t2 - t1) * 1e3, projection=(t3 - t2) * 1e3, total=network_ms + (t3 - t1) * 1e3)
         return PipelineResult(mask, filtered, points, timings, stamp)
+
+
+def _serve(calls: "queue.SimpleQueue[Any]") -> None:
+    """The network's worker: (future, function, argument) calls in order, each answered in its future, until None."""
+    while True:
+        call = calls.get()
+        if call is None:
+            return
+        future, fn, arg = call
+        if not future.set_running_or_notify_cancel():
+            continue
+        try:
+            future.set_result(fn(arg))
+        except BaseException as exc:  # noqa: BLE001 - whatever it is, finish() raises it on the caller's thread
+            future.set_exception(exc)

@@ -178,8 +178,7 @@ def _run(source, pipeline, bag_dir: Path, save_masks: bool, save_overlays: bool,
                 done, ahead = ahead, None
                 complete(*done)
     finally:
-        if ahead is not None:  # the run failed as a whole: the frame whose network was under way is dropped
-            pipeline.discard(ahead[1])
+        pipeline.discard_all()  # nothing left in flight, whatever ended the run (an error drops the frames)
         writer.close()
     if frames == 0:
         raise AscswError(f"{source.path}: the input holds no colour frames")

@@ -41,44 +41,51 @@ def test_stream_gives_what_process_gives_frame_by_frame(lively_bundle, backend, 
         np.testing.assert_array_equal(g.filtered_mask, e.filtered_mask)
         np.testing.assert_array_equal(g.points, e.points)
         assert set(g.timings) == set(e.timings)
-        assert sum(v for k, v in g.timings.items() if k != "total") <= g.timings["total"] * 1.001 + 0.05
+        # total is the frame's own work: its stages, not the other frames' work between them
+        parts = sum(v for k, v in g.timings.items() if k != "total")
+        assert parts <= g.timings["total"] * 1.001 + 0.05 and g.timings["total"] < parts + 5
     # the worker is idle again: the pipeline can be used frame by frame, and closed
     np.testing.assert_array_equal(streamed.process(*seq[0]).mask, expected[0].mask)
     streamed.close()
 
 
 class _Recorder:
-    """A segmenter whose frame 1 waits until SW has started on frame 0: only an overlapping pipeline gets past it."""
+    """A segmenter whose network on frame 1 and SW on frame 0 each wait for the other to have started: both get past
+    the wait only when they run at the same time, as an overlapping pipeline runs them."""
 
     def __init__(self):
-        self.sw_started = threading.Event()
+        self.sw_started, self.network_1_started = threading.Event(), threading.Event()
         self.threads = []
-        self.overlapped = False
+        self.network_saw_sw = self.sw_saw_network = False
 
     def segment_timed(self, rgb):
         self.threads.append(threading.current_thread().name)
         if int(rgb[0, 0, 0]) == 1:
-            self.overlapped = self.sw_started.wait(timeout=10)
+            self.network_1_started.set()
+            self.network_saw_sw = self.sw_started.wait(timeout=10)
         return (rgb[..., 0] > 0).astype(np.uint8) * 255, {"preprocess": 0.0, "inference": 0.0, "resize_back": 0.0}
 
 
 class _SignallingFilter(SlidingWindowFilter):
-    def __init__(self, started):
+    def __init__(self, seg):
         super().__init__(kernel=(1, 1), window=1, tolerance=0)
-        self.started = started
+        self.seg, self.frames = seg, 0
 
     def update(self, mask):
-        self.started.set()
+        if self.frames == 0:
+            self.seg.sw_started.set()
+            self.seg.sw_saw_network = self.seg.network_1_started.wait(timeout=10)
+        self.frames += 1
         return super().update(mask)
 
 
 def test_sw_on_a_frame_runs_while_the_network_works_on_the_next():
     seg = _Recorder()
-    pipe = Pipeline(seg, _SignallingFilter(seg.sw_started))
+    pipe = Pipeline(seg, _SignallingFilter(seg))
     seq = [(np.full((8, 8, 3), i, np.uint8), None, None) for i in range(3)]
     results = list(pipe.stream(seq, overlap=True))
-    assert seg.overlapped, "frame 1's network did not run while SW worked on frame 0"
-    assert len(results) == 3 and all(t.startswith("ascsw-network") for t in seg.threads)
+    assert seg.sw_saw_network and seg.network_saw_sw, "frame 1's network did not run while SW worked on frame 0"
+    assert len(results) == 3 and all(t == "ascsw-network" for t in seg.threads)
     assert threading.current_thread().name not in seg.threads
 
 
@@ -129,3 +136,14 @@ def test_the_network_runs_ahead_only_where_it_leaves_the_hardware_for_the_rest(d
 
     Seg.engine.device, Seg.engine.threads = device, threads
     assert Pipeline(Seg()).overlap_pays() is pays
+
+
+def test_nothing_is_left_in_flight_when_a_caller_gives_up(lively_bundle):
+    pipe = pipeline(lively_bundle, "onnxruntime")
+    seq = frames(3)
+    for f in seq:
+        pipe.submit(f[0])
+    pipe.discard_all()
+    assert pipe.process(*seq[0]).stamp == 0.0
+    pipe.close()
+    assert pipe._worker is None and pipe.process(*seq[1]).stamp == 1.0

@@ -337,7 +337,8 @@ def test_with_frames_waiting_the_next_network_runs_beside_this_frames_sw_and_the
     what the offline pipeline gives on the frames that were processed, in their order (SW's state included)."""
     frames, k = sequence
     pipe = build_pipeline(settings(tiny_bundle))
-    assert pipe.overlap_pays()  # threads=1 on this machine's cores; the rule itself: tests/runtime/test_pipeline.py
+    if not pipe.overlap_pays():  # threads=1: it pays with a second core; the rule itself: tests/runtime/test_pipeline.py
+        pytest.skip("one core: the network's one thread leaves nothing for the overlap")
     segment = pipe.segmenter.segment_timed
 
     def slow_network(rgb):
@@ -367,5 +368,10 @@ def test_with_frames_waiting_the_next_network_runs_beside_this_frames_sw_and_the
     order = [min(range(N), key=lambda i: abs(stamps[i] - p)) for p in published]
     assert order == sorted(order) and len(order) == snap["processed"] >= 2
     offline = Pipeline.from_bundle(tiny_bundle, backend="onnxruntime", threads=1, camera_info=camera_info(k).__dict__)
-    for i, (_, mask) in zip(order, rec.masks):
-        np.testing.assert_array_equal(mask, offline.process(frames[i].rgb, frames[i].depth).filtered_mask)
+    clouds = {(h.stamp.sec, h.stamp.nanosec): pts for h, _, pts in rec.clouds}
+    assert len(clouds) >= 2
+    for i, (hdr, mask) in zip(order, rec.masks):
+        r = offline.process(frames[i].rgb, frames[i].depth)
+        np.testing.assert_array_equal(mask, r.filtered_mask)
+        if (hdr.stamp.sec, hdr.stamp.nanosec) in clouds:  # a frame released before its depth has no cloud
+            np.testing.assert_array_equal(clouds[(hdr.stamp.sec, hdr.stamp.nanosec)], r.points)
