@@ -375,3 +375,61 @@ def test_with_frames_waiting_the_next_network_runs_beside_this_frames_sw_and_the
         np.testing.assert_array_equal(mask, r.filtered_mask)
         if (hdr.stamp.sec, hdr.stamp.nanosec) in clouds:  # a frame released before its depth has no cloud
             np.testing.assert_array_equal(clouds[(hdr.stamp.sec, hdr.stamp.nanosec)], r.points)
+
+
+def test_a_camera_info_change_while_a_frame_is_ahead_applies_from_the_next_frame_taken(lively_bundle, sequence):
+    """Overlapped, a new camera_info is taken with the next frame the worker takes: the frame whose network was
+    already running is projected with the old intrinsics, every later one with the new, and SW starts over there
+    (the lively model: masks with cables in them, so that the two intrinsics give different clouds)."""
+    from ascsw.runtime import DepthProjector
+
+    frames, k = sequence
+    pipe = build_pipeline(settings(lively_bundle))
+    if not pipe.overlap_pays():
+        pytest.skip("one core: the network's one thread leaves nothing for the overlap")
+    segment = pipe.segmenter.segment_timed
+    pipe.segmenter.segment_timed = lambda rgb: (time.sleep(0.05), segment(rgb))[1]
+    taken_before, changed = [], [False]  # frames whose network started before the new camera_info was given
+    submit = pipe.submit
+    pipe.submit = lambda rgb: (changed[0] or taken_before.append(rgb.copy()), submit(rgb))[1]
+    core, rec = core_for(lively_bundle, pipeline=pipe)
+    wider = {**k, "fx": k["fx"] * 1.25, "fy": k["fy"] * 1.25}
+    core.on_camera_info(camera_info(k))
+    stamps = [T0 + i / 100 for i in range(N)]
+    for i, (f, t) in enumerate(zip(frames, stamps)):
+        if i == N // 2:
+            changed[0] = True
+            core.on_camera_info(camera_info(wider))
+        core.on_colour(image(f.rgb, t))
+        core.on_depth(image(f.depth, t + 0.001))
+        time.sleep(0.02)
+    wait_for(core.idle)
+    core.stop()
+    by_stamp = {(h.stamp.sec, h.stamp.nanosec): pts for h, _, pts in rec.clouds}
+    offline = Pipeline.from_bundle(lively_bundle, backend="onnxruntime", threads=1)
+    projectors = {name: DepthProjector(q["fx"], q["fy"], q["cx"], q["cy"], image_size=(q["height"], q["width"]))
+                  for name, q in (("old", k), ("new", wider))}
+    seen = []
+    for hdr, mask in rec.masks:
+        i = min(range(N), key=lambda j: abs(stamps[j] - (hdr.stamp.sec + hdr.stamp.nanosec * 1e-9)))
+        if seen and seen[-1][1] == "old" and (hdr.stamp.sec, hdr.stamp.nanosec) in by_stamp:
+            pts = by_stamp[(hdr.stamp.sec, hdr.stamp.nanosec)]
+            r = offline.process(frames[i].rgb)  # SW state as the node's, until the switch is found
+            now = next((n for n, p in projectors.items()
+                        if np.array_equal(p.project(r.filtered_mask, frames[i].depth), pts)), None)
+            if now == "new":  # the switch: SW reset there, so this frame is the first of a new sequence
+                offline.reset()
+                r = offline.process(frames[i].rgb)
+        else:
+            r = offline.process(frames[i].rgb)
+        np.testing.assert_array_equal(mask, r.filtered_mask)
+        pts = by_stamp.get((hdr.stamp.sec, hdr.stamp.nanosec))
+        label = next((n for n, p in projectors.items()
+                      if pts is not None and np.array_equal(p.project(r.filtered_mask, frames[i].depth), pts)), None)
+        assert pts is None or label is not None, f"frame {i}'s cloud matches neither intrinsics"
+        seen.append((i, label or (seen[-1][1] if seen else "old")))
+    labels = [name for _, name in seen]
+    assert all(len(p) for p in by_stamp.values())  # clouds the two intrinsics tell apart
+    assert labels[0] == "old" and labels[-1] == "new" and labels == sorted(labels, key=("old", "new").index)
+    ahead = [i for i, _ in seen if any(np.array_equal(frames[i].rgb, b) for b in taken_before)]
+    assert ahead and all(dict(seen)[i] == "old" for i in ahead)  # started before the change: the old intrinsics
