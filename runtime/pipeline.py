@@ -12,8 +12,8 @@ network runs on a worker thread, one frame at a time in submission order, and SW
 caller's, so a frame costs about the larger of the two rather than their sum, where the network leaves the
 hardware for the rest (:meth:`Pipeline.overlap_pays`: a GPU, or CPU threads to spare). On a CPU whose every core
 the network already uses, SW and the projector only take turns with it: on the 2-core Xeon this was measured on,
-the overlap did not pay on OpenVINO and cost onnxruntime (benchmarks/results/overhead_stream_int8.md), so there
-:meth:`Pipeline.stream` processes frame by frame. The results are the same either way.
+the overlap gained in one run and lost in another (benchmarks/results/overhead_stream_int8.md and the README), so
+there :meth:`Pipeline.stream` processes frame by frame. The results are the same either way.
 """
 from __future__ import annotations
 
