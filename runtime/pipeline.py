@@ -37,6 +37,7 @@ from ascsw.runtime.projector import DepthProjector
 from ascsw.runtime.segmenter import Segmenter
 
 STAGES = ("preprocess", "inference", "resize_back", "sw", "projection", "total")
+WORKER_STOP_S = 10.0  # how long a closing pipeline (or the interpreter at exit) waits for the frame the network is on
 
 
 @dataclasses.dataclass
@@ -78,6 +79,7 @@ class Pipeline:
         self.segmenter, self.sw, self.projector = segmenter, sw, projector
         self._calls: Optional["queue.SimpleQueue[Any]"] = None  # the network worker's, made at the first submit
         self._worker: Optional[threading.Thread] = None
+        self._stop_worker: Optional[weakref.finalize] = None
         self._in_flight: Deque[Pending] = deque()  # submitted, not finished, oldest first: the segmenter is the worker's
 
     @classmethod
@@ -117,11 +119,13 @@ class Pipeline:
         to before :meth:`finish`. Finish every submitted frame, in order, before calling :meth:`process`."""
         if self._worker is None:
             self._calls = queue.SimpleQueue()
-            # a daemon, unlike a ThreadPoolExecutor's threads (which the interpreter joins at exit), so that a network
-            # that hangs (a driver, a GPU) cannot keep a stopped node's process alive; it ends with the pipeline
+            # a daemon, unlike a ThreadPoolExecutor's threads (which the interpreter joins at exit without a limit),
+            # so that a network that hangs (a driver, a GPU) cannot keep a stopped node's process alive; stopped when
+            # the pipeline is collected, and at exit, given a while to end the frame it is on (an engine still running
+            # as the interpreter finalizes aborts it)
             self._worker = threading.Thread(target=_serve, args=(self._calls,), name="ascsw-network", daemon=True)
             self._worker.start()
-            weakref.finalize(self, self._calls.put, None)
+            self._stop_worker = weakref.finalize(self, _stop, self._calls, self._worker)
         future: Future = Future()
         self._calls.put((future, self._segment, rgb))
         pending = Pending(future)
@@ -191,12 +195,11 @@ class Pipeline:
                     self.discard(left[0])
 
     def close(self) -> None:
-        """Stop the network's worker thread (made by submit/stream) once the frames given to it are done; the pipeline
-        can still process() afterwards, and submit() makes a new one."""
-        if self._worker is not None:
-            self._calls.put(None)
-            self._worker.join()
-            self._worker = self._calls = None
+        """Stop the network's worker thread (made by submit/stream) once the frames given to it are done (waiting
+        ``WORKER_STOP_S`` at most); the pipeline can still process() afterwards, and submit() makes a new one."""
+        if self._stop_worker is not None:
+            self._stop_worker()
+            self._worker = self._calls = self._stop_worker = None
 
     def _segment(self, rgb: np.ndarray) -> Tuple[np.ndarray, Dict[str, float], float]:
         t0 = time.perf_counter()
@@ -219,6 +222,14 @@ class Pipeline:
         return PipelineResult(mask, filtered, points, timings, stamp)
 
 
+def _stop(calls: "queue.SimpleQueue[Any]", worker: threading.Thread) -> None:
+    """The worker told to end after the calls it holds, and waited for (not from itself: a pipeline collected on the
+    worker's own thread)."""
+    calls.put(None)
+    if worker is not threading.current_thread():
+        worker.join(WORKER_STOP_S)
+
+
 def _serve(calls: "queue.SimpleQueue[Any]") -> None:
     """The network's worker: (future, function, argument) calls in order, each answered in its future, until None."""
     while True:
@@ -226,9 +237,11 @@ def _serve(calls: "queue.SimpleQueue[Any]") -> None:
         if call is None:
             return
         future, fn, arg = call
-        if not future.set_running_or_notify_cancel():
-            continue
-        try:
-            future.set_result(fn(arg))
-        except BaseException as exc:  # noqa: BLE001 - whatever it is, finish() raises it on the caller's thread
-            future.set_exception(exc)
+        if future.set_running_or_notify_cancel():
+            try:
+                future.set_result(fn(arg))
+            except BaseException as exc:  # noqa: BLE001 - whatever it is, finish() raises it on the caller's thread
+                future.set_exception(exc)
+        # nothing of the last call kept while waiting for the next: its function is the pipeline's, which must stay
+        # free to be collected (its finalizer ends this thread; engines left alive at exit abort the interpreter)
+        del call, future, fn, arg

@@ -156,8 +156,10 @@ def _run(source, pipeline, bag_dir: Path, save_masks: bool, save_overlays: bool,
             write_png(extra["overlays"] / f"{f.index:06d}.png",
                       cv2.cvtColor(overlay(f.rgb, r.filtered_mask), cv2.COLOR_RGB2BGR))
 
-    ahead = None  # with overlap, (frame, its network under way): a bag's frames are all waiting, so the next
-    try:          # frame's network runs while SW, projection and writing work on this one
+    # With the overlap, (frame, its network under way): a bag's frames are all waiting, so the next frame's network
+    # runs while SW, projection and writing work on this one.
+    ahead = None
+    try:
         with progress_bar(source.count or 0, "replay", disable=not progress) as bar:
             for f in source.frames():
                 frames += 1
@@ -209,7 +211,7 @@ def _run(source, pipeline, bag_dir: Path, save_masks: bool, save_overlays: bool,
             "unpaired": source.stats.get("unpaired", 0), "depth_unmatched": source.stats.get("depth_secondary_unmatched", 0),
             "frames_with_points": with_points, "points": points_total,
             "stages_ms": {k: summarize_ms(v) for k, v in stages.items() if v},
-            "pipeline_fps": processed / (total_ms / 1e3) if total_ms else 0.0,  # 1 / the mean per-frame latency
+            "pipeline_fps": processed / (total_ms / 1e3) if total_ms else 0.0,  # 1 / a frame's own mean time
             "replay_fps": processed / wall_s if wall_s > 0 else 0.0,  # end to end: decoding and writing in it
             "overlap": overlap,
             "wall_s": wall_s, "python": sys.version.split()[0],

@@ -108,7 +108,7 @@ def replay_command(argv: Optional[List[str]]) -> int:
     for stage, p in s["stages_ms"].items():
         print(f"  {stage:12s} p50 {p['median']:7.2f} ms   p99 {p['p99']:7.2f} ms")
     ahead = ", the network one frame ahead" if s["overlap"] else ""
-    print(f"  pipeline {s['pipeline_fps']:.1f} FPS by its per-frame latency, the replay {s['replay_fps']:.1f} FPS end to "
+    print(f"  pipeline {s['pipeline_fps']:.1f} FPS by its own time per frame, the replay {s['replay_fps']:.1f} FPS end to "
           f"end (decoding and writing included{ahead}) on {s['segmenter']}")
     for f in s["failures"][:5] + s["depth_failures"][:5]:
         print(f"  frame {f['index']}: {f['error']}")

@@ -147,3 +147,27 @@ def test_nothing_is_left_in_flight_when_a_caller_gives_up(lively_bundle):
     assert pipe.process(*seq[0]).stamp == 0.0
     pipe.close()
     assert pipe._worker is None and pipe.process(*seq[1]).stamp == 1.0
+
+
+LEFT_IN_FLIGHT = """
+import sys
+import numpy as np
+from ascsw.runtime import Pipeline
+pipe = Pipeline.from_bundle(sys.argv[1], backend="onnxruntime", threads=1)
+frames = [(np.full((240, 320, 3), i * 40, np.uint8), None, None) for i in range(3)]
+assert len(list(pipe.stream(frames, overlap=True))) == 3
+pipe.submit(frames[0][0])  # still in flight as the interpreter exits
+print("exiting")
+"""
+
+
+def test_the_interpreter_exits_cleanly_with_a_frame_in_flight(lively_bundle):
+    """The network's worker is a daemon: at exit it is given the frame it is on, so no engine is still running as
+    the interpreter finalizes (which aborts the process: "terminate called without an active exception")."""
+    import subprocess
+    import sys
+
+    out = subprocess.run([sys.executable, "-c", LEFT_IN_FLIGHT, str(lively_bundle)], capture_output=True, text=True,
+                         timeout=120)
+    assert out.returncode == 0 and "exiting" in out.stdout, out.stderr[-500:]
+    assert "terminate called" not in out.stderr
