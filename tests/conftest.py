@@ -92,9 +92,7 @@ def make_lively_model():
     return model
 
 
-@pytest.fixture(scope="session")
-def lively_bundle(tmp_path_factory):
-    """A bundle of the lively tiny model (fp32 + int8 ONNX only)."""
+def _lively(tmp_path_factory, precisions):
     torch_or_skip()
     pytest.importorskip("onnx")
     from ascsw import checkpoint
@@ -104,8 +102,39 @@ def lively_bundle(tmp_path_factory):
     root = tmp_path_factory.mktemp("lively")
     checkpoint.save(make_lively_model(), root / "lively.safetensors")
     build(ExportOptions(checkpoint=str(root / "lively.safetensors"), out=str(root / "bundle"), formats=["onnx"],
-                        calib_frames=8, quiet=True, command="pytest fixture"))
+                        precisions=precisions, calib_frames=8, quiet=True, command="pytest fixture"))
     return root / "bundle"
+
+
+@pytest.fixture(scope="session")
+def lively_bundle(tmp_path_factory):
+    """A bundle of the lively tiny model, fp32 ONNX only, so that every backend and CPU gives it the same masks.
+    Its int8 artifact does not: its threshold lies where most of its scores crowd, and on x86 without VNNI the int8
+    kernels' saturating u8 x s8 products (see int8_is_exact_here) empty or flood its masks."""
+    return _lively(tmp_path_factory, ["fp32"])
+
+
+@pytest.fixture(scope="session")
+def lively_int8_bundle(tmp_path_factory):
+    """The lively tiny model with its int8 artifact too (fp32 + int8 ONNX); for tests of int8 itself."""
+    return _lively(tmp_path_factory, ["fp32", "int8"])
+
+
+def int8_is_exact_here() -> bool:
+    """Whether this CPU's int8 kernels accumulate u8 x s8 products without saturating: x86 with VNNI or AMX, or not
+    x86. onnxruntime's quantization guide: on AVX2 and AVX512 without VNNI, U8S8 uses VPMADDUBSW, whose 16-bit sums
+    may saturate ("no such issue ... x64 with VNNI and ARM"); OpenVINO's kernels there differ from it again."""
+    import platform
+    from pathlib import Path
+
+    if platform.machine().lower() not in ("x86_64", "amd64", "i686", "i386"):
+        return True
+    try:
+        info = Path("/proc/cpuinfo").read_text()
+    except OSError:
+        return True  # not Linux: nothing to tell by
+    flags = set(next((line.split(":", 1)[1].split() for line in info.splitlines() if line.startswith("flags")), []))
+    return bool(flags & {"avx512_vnni", "avx_vnni", "amx_int8"})
 
 
 def ros_python() -> str:

@@ -7,6 +7,7 @@ pytest.importorskip("openvino")
 from ascsw.errors import AscswError  # noqa: E402
 from ascsw.runtime import Pipeline, Segmenter  # noqa: E402
 from ascsw.runtime.engines import choose_backend  # noqa: E402
+from tests.conftest import int8_is_exact_here  # noqa: E402
 
 
 def test_auto_rule():
@@ -20,10 +21,15 @@ def test_auto_rule():
 
 
 @pytest.mark.parametrize("precision", ["fp32", "int8"])
-def test_openvino_agrees_with_onnxruntime_on_the_same_artifact(lively_bundle, precision):
+def test_openvino_agrees_with_onnxruntime_on_the_same_artifact(request, precision):
     from ascsw.data.oblique import render_sequence
     from ascsw.runtime.agreement import iou
 
+    if precision == "int8" and not int8_is_exact_here():
+        pytest.skip("x86 without VNNI: onnxruntime's and OpenVINO's int8 kernels saturate u8 x s8 products, each its "
+                    "own way, which the lively model's crowded threshold turns into different masks (a real model's "
+                    "int8 is judged by the bundle's parity, on the CPU it runs on)")
+    lively_bundle = request.getfixturevalue("lively_bundle" if precision == "fp32" else "lively_int8_bundle")
     ov = Segmenter(lively_bundle, precision=precision, backend="openvino", threads=2)
     ort = Segmenter(lively_bundle, precision=precision, backend="onnxruntime", threads=2)
     assert ov.backend == "openvino" and "OpenVINO CPU" in ov.describe()
