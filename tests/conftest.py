@@ -109,8 +109,9 @@ def _lively(tmp_path_factory, precisions):
 @pytest.fixture(scope="session")
 def lively_bundle(tmp_path_factory):
     """A bundle of the lively tiny model, fp32 ONNX only, so that every backend and CPU gives it the same masks.
-    Its int8 artifact does not: its threshold lies where most of its scores crowd, and on x86 without VNNI the int8
-    kernels' saturating u8 x s8 products (see int8_is_exact_here) empty or flood its masks."""
+    Its int8 artifact does not: its threshold lies where most of its scores crowd, and on x86 without VNNI (see
+    int8_is_exact_here) onnxruntime's int8 gave it empty masks and OpenVINO's 89% cable, against 19% in the QDQ
+    reference (onnxruntime with graph optimisations off)."""
     return _lively(tmp_path_factory, ["fp32"])
 
 
@@ -123,7 +124,7 @@ def lively_int8_bundle(tmp_path_factory):
 def int8_is_exact_here() -> bool:
     """Whether this CPU's int8 kernels accumulate u8 x s8 products without saturating: x86 with VNNI or AMX, or not
     x86. onnxruntime's quantization guide: on AVX2 and AVX512 without VNNI, U8S8 uses VPMADDUBSW, whose 16-bit sums
-    may saturate ("no such issue ... x64 with VNNI and ARM"); OpenVINO's kernels there differ from it again."""
+    may saturate ("no such issue ... x64 with VNNI and ARM"); OpenVINO's int8 is off there too (lively_bundle)."""
     import platform
     from pathlib import Path
 

@@ -26,9 +26,9 @@ def test_openvino_agrees_with_onnxruntime_on_the_same_artifact(request, precisio
     from ascsw.runtime.agreement import iou
 
     if precision == "int8" and not int8_is_exact_here():
-        pytest.skip("x86 without VNNI: onnxruntime's and OpenVINO's int8 kernels saturate u8 x s8 products, each its "
-                    "own way, which the lively model's crowded threshold turns into different masks (a real model's "
-                    "int8 is judged by the bundle's parity, on the CPU it runs on)")
+        pytest.skip("x86 without VNNI: onnxruntime's int8 kernels may saturate u8 x s8 sums (its quantization guide) "
+                    "and OpenVINO's int8 is off there too; the lively model's crowded threshold turns that into "
+                    "different masks (a real model's int8 is judged by the bundle's parity, on the CPU it runs on)")
     lively_bundle = request.getfixturevalue("lively_bundle" if precision == "fp32" else "lively_int8_bundle")
     ov = Segmenter(lively_bundle, precision=precision, backend="openvino", threads=2)
     ort = Segmenter(lively_bundle, precision=precision, backend="onnxruntime", threads=2)

@@ -380,8 +380,8 @@ def test_with_frames_waiting_the_next_network_runs_beside_this_frames_sw_and_the
 def test_a_camera_info_change_while_a_frame_is_ahead_applies_from_the_next_frame_taken(lively_bundle, sequence):
     """Overlapped, a new camera_info is taken with the next frame the worker takes: the frame whose network was
     already running is projected with the old intrinsics, every later one with the new, and SW starts over there
-    (the lively model at fp32: masks with cables in them, so that the two intrinsics give different clouds; its
-    int8 artifact gives empty masks on these small frames)."""
+    (the lively model at fp32: masks with cables in them on every CPU, so that the two intrinsics give different
+    clouds)."""
     from ascsw.runtime import DepthProjector
 
     frames, k = sequence
