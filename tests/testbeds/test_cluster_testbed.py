@@ -228,7 +228,10 @@ def test_sweep_and_frontier_on_the_cluster_give_the_local_figures(bed, corpus, l
     assert {p: p.stat().st_mtime_ns for p in exports.rglob("*")} == made  # reused, not made again
     a, b = (json.loads((tmp_path / f"fr-{k}.json").read_text()) for k in ("local", "ray"))
     timing = ("latency_ms", "device_latency_ms", "fps", "bundle", "pareto", "pareto_validation")
-    assert len(a["rows"]) == len(b["rows"]) == 4
+    # an off row per precision, and an SW row where that precision's objective chose SW: the lively model's int8
+    # masks depend on the CPU's int8 kernels (tests/conftest.py lively_bundle), and with them whether SW is chosen
+    assert len(a["rows"]) == len(b["rows"]) and 2 <= len(b["rows"]) <= 4
+    assert sorted(r["precision"] for r in b["rows"] if r["sw_kind"] == "off") == ["fp32", "int8"]
     for x, y in zip(a["rows"], b["rows"]):
         assert {k: v for k, v in x.items() if k not in timing} == {k: v for k, v in y.items() if k not in timing}
         assert x["latency_ms"]["measured_on"] == "local"
