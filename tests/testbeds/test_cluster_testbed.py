@@ -229,8 +229,10 @@ def test_sweep_and_frontier_on_the_cluster_give_the_local_figures(bed, corpus, l
     a, b = (json.loads((tmp_path / f"fr-{k}.json").read_text()) for k in ("local", "ray"))
     timing = ("latency_ms", "device_latency_ms", "fps", "bundle", "pareto", "pareto_validation")
     # an off row per precision, and an SW row where that precision's objective chose SW: the lively model's int8
-    # masks depend on the CPU's int8 kernels (tests/conftest.py lively_bundle), and with them whether SW is chosen
-    assert len(a["rows"]) == len(b["rows"]) and 2 <= len(b["rows"]) <= 4
+    # masks depend on the CPU's int8 kernels (tests/conftest.py lively_bundle), and with them whether SW is chosen;
+    # its fp32 rows do not: off and SW
+    precisions = [r["precision"] for r in b["rows"]]
+    assert len(a["rows"]) == len(b["rows"]) and precisions.count("fp32") == 2 and precisions.count("int8") in (1, 2)
     assert sorted(r["precision"] for r in b["rows"] if r["sw_kind"] == "off") == ["fp32", "int8"]
     for x, y in zip(a["rows"], b["rows"]):
         assert {k: v for k, v in x.items() if k not in timing} == {k: v for k, v in y.items() if k not in timing}

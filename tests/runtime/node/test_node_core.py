@@ -380,12 +380,11 @@ def test_with_frames_waiting_the_next_network_runs_beside_this_frames_sw_and_the
 def test_a_camera_info_change_while_a_frame_is_ahead_applies_from_the_next_frame_taken(lively_bundle, sequence):
     """Overlapped, a new camera_info is taken with the next frame the worker takes: the frame whose network was
     already running is projected with the old intrinsics, every later one with the new, and SW starts over there
-    (the lively model at fp32: masks with cables in them on every CPU, so that the two intrinsics give different
-    clouds)."""
+    (the lively model: masks with cables in them on every CPU, so that the two intrinsics give different clouds)."""
     from ascsw.runtime import DepthProjector
 
     frames, k = sequence
-    pipe = build_pipeline(settings(lively_bundle, precision="fp32"))
+    pipe = build_pipeline(settings(lively_bundle))
     if not pipe.overlap_pays():
         pytest.skip("one core: the network's one thread leaves nothing for the overlap")
     segment = pipe.segmenter.segment_timed
@@ -393,7 +392,7 @@ def test_a_camera_info_change_while_a_frame_is_ahead_applies_from_the_next_frame
     taken_before, changed = [], [False]  # frames whose network started before the new camera_info was given
     submit = pipe.submit
     pipe.submit = lambda rgb: (changed[0] or taken_before.append(rgb.copy()), submit(rgb))[1]
-    core, rec = core_for(lively_bundle, pipeline=pipe, precision="fp32")
+    core, rec = core_for(lively_bundle, pipeline=pipe)
     wider = {**k, "fx": k["fx"] * 1.25, "fy": k["fy"] * 1.25}
     core.on_camera_info(camera_info(k))
     stamps = [T0 + i / 100 for i in range(N)]
@@ -407,7 +406,7 @@ def test_a_camera_info_change_while_a_frame_is_ahead_applies_from_the_next_frame
     wait_for(core.idle)
     core.stop()
     by_stamp = {(h.stamp.sec, h.stamp.nanosec): pts for h, _, pts in rec.clouds}
-    offline = Pipeline.from_bundle(lively_bundle, backend="onnxruntime", threads=1, precision="fp32")
+    offline = Pipeline.from_bundle(lively_bundle, backend="onnxruntime", threads=1)
     projectors = {name: DepthProjector(q["fx"], q["fy"], q["cx"], q["cy"], image_size=(q["height"], q["width"]))
                   for name, q in (("old", k), ("new", wider))}
     seen = []
