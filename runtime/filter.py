@@ -16,10 +16,13 @@ Bounded in time and memory whatever the mask holds (a noisy mask can have tens o
   previous centroids, ordered by the spec's own distance arithmetic and ties by id; the greedy pass takes the
   first free one. Where a component's list cannot decide (all of it taken, or ties at its edge), that
   component alone is settled by a scan of the free centroids. Small frames (the usual tens of components) use
-  the plain n x m scan, which is cheaper there. Where numba is installed (the ``fast-sw`` extra), large frames are
-  matched by a compiled grid search instead (runtime/greedy_compiled.py), ~12x faster than the tree at 10,000
-  components. All give the spec's result exactly (tests/runtime/test_filter.py, test_greedy_compiled.py);
-  benchmarks/bench_sw_noisy.py times them on noisy masks.
+  the plain n x m scan, which is cheaper there. Where numba is installed (the ``fast-sw`` extra), matching is
+  compiled instead (runtime/greedy_compiled.py): the plain scan on small frames, a grid search on large ones,
+  ~12x faster than the tree at 10,000 components. All give the spec's result exactly
+  (tests/runtime/test_filter.py, test_greedy_compiled.py); benchmarks/bench_sw_noisy.py times them on noisy masks.
+* Labelling: OpenCV's connected components and numpy's sums over the foreground pixels, or, where numba is
+  installed, one compiled pass over the foreground's runs (runtime/components_compiled.py): the same components,
+  areas, centroids and first pixels, ~1 ms less per frame on the default model's masks.
 * The one bound beyond the spec, so that a burst of noise (tens of thousands of specks: a glare, a sensor fault)
   cannot stall the robot: only the first ``max_matched`` components in the spec's visiting order (the largest)
   are matched; the rest, the smallest, start new ids as if nothing lay within the match distance. Matching is
@@ -30,10 +33,7 @@ Bounded in time and memory whatever the mask holds (a noisy mask can have tens o
 from __future__ import annotations
 
 import functools
-import importlib.util
 import math
-import os
-import warnings
 from collections import deque
 from typing import Callable, Deque, Dict, Optional, Tuple
 
@@ -41,6 +41,7 @@ import cv2
 import numpy as np
 
 from ascsw.errors import AscswError
+from ascsw.runtime import compiled
 from ascsw.runtime.contract import MORPHS, PAPER_SW, SWSettings
 
 # Below this many (current x previous) pairs the full distance scan beats building a k-d tree.
@@ -90,6 +91,7 @@ class SlidingWindowFilter:
         # Loaded and compiled here, not at the first noisy frame, so that numba's import and compilation (~1.7 s, or
         # ~0.7 s from its cache; once per process) never stall a live frame.
         self._compiled = compiled_matcher()
+        self._components = compiled_components()
         self._buffers: Dict[str, np.ndarray] = {}
         self.reset()
 
@@ -162,16 +164,30 @@ class SlidingWindowFilter:
         morphed = src[rows, cols]
         if morphed.size:
             morphed = self._morph(morphed, self._scratch(mask.shape, np.uint8, "morph")[rows, cols])
+        labelled = self._label_compiled if self._components is not None else self._label_opencv
+        area, first, centroids, emit = labelled(morphed, rows, cols, mask.shape)
+        n = len(area)
+        ids, ages = self._assign(area, first, centroids, mask.shape)
+        counts, top = self._push(ages)
+        keep = (counts >= top - self.tolerance) & (counts <= top)
+        self._prev_ids, self._prev_ages, self._prev_centroids = ids, ages, centroids
+        out = np.zeros(mask.shape, np.uint8)  # a new array, never the caller's mask
+        self.kept_pixels = emit(keep, out, 255 if mask.dtype == np.uint8 else 1) if n else np.zeros(0, np.int64)
+        return out.astype(mask.dtype, copy=False)
+
+    def _label_opencv(self, morphed: np.ndarray, rows: slice, cols: slice, shape: Tuple[int, int]):
+        """Components of the morphed box by OpenCV and numpy: (area, first pixel, centroids, and a function that
+        writes the kept components into the output and returns their pixels)."""
         # Labels only (connectedComponentsWithStats costs ~5x more); area, centroid and first pixel come from
         # the sparse foreground coordinates, which findNonZero returns in row-major scan order. There are never
         # more components than foreground pixels: under 65535 of them, 16-bit labels halve what labelling writes.
         pts = cv2.findNonZero(morphed) if morphed.size else None
         pts = pts.reshape(-1, 2) if pts is not None else np.zeros((0, 2), np.int32)  # (N,1,2) in 4.x, (N,2) in 5.x
         xs, ys = pts[:, 0] + cols.start, pts[:, 1] + rows.start
-        flat = ys.astype(np.int64) * mask.shape[1] + xs
+        flat = ys.astype(np.int64) * shape[1] + xs
         if len(flat):
             ltype = cv2.CV_16U if len(flat) < 65535 else cv2.CV_32S
-            labels = self._scratch(mask.shape, np.uint16 if ltype == cv2.CV_16U else np.int32, "labels")[rows, cols]
+            labels = self._scratch(shape, np.uint16 if ltype == cv2.CV_16U else np.int32, "labels")[rows, cols]
             n_labels, labels = cv2.connectedComponents(morphed, labels, connectivity=self.connectivity, ltype=ltype)
             lab = labels[pts[:, 1], pts[:, 0]].astype(np.intp) - 1
         else:
@@ -184,19 +200,29 @@ class SlidingWindowFilter:
             centroids[:, 0] = np.bincount(lab, weights=xs, minlength=n) / area
             centroids[:, 1] = np.bincount(lab, weights=ys, minlength=n) / area
             np.minimum.at(first, lab, flat)  # each component's first pixel in scan order
-        ids, ages = self._assign(area, first, centroids, mask.shape)
-        counts, top = self._push(ages)
-        keep = (counts >= top - self.tolerance) & (counts <= top)
-        self._prev_ids, self._prev_ages, self._prev_centroids = ids, ages, centroids
-        on = 255 if mask.dtype == np.uint8 else 1
-        out = np.zeros(mask.shape, np.uint8)  # a new array, never the caller's mask
-        if n and keep.all():  # every component kept: the morphed box as {0, on}
-            cv2.threshold(morphed, 0, on, cv2.THRESH_BINARY, dst=out[rows, cols])
-        elif n:
-            flat = flat[keep[lab]]
-            out.ravel()[flat] = on
-        self.kept_pixels = flat
-        return out.astype(mask.dtype, copy=False)
+
+        def emit(keep: np.ndarray, out: np.ndarray, on: int) -> np.ndarray:
+            if keep.all():  # every component kept: the morphed box as {0, on}
+                cv2.threshold(morphed, 0, on, cv2.THRESH_BINARY, dst=out[rows, cols])
+                return flat
+            kept = flat[keep[lab]]
+            out.ravel()[kept] = on
+            return kept
+
+        return area, first, centroids, emit
+
+    def _label_compiled(self, morphed: np.ndarray, rows: slice, cols: slice, shape: Tuple[int, int]):
+        """The same as :meth:`_label_opencv` from one compiled pass over the box (runtime/components_compiled.py)."""
+        label_runs, emit_kept, run_capacity = self._components
+        runs = self._scratch((5, run_capacity(shape)), np.int64, "runs")
+        n_runs, area, centroids, first = label_runs(morphed, rows.start, cols.start, shape[1], self.connectivity,
+                                                    runs) if morphed.size else (0, np.zeros(0, np.int64),
+                                                                                 np.zeros((0, 2)), np.zeros(0, np.int64))
+
+        def emit(keep: np.ndarray, out: np.ndarray, on: int) -> np.ndarray:
+            return emit_kept(runs, n_runs, keep, rows.start, cols.start, shape[1], on, out.ravel(), int(area.sum()))
+
+        return area, first, centroids, emit
 
     def _assign(self, area: np.ndarray, first: np.ndarray, centroids: np.ndarray,
                 shape: Tuple[int, int]) -> Tuple[np.ndarray, np.ndarray]:
@@ -214,10 +240,10 @@ class SlidingWindowFilter:
             self.frames_over_bound += 1
         if len(prev) == 0:
             match = np.full(n, -1, np.int64)
+        elif self._compiled is not None:  # a compiled scan of every pair on small frames, a grid search on large
+            match = self._compiled(centroids, prev, visit, limit)
         elif n * len(prev) <= DENSE_PAIRS:
             match = greedy_match_dense(centroids, prev, visit, limit)
-        elif self._compiled is not None:
-            match = self._compiled(centroids, prev, visit, limit)
         else:
             match = greedy_match(centroids, prev, visit, limit, NEIGHBOURS)
         matched = match >= 0
@@ -243,27 +269,41 @@ class SlidingWindowFilter:
 
 def compiled_matcher() -> Optional[Callable[[np.ndarray, np.ndarray, np.ndarray, float], np.ndarray]]:
     """runtime.greedy_compiled's matcher where numba is installed (the ``fast-sw`` extra), else None (then the
-    k-d tree path: the same ids, ~12x slower at 10,000 components). ``ASCSW_SW_COMPILED=0`` turns it off.
-    A numba that cannot load or compile here (one built for another numpy, say) only costs speed: a warning, and
-    the tree."""
-    if os.environ.get("ASCSW_SW_COMPILED", "1") == "0" or importlib.util.find_spec("numba") is None:
-        return None
-    return _load_compiled()
+    k-d tree path: the same ids, ~12x slower at 10,000 components). ``ASCSW_SW_COMPILED=0`` turns it off; a numba
+    that cannot load costs one warning (runtime/compiled.py)."""
+    return _load_compiled() if compiled.allowed() else None
+
+
+def compiled_components() -> Optional[Tuple[Callable, Callable, Callable]]:
+    """runtime.components_compiled's (label_runs, emit_kept, run_capacity) where numba is installed, else None (then
+    OpenCV's labelling and numpy: the same components, ~1 ms more per frame on the default model's masks). The
+    same switch and fallback as :func:`compiled_matcher`."""
+    return _load_components() if compiled.allowed() else None
 
 
 @functools.lru_cache(maxsize=None)
 def _load_compiled() -> Optional[Callable[[np.ndarray, np.ndarray, np.ndarray, float], np.ndarray]]:
     """Once per process: the compiled matcher, or None with one warning."""
-    try:
+    def load():
         from ascsw.runtime.greedy_compiled import greedy_match_compiled, warm_up
 
         warm_up()
-    except Exception as e:  # noqa: BLE001 - an optional accelerator: any failure falls back to the same result
-        warnings.warn(f"SW: numba is installed but its compiled matcher failed to load ({type(e).__name__}: {e}); "
-                      "using the k-d tree (the same ids, slower on noisy masks). Install a numba that matches this "
-                      "numpy, or set ASCSW_SW_COMPILED=0.", RuntimeWarning, stacklevel=4)
-        return None
-    return greedy_match_compiled
+        return greedy_match_compiled
+
+    return compiled.load_or_warn(load, "SW matcher", "the k-d tree (the same ids, slower on noisy masks)",
+                                 stacklevel=4)
+
+
+@functools.lru_cache(maxsize=None)
+def _load_components() -> Optional[Tuple[Callable, Callable, Callable]]:
+    """Once per process: the compiled labelling, or None with one warning."""
+    def load():
+        from ascsw.runtime.components_compiled import emit_kept, label_runs, run_capacity, warm_up
+
+        warm_up()
+        return label_runs, emit_kept, run_capacity
+
+    return compiled.load_or_warn(load, "SW labelling", "OpenCV's (the same components, slower)", stacklevel=4)
 
 
 def _plain(v):

@@ -21,6 +21,9 @@ from numba import njit
 
 from ascsw.runtime.filter import grid_cells
 
+# Up to this many (visited x previous) pairs a plain scan of all of them beats building the grid: the usual frame,
+# tens of components, is matched in microseconds (numpy's full table takes ~0.25 ms there with the caches cold).
+DENSE_PAIRS = 4096
 # At most this many grid cells a side: the grid's memory stays bounded whatever the centroids' spread.
 MAX_CELLS_PER_SIDE = 1024
 # The cell side is at least limit / MAX_RINGS: a search reaches the match distance within MAX_RINGS + 2 rings.
@@ -36,15 +39,20 @@ def _compiled(fn):
         return njit(fn)
 
 
-def greedy_match_compiled(cur: np.ndarray, prev: np.ndarray, order: np.ndarray, limit: float) -> np.ndarray:
+def greedy_match_compiled(cur: np.ndarray, prev: np.ndarray, order: np.ndarray, limit: float,
+                          dense_pairs: int = DENSE_PAIRS) -> np.ndarray:
     """The same result as runtime.filter.greedy_match_dense: for each component in ``order``, the nearest free
     previous centroid (ties: the smaller index), taken when strictly closer than ``limit``; -1 for none. Only the
-    components in ``order`` are visited; the others stay -1."""
+    components in ``order`` are visited; the others stay -1. Up to ``dense_pairs`` (visited x previous) pairs, by
+    a plain scan of every pair; beyond, by the grid search."""
     cur = np.ascontiguousarray(cur, np.float64)
     prev = np.ascontiguousarray(prev, np.float64)
     order = np.ascontiguousarray(order, np.int64)
     match = np.full(len(cur), -1, np.int64)
     if len(prev) == 0 or len(order) == 0:
+        return match
+    if len(order) * len(prev) <= dense_pairs:
+        _match_dense(cur, prev, order, float(limit), match)
         return match
     span = prev.max(0) - prev.min(0)
     # About two centroids a cell; never so fine that the match distance spans more than MAX_RINGS cells, nor so
@@ -60,7 +68,8 @@ def greedy_match_compiled(cur: np.ndarray, prev: np.ndarray, order: np.ndarray, 
 def warm_up() -> None:
     """Compile (or load from numba's cache) now: the first call otherwise pays it (runtime.filter calls this once
     per process)."""
-    greedy_match_compiled(np.zeros((1, 2)), np.zeros((1, 2)), np.zeros(1, np.int64), 1.0)
+    for dense_pairs in (0, DENSE_PAIRS):
+        greedy_match_compiled(np.zeros((1, 2)), np.zeros((1, 2)), np.zeros(1, np.int64), 1.0, dense_pairs)
 
 
 @_compiled
@@ -69,6 +78,24 @@ def spec_distance(ax: float, ay: float, bx: float, by: float) -> float:
     dx = ax - bx
     dy = ay - by
     return math.sqrt(dx * dx + dy * dy)
+
+
+@_compiled
+def _match_dense(cur, prev, order, limit, match):
+    taken = np.zeros(prev.shape[0], np.bool_)
+    for t in range(order.shape[0]):
+        c = order[t]
+        best = math.inf
+        best_j = -1
+        for j in range(prev.shape[0]):
+            if not taken[j]:
+                d = spec_distance(cur[c, 0], cur[c, 1], prev[j, 0], prev[j, 1])
+                if d < best:  # strictly: of equal distances the first, the smaller index
+                    best = d
+                    best_j = j
+        if best_j >= 0 and best < limit:
+            taken[best_j] = True
+            match[c] = best_j
 
 
 @_compiled

@@ -10,12 +10,14 @@ Work is proportional to the number of mask pixels, not the frame size.
 """
 from __future__ import annotations
 
-from typing import Any, Optional, Tuple
+import functools
+from typing import Any, Callable, NamedTuple, Optional, Tuple
 
 import cv2
 import numpy as np
 
 from ascsw.errors import AscswError
+from ascsw.runtime import compiled
 from ascsw.runtime.contract import finite
 from ascsw.runtime.geometry import extrinsic_from_height_pitch
 
@@ -73,6 +75,9 @@ class DepthProjector:
         self.assumed_size: Optional[Tuple[int, int]] = None
         self.notes: Tuple[str, ...] = ()
         self._rays: Optional[Tuple[Tuple[int, int], np.ndarray, np.ndarray]] = None
+        # the same points from two compiled calls where numba is installed (runtime/projection_compiled.py); loaded
+        # here, not at the first frame, so that its compilation never stalls a live one
+        self._compiled = compiled_projection()
 
     @classmethod
     def from_camera_info(cls, info: Any, **kwargs: Any) -> "DepthProjector":
@@ -158,27 +163,53 @@ class DepthProjector:
             flat = np.flatnonzero(mask if mask.dtype == np.bool_ else mask != 0)  # bool scans ~15x faster than uint8
         if flat.size == 0:
             return np.zeros((0, 3), np.float32)
-        raw = depth.ravel()[flat]
-        if depth.dtype == np.uint16:
-            z = raw.astype(np.float32) * np.float32(self.depth_scale)
-        else:
-            z = raw.astype(np.float32)
-        valid = (z >= self.z_range[0]) & (z <= self.z_range[1])  # NaN compares False: invalid
-        flat, z = flat[valid], z[valid]
-        v, u = np.divmod(flat, depth.shape[1])
         xr, yr = self._ray_tables(depth.shape)
-        pts = np.empty((len(z), 3), np.float32)
-        pts[:, 0] = xr[u] * z
-        pts[:, 1] = yr[v] * z
-        pts[:, 2] = z
+        if self._compiled is not None:
+            pts = self._compiled.camera_points(depth, flat, self.depth_scale, self.z_range, xr, yr)
+        else:
+            raw = depth.ravel()[flat]
+            if depth.dtype == np.uint16:
+                z = raw.astype(np.float32) * np.float32(self.depth_scale)
+            else:
+                z = raw.astype(np.float32)
+            valid = (z >= self.z_range[0]) & (z <= self.z_range[1])  # NaN compares False: invalid
+            flat, z = flat[valid], z[valid]
+            v, u = np.divmod(flat, depth.shape[1])
+            pts = np.empty((len(z), 3), np.float32)
+            pts[:, 0] = xr[u] * z
+            pts[:, 1] = yr[v] * z
+            pts[:, 2] = z
         if self.extrinsic is not None:
             r, t = self.extrinsic[:3, :3].astype(np.float32), self.extrinsic[:3, 3].astype(np.float32)
             pts = pts @ r.T + t
         if self.constant_z is not None:
             pts[:, 2] = self.constant_z
         if self.voxel_size > 0 and len(pts):
-            pts = voxel_centroids(pts, self.voxel_size, planar=self.constant_z is not None)
+            voxels = self._compiled.voxel_centroids if self._compiled is not None else voxel_centroids
+            pts = voxels(pts, self.voxel_size, planar=self.constant_z is not None)
         return pts
+
+
+class CompiledProjection(NamedTuple):
+    camera_points: Callable[..., np.ndarray]
+    voxel_centroids: Callable[[np.ndarray, float, bool], np.ndarray]
+
+
+def compiled_projection() -> Optional[CompiledProjection]:
+    """runtime.projection_compiled's functions where numba is installed (the ``fast-sw`` extra), else None: the same
+    points, ~0.5 ms less per default-model frame. ``ASCSW_SW_COMPILED=0`` turns it off (runtime/compiled.py)."""
+    return _load_projection() if compiled.allowed() else None
+
+
+@functools.lru_cache(maxsize=None)
+def _load_projection() -> Optional[CompiledProjection]:
+    def load():
+        from ascsw.runtime.projection_compiled import camera_points_compiled, voxel_centroids_compiled, warm_up
+
+        warm_up()
+        return CompiledProjection(camera_points_compiled, voxel_centroids_compiled)
+
+    return compiled.load_or_warn(load, "projection", "numpy's (the same points, slower)", stacklevel=4)
 
 
 def voxel_centroids(points: np.ndarray, size: float, planar: bool = False) -> np.ndarray:

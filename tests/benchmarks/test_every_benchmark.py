@@ -98,6 +98,8 @@ RUNS: Dict[str, Run] = {
     "bench_corpus": Run(lambda b: [[]], stems("corpus"), marks=(pytest.mark.slow,)),  # the bundle: ASCSW_BENCH_BUNDLE
     "bench_inference": Run(lambda b: [[str(b.bundle)]], stems("inference")),
     "bench_input_limits": Run(lambda b: [[str(b.bundle)]], stems("input_limits")),
+    "bench_compiled_stages": Run(lambda b: [[str(b.bundle)]],
+                                 stems("compiled_stages", kinds=(".json", ".md", ".png"))),
     "bench_mask_resize": Run(lambda b: [[str(b.bundle)]], stems("mask_resize")),
     "bench_memory": Run(lambda b: [[str(b.bundle)]], stems("memory")),
     "bench_overhead": Run(lambda b: [[str(b.bundle)]], stems("overhead", kinds=(".json", ".md", ".png"))),

@@ -319,7 +319,8 @@ def test_over_the_bound_the_largest_components_keep_the_specs_ids_and_the_rest_s
     for m in frames:
         bounded.update(m)
         exact.update(m)
-        big = np.argsort(-_areas(m), kind="stable")[:3]  # the blobs: the three largest components
+        big = _largest(bounded, m, 3)  # the blobs
+        assert np.array_equal(big, _largest(exact, m, 3))
         assert np.array_equal(bounded._prev_ids[big] >= 0, exact._prev_ids[big] >= 0)
         # the blobs' ages (the frames they have held their id) are the spec's: matched through every burst
         assert np.array_equal(bounded._prev_ages[big], exact._prev_ages[big])
@@ -329,9 +330,14 @@ def test_over_the_bound_the_largest_components_keep_the_specs_ids_and_the_rest_s
     assert exact._prev_ages.max() >= 2 and (exact._prev_ages[rest] > 1).any()  # the spec did match specks
 
 
-def _areas(m):
-    n, labels = cv2.connectedComponents((m != 0).view(np.uint8), connectivity=8)
-    return np.bincount(labels.ravel(), minlength=n)[1:]
+def _largest(f, m, k):
+    """Where the ``k`` largest components of ``m`` are in the per-component arrays ``f`` just filled (their order
+    is the labelling's own: OpenCV's or the compiled one's), found by centroid."""
+    _, _, stats, centroids = cv2.connectedComponentsWithStats((m != 0).view(np.uint8), connectivity=8)
+    big = centroids[1:][np.argsort(-stats[1:, cv2.CC_STAT_AREA], kind="stable")[:k]]
+    where = np.abs(f._prev_centroids[None, :, :] - big[:, None, :]).max(2).argmin(1)
+    assert np.allclose(f._prev_centroids[where], big)
+    return where
 
 
 def test_under_the_bound_nothing_changes():

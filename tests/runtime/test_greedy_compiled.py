@@ -38,12 +38,18 @@ def test_equals_the_full_scan_with_exact_ties_and_points_off_the_grid(seed):
             cur, prev = rng.random((n, 2)) * scale, rng.random((m, 2)) * scale / rng.uniform(1, 50)
         order = rng.permutation(n)[:int(rng.integers(1, n + 1))]
         for limit in (0.5, 1.0, float(np.sqrt(2)), 2.5, 40.0, 1e4):
-            a = greedy_match_compiled(cur, prev, order, limit)
             b = sw_module.greedy_match_dense(cur, prev, order, limit)
-            assert np.array_equal(a, b), f"trial {trial}, limit {limit}: {np.sum(a != b)} components differ"
+            for dense_pairs in (0, 10 ** 12):  # the grid search, and the compiled scan of every pair
+                a = greedy_match_compiled(cur, prev, order, limit, dense_pairs)
+                assert np.array_equal(a, b), (f"trial {trial}, limit {limit}, dense_pairs {dense_pairs}: "
+                                              f"{np.sum(a != b)} components differ")
 
 
-def test_degenerate_inputs():
+@pytest.mark.parametrize("dense_pairs", [0, 10 ** 12])
+def test_degenerate_inputs(monkeypatch, dense_pairs):
+    from ascsw.runtime import greedy_compiled
+
+    monkeypatch.setattr(greedy_compiled.greedy_match_compiled, "__defaults__", (dense_pairs,))
     one = np.array([[3.0, 4.0]])
     same = np.repeat(one, 50, 0)
     order = np.arange(50)
@@ -74,9 +80,16 @@ def test_noisy_frames_give_the_same_ids_as_the_tree_and_the_full_scan(monkeypatc
         c = dense.update(m)
         monkeypatch.setattr(sw_module, "DENSE_PAIRS", 4096)
         assert np.array_equal(a, b) and np.array_equal(a, c), f"frame {i}: masks differ"
-        assert np.array_equal(compiled._prev_ids, tree._prev_ids), f"frame {i}: ids differ from the tree's"
-        assert np.array_equal(compiled._prev_ids, dense._prev_ids), f"frame {i}: ids differ from the full scan's"
+        assert np.array_equal(_ids(compiled), _ids(tree)), f"frame {i}: ids differ from the tree's"
+        assert np.array_equal(_ids(compiled), _ids(dense)), f"frame {i}: ids differ from the full scan's"
     assert len(compiled._prev_ids) > 1000
+
+
+def _ids(f):
+    """Each component's (x, y, id, age), by centroid: the per-component arrays are in the labelling's own order,
+    OpenCV's without numba and the compiled one's with it."""
+    rows = np.column_stack([f._prev_centroids, f._prev_ids, f._prev_ages])
+    return rows[np.lexsort(rows.T[::-1])]
 
 
 @pytest.mark.parametrize("params", [
@@ -95,13 +108,14 @@ def test_the_compiled_path_is_bit_exact_against_the_literal_spec(monkeypatch, pa
     assert len(calls) == 7  # every frame after the first went through it
 
 
-def test_ties_go_to_the_smaller_index():
+@pytest.mark.parametrize("dense_pairs", [0, 10 ** 12])
+def test_ties_go_to_the_smaller_index(dense_pairs):
     """Two previous centroids at exactly the same distance, listed in both orders: index 0 (the smaller id) both
-    times; a larger-index tie rule would give 1."""
+    times; a larger-index tie rule would give 1. Through the grid search and the scan of every pair."""
     cur = np.array([[0.0, 0.0]])
     prev = np.array([[1.0, 0.0], [-1.0, 0.0]])
-    assert greedy_match_compiled(cur, prev, np.array([0]), 5.0).tolist() == [0]
-    assert greedy_match_compiled(cur, prev[::-1].copy(), np.array([0]), 5.0).tolist() == [0]
+    assert greedy_match_compiled(cur, prev, np.array([0]), 5.0, dense_pairs).tolist() == [0]
+    assert greedy_match_compiled(cur, prev[::-1].copy(), np.array([0]), 5.0, dense_pairs).tolist() == [0]
 
 
 def test_it_can_be_turned_off(monkeypatch):
@@ -112,23 +126,39 @@ def test_it_can_be_turned_off(monkeypatch):
 
 
 def test_a_numba_that_cannot_load_falls_back_to_the_tree_with_a_warning(monkeypatch):
+    """Every compiled path (SW's matcher and labelling, the projector's) falls back, with one warning each per
+    process, and the results are the plain path's."""
     import sys
 
+    from ascsw.runtime import DepthProjector
+    from ascsw.runtime import projector as projector_module
+
+    loaders = (sw_module._load_compiled, sw_module._load_components, projector_module._load_projection)
     monkeypatch.setitem(sys.modules, "ascsw.runtime.greedy_compiled", None)  # import now raises ImportError
-    sw_module._load_compiled.cache_clear()
+    for loader in loaders:
+        loader.cache_clear()
     try:
-        with pytest.warns(RuntimeWarning, match="ASCSW_SW_COMPILED=0"):
+        with pytest.warns(RuntimeWarning, match="ASCSW_SW_COMPILED=0") as caught:
             f = SlidingWindowFilter(window=3, tolerance=1)
-        assert f._compiled is None
+            p = DepthProjector(100.0, 100.0, 25.0, 20.0)
+        messages = [str(w.message) for w in caught]
+        assert len(messages) == 3
+        for what in ("SW matcher", "SW labelling", "projection"):
+            assert any(f"the compiled {what} failed to load" in m for m in messages), what
+        assert f._compiled is None and f._components is None and p._compiled is None
         with warnings.catch_warnings():
             warnings.simplefilter("error")
             SlidingWindowFilter(window=3, tolerance=1)  # one warning per process, not per filter
+            DepthProjector(100.0, 100.0, 25.0, 20.0)
     finally:
-        sw_module._load_compiled.cache_clear()
+        for loader in loaders:
+            loader.cache_clear()  # the next test loads the compiled paths again
     m = np.zeros((40, 50), np.uint8)
     m[::2, ::2] = 255
     f.update(m)
     assert np.array_equal(f.update(m), m)  # and it filters, through the tree (500 components, all kept)
+    depth = np.full(m.shape, 1000, np.uint16)
+    assert len(p.project(m, depth)) > 0
 
 
 def test_without_a_writable_cache_it_compiles_per_process(monkeypatch):
