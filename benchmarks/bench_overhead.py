@@ -16,6 +16,7 @@ Then OpenVINO's own ``benchmark_app`` (when the installed wheel has it) on the s
 Run: python -m benchmarks.bench_overhead [BUNDLE] [--iterations N]; writes benchmarks/results/overhead.{json,md,png}.
 """
 import argparse
+import os
 import re
 import shutil
 import subprocess
@@ -92,32 +93,65 @@ def process_frame(pipe, frames, i):
     return pipe.process(f.rgb, f.depth)
 
 
-def measure(pipe, frames, iterations, warmup=10):
+def plain_twin(pipe, k):
+    """A pipeline on the same segmenter whose SW filter and projector run without the fast-sw extra's compiled
+    paths (``ASCSW_SW_COMPILED=0``: OpenCV's labelling, numpy's sums, matching and projection), or None where
+    ``pipe``'s own do not use them (numba not installed)."""
+    from ascsw.runtime import DepthProjector, Pipeline, SlidingWindowFilter
+
+    if pipe.sw is None or pipe.sw._components is None:
+        return None
+    previous = os.environ.get("ASCSW_SW_COMPILED")
+    os.environ["ASCSW_SW_COMPILED"] = "0"
+    try:
+        s = pipe.sw.settings()
+        sw = SlidingWindowFilter(s.kernel, s.window, s.tolerance, s.match_distance, s.morph, s.connectivity)
+        projector = DepthProjector(k["fx"], k["fy"], k["cx"], k["cy"])
+    finally:
+        if previous is None:
+            del os.environ["ASCSW_SW_COMPILED"]
+        else:
+            os.environ["ASCSW_SW_COMPILED"] = previous
+    return Pipeline(pipe.segmenter, sw, projector)
+
+
+def measure(pipe, frames, iterations, warmup=10, plain=None):
+    """Call by call: the bare call, Segmenter.score and Pipeline.process (and ``plain``'s process, the same pipeline
+    without the compiled paths, when given), one each per iteration, their order rotating."""
     seg = pipe.segmenter
     bare = bare_call(pipe, frames)
     calls = {"bare": lambda f: bare(), "score": lambda f: seg.score(f.rgb),
              "process": lambda f: pipe.process(f.rgb, f.depth)}
-    times = {v: [] for v in VARIANTS}
-    stages = {}
+    if plain is not None:
+        calls["process_plain"] = lambda f: plain.process(f.rgb, f.depth)
+    variants = list(calls)
+    times = {v: [] for v in variants}
+    stages = {"process": {}, "process_plain": {}}
     for i in range(warmup + iterations):
         f = frames[i % len(frames)]
         if i % len(frames) == 0:
             pipe.reset()  # the sequence starts over: SW state does not carry across the wrap
-        for j in range(len(VARIANTS)):
-            v = VARIANTS[(i + j) % len(VARIANTS)]
+            if plain is not None:
+                plain.reset()
+        for j in range(len(variants)):
+            v = variants[(i + j) % len(variants)]
             t0 = time.perf_counter()
             r = calls[v](f)
             dt = time.perf_counter() - t0
             if i >= warmup:
                 times[v].append(dt)
-                if v == "process":
+                if v in stages:
                     for k, ms in r.timings.items():
-                        stages.setdefault(k, []).append(ms / 1e3)
+                        stages[v].setdefault(k, []).append(ms / 1e3)
     res = {v: stats(t) for v, t in times.items()}
-    return {"variants": res, "stages_ms": {k: stats(v) for k, v in stages.items()},
-            "ratio_process_to_bare": res["process"]["p50"] / res["bare"]["p50"],
-            "ratio_score_to_bare": res["score"]["p50"] / res["bare"]["p50"],
-            "segmenter": seg.describe(), "inference_precision": seg.inference_precision}
+    out = {"variants": res, "stages_ms": {k: stats(v) for k, v in stages["process"].items()},
+           "ratio_process_to_bare": res["process"]["p50"] / res["bare"]["p50"],
+           "ratio_score_to_bare": res["score"]["p50"] / res["bare"]["p50"],
+           "segmenter": seg.describe(), "inference_precision": seg.inference_precision}
+    if plain is not None:
+        out["stages_plain_ms"] = {k: stats(v) for k, v in stages["process_plain"].items()}
+        out["ratio_process_plain_to_bare"] = res["process_plain"]["p50"] / res["bare"]["p50"]
+    return out
 
 
 def in_blocks(pipe, frames, rounds, length=20):
@@ -315,7 +349,7 @@ def main():
         for precision in args.precisions:
             pipe = Pipeline.from_bundle(bundle, precision=precision, backend=backend, threads=args.threads,
                                         projector=DepthProjector(k["fx"], k["fy"], k["cx"], k["cy"]))
-            r = measure(pipe, frames, args.iterations, warmup=sized(10, 1))
+            r = measure(pipe, frames, args.iterations, warmup=sized(10, 1), plain=plain_twin(pipe, k))
             r["blocks"] = in_blocks(pipe, frames, sized(16, 2), sized(20, 3))
             r.update(backend=backend, precision=precision, model_file=pipe.segmenter.model_file)
             runs.append(r)
@@ -348,7 +382,8 @@ def main():
     lines = [f"# Pipeline overhead over the bare backend call, {m['cpu']} ({m['cores']} cores, shared with other "
              f"jobs), {m['date']}\n",
              f"Bundle {bundle.name}; 640x480 frames; {args.threads} threads; {args.iterations} interleaved iterations "
-             "(bare call, Segmenter.score, Pipeline.process, one each per iteration, rotating order). "
+             "(bare call, Segmenter.score, Pipeline.process and, with the fast-sw extra, Pipeline.process without its "
+             "compiled paths; one each per iteration, rotating order). "
              "Ratios are of the medians. `python -m benchmarks.bench_overhead`.\n",
              "| backend | precision (computes in) | bare p50 / p99 ms | score p50 / p99 ms | process p50 / p99 ms | "
              "score / bare | process / bare |", "|---|---|---|---|---|---|---|"]
@@ -358,6 +393,20 @@ def main():
                      f"{v['bare']['p50']:.2f} / {v['bare']['p99']:.2f} | {v['score']['p50']:.2f} / {v['score']['p99']:.2f} | "
                      f"{v['process']['p50']:.2f} / {v['process']['p99']:.2f} | {r['ratio_score_to_bare']:.3f}x | "
                      f"**{r['ratio_process_to_bare']:.3f}x** |")
+    plain_runs = [r for r in runs if "ratio_process_plain_to_bare" in r]
+    if plain_runs:
+        lines += ["", "In the same loop, Pipeline.process on the same segmenter with SW and the projector off the fast-sw "
+                  "extra's compiled paths (`ASCSW_SW_COMPILED=0`: OpenCV's labelling, numpy's sums, matching and "
+                  "projection; the same masks and points):", "",
+                  "| backend | precision | process p50 / p99 ms | process without compiled paths p50 / p99 ms | "
+                  "sw + projection p50 ms, compiled / without | process / bare | without / bare |",
+                  "|---|---|---|---|---|---|---|"]
+        for r in plain_runs:
+            v, st, sp = r["variants"], r["stages_ms"], r["stages_plain_ms"]
+            lines.append(f"| {r['backend']} | {r['precision']} | {v['process']['p50']:.2f} / {v['process']['p99']:.2f} | "
+                         f"{v['process_plain']['p50']:.2f} / {v['process_plain']['p99']:.2f} | "
+                         f"{st['sw']['p50'] + st['projection']['p50']:.2f} / {sp['sw']['p50'] + sp['projection']['p50']:.2f} | "
+                         f"**{r['ratio_process_to_bare']:.3f}x** | {r['ratio_process_plain_to_bare']:.3f}x |")
     lines += ["", "Back to back, in blocks (per round 20 bare calls, 20 Pipeline.process calls and 20 frames through "
               "Pipeline.stream, the order rotating; the network's own time inside the process loop beside the bare "
               "call's; a streamed frame's time is the interval between results, its own work its network, SW and "

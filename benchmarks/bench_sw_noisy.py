@@ -3,10 +3,11 @@
 Noisy frames: N isolated single pixels (on the even-row, even-column lattice, so that none touch and there are
 exactly N components) drawn afresh every frame at 640x480, which is the hard case for Algorithm 2: nothing
 persists, every component competes for the previous frame's centroids. Each N runs a sequence of frames through
-the filter as it is (above runtime.filter.DENSE_PAIRS pairs: the compiled matcher where numba is installed, else
-the k-d tree) and, up to a few thousand components, through the full distance-table scan (the matching the filter
-keeps for small frames), in the same process, alternating frame by frame; they must give the same masks
-(checked). With numba, the k-d tree path is timed beside them too (same masks, checked). All run the spec exactly
+the filter as it is (where numba is installed, compiled matching at every size and compiled labelling; without,
+the k-d tree above runtime.filter.DENSE_PAIRS pairs) and, up to a few thousand components, through numpy's full
+distance-table scan (the matching the filter keeps for small frames without numba), in the same process,
+alternating frame by frame; they must give the same masks (checked). With numba, the filter without it (the k-d
+tree, OpenCV's labelling) is timed beside them too (same masks, checked). All run the spec exactly
 (max_matched=None); the filter with
 its default bound (runtime.filter.MAX_MATCHED: above it the smallest components start new ids unmatched) is timed
 beside them, its masks checked equal to the exact ones wherever a frame is under the bound.
@@ -54,10 +55,12 @@ def run_pair(frames, settings, dense, before=None):
 
     fast, slow = SlidingWindowFilter(**settings, max_matched=None), SlidingWindowFilter(**settings, max_matched=None)
     bounded = SlidingWindowFilter(**settings)
+    # the full scan is numpy's (the compiled matcher, where numba is installed, would take every size itself)
+    slow._compiled = slow._components = None
     tree = None
     if fast._compiled is not None:  # numba installed: the exact filter matches compiled; time the k-d tree beside it
         tree = SlidingWindowFilter(**settings, max_matched=None)
-        tree._compiled = None
+        tree._compiled = tree._components = None  # the filter without numba
     old = before(**settings) if before is not None else None
     t_fast, t_slow, cpu, t_old, t_bounded, cpu_bounded, t_tree = [], [], [], [], [], [], []
     limit = sw.DENSE_PAIRS
