@@ -33,13 +33,18 @@ def paths(bundle, k):
     """(plain, compiled): each an SW filter with the bundle's setting and a projector."""
     from ascsw.runtime import DepthProjector, Pipeline
 
-    made = {}
-    for name, switch in (("plain", "0"), ("compiled", "1")):
-        os.environ["ASCSW_SW_COMPILED"] = switch
-        pipe = Pipeline.from_bundle(bundle, precision="fp32", backend="onnxruntime", threads=1,
-                                    projector=DepthProjector(k["fx"], k["fy"], k["cx"], k["cy"], voxel_size=0.02))
-        made[name] = (pipe.sw, pipe.projector)
-    os.environ.pop("ASCSW_SW_COMPILED")
+    made, previous = {}, os.environ.get("ASCSW_SW_COMPILED")
+    try:
+        for name, switch in (("plain", "0"), ("compiled", "1")):
+            os.environ["ASCSW_SW_COMPILED"] = switch
+            pipe = Pipeline.from_bundle(bundle, precision="fp32", backend="onnxruntime", threads=1,
+                                        projector=DepthProjector(k["fx"], k["fy"], k["cx"], k["cy"], voxel_size=0.02))
+            made[name] = (pipe.sw, pipe.projector)
+    finally:
+        if previous is None:
+            del os.environ["ASCSW_SW_COMPILED"]
+        else:
+            os.environ["ASCSW_SW_COMPILED"] = previous
     if made["compiled"][0]._components is None or made["compiled"][1]._compiled is None:
         raise SystemExit("the compiled paths did not load: install the fast-sw extra (numba)")
     return made

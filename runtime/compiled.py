@@ -1,8 +1,9 @@
 """The ``fast-sw`` extra's compiled paths (numba): whether they may be used, and loading one with a fallback.
 
 Each is optional and gives the same result as the numpy/OpenCV code it replaces, so a numba that cannot load or
-compile here (one built for another numpy, say) only costs speed: one warning per process, and the plain path.
-``ASCSW_SW_COMPILED=0`` turns all of them off (SW's matching and labelling, the projector's voxel grid).
+compile here (one built for another numpy, say) only costs speed: one warning per compiled module and process, and
+the plain path. ``ASCSW_SW_COMPILED=0`` turns all of them off (SW's matching and labelling, the projector's depth
+gather, back-projection and voxel grid).
 """
 from __future__ import annotations
 

@@ -1,12 +1,13 @@
 """SW's per-frame labelling compiled with numba (the ``fast-sw`` extra): a mask's connected components, their area,
-centroid and first pixel, and the kept components written back, in two passes where the OpenCV and numpy path
-(runtime.filter) makes about a dozen over the frame.
+centroid and first pixel, and the kept components written back: one scan of the box and two compiled passes over
+its foreground, where the OpenCV and numpy path (runtime.filter) makes about a dozen passes.
 
 Why by hand: on the default model's masks the cables cross the image, so the box SW labels is nearly the whole
 frame (~280,000 pixels) while a few thousand of them are cable. OpenCV's labelling writes a label for every one of
 those pixels, and numpy then gathers, counts and sums the cable pixels in separate passes, each with the caches
-cold after inference. Here the mask is read once, row by row, as runs of foreground pixels; runs that touch runs
-of the row above (8- or 4-connected) are joined by union-find, and the statistics come from the runs. The
+cold after inference. Here OpenCV's findNonZero lists the foreground pixels in row-major order (one vectorised
+scan), and one compiled pass turns them into runs, joins each run with the runs of the row above that it touches
+(8- or 4-connected) by union-find, and takes the statistics from the runs. The
 components are those OpenCV finds; they are numbered in order of their first pixel, which SW does not depend on
 (it orders them by area and first pixel). Sums are exact integers, so the centroids equal numpy's bit for bit
 (tests/runtime/test_components_compiled.py checks this against the OpenCV path, and the whole filter against it).
@@ -20,6 +21,8 @@ import numpy as np
 
 from ascsw.runtime.greedy_compiled import _compiled
 
+RUN_DTYPE = np.int32  # a run's row, start, end, parent and component: all below 2**31 for any image OpenCV takes
+
 
 def run_capacity(shape: Tuple[int, int]) -> int:
     """The most runs a mask of ``shape`` can hold: every other pixel of every row, one run each."""
@@ -28,8 +31,9 @@ def run_capacity(shape: Tuple[int, int]) -> int:
 
 def label_runs(box: np.ndarray, row0: int, col0: int, width: int, connectivity: int, runs: np.ndarray):
     """The connected components of ``box`` (a 2-D uint8 view, nonzero = foreground) at rows ``row0``.. and columns
-    ``col0``.. of a frame ``width`` pixels wide. ``runs``: a (5, run_capacity(box.shape)) int64 work buffer, kept
-    between frames (row, start, end, parent, component per run).
+    ``col0``.. of a frame ``width`` pixels wide. ``runs``: a (5, run_capacity(box.shape)) int32 work buffer, kept
+    between frames (row, start, end, parent, component per run; 20 bytes a pixel of virtual memory, of which a
+    frame touches 20 bytes a run).
 
     Returns (the number of runs, area, centroids (x, y) as float64, first pixel (flat index in the frame)), the
     last three per component; the runs stay in ``runs`` for :func:`emit_kept`."""
@@ -59,7 +63,7 @@ def warm_up() -> None:
     """Compile (or load from numba's cache) now, not at the first frame."""
     frame = np.zeros((4, 4), np.uint8)
     frame[1, 1:3] = 1
-    runs = np.empty((5, run_capacity(frame.shape)), np.int64)
+    runs = np.empty((5, run_capacity(frame.shape)), RUN_DTYPE)
     n_runs, area, _, _ = label_runs(frame, 0, 0, 4, 8, runs)
     emit_kept(runs, n_runs, np.ones(len(area), np.bool_), 0, 0, 4, 255, np.zeros(frame.size, np.uint8), int(area.sum()))
 

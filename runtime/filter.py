@@ -35,7 +35,7 @@ from __future__ import annotations
 import functools
 import math
 from collections import deque
-from typing import Callable, Deque, Dict, Optional, Tuple
+from typing import Callable, Deque, Dict, NamedTuple, Optional, Tuple
 
 import cv2
 import numpy as np
@@ -213,14 +213,17 @@ class SlidingWindowFilter:
 
     def _label_compiled(self, morphed: np.ndarray, rows: slice, cols: slice, shape: Tuple[int, int]):
         """The same as :meth:`_label_opencv` from one compiled pass over the box (runtime/components_compiled.py)."""
-        label_runs, emit_kept, run_capacity = self._components
-        runs = self._scratch((5, run_capacity(shape)), np.int64, "runs")
-        n_runs, area, centroids, first = label_runs(morphed, rows.start, cols.start, shape[1], self.connectivity,
-                                                    runs) if morphed.size else (0, np.zeros(0, np.int64),
-                                                                                 np.zeros((0, 2)), np.zeros(0, np.int64))
+        labelling = self._components
+        runs = self._scratch((5, labelling.run_capacity(shape)), labelling.run_dtype, "runs")
+        if morphed.size:
+            n_runs, area, centroids, first = labelling.label_runs(morphed, rows.start, cols.start, shape[1],
+                                                                  self.connectivity, runs)
+        else:  # an empty mask: no box
+            n_runs, area, centroids, first = 0, np.zeros(0, np.int64), np.zeros((0, 2)), np.zeros(0, np.int64)
 
         def emit(keep: np.ndarray, out: np.ndarray, on: int) -> np.ndarray:
-            return emit_kept(runs, n_runs, keep, rows.start, cols.start, shape[1], on, out.ravel(), int(area.sum()))
+            return labelling.emit_kept(runs, n_runs, keep, rows.start, cols.start, shape[1], on, out.ravel(),
+                                       int(area.sum()))
 
         return area, first, centroids, emit
 
@@ -274,8 +277,15 @@ def compiled_matcher() -> Optional[Callable[[np.ndarray, np.ndarray, np.ndarray,
     return _load_compiled() if compiled.allowed() else None
 
 
-def compiled_components() -> Optional[Tuple[Callable, Callable, Callable]]:
-    """runtime.components_compiled's (label_runs, emit_kept, run_capacity) where numba is installed, else None (then
+class CompiledLabelling(NamedTuple):
+    label_runs: Callable
+    emit_kept: Callable
+    run_capacity: Callable[[Tuple[int, int]], int]
+    run_dtype: type
+
+
+def compiled_components() -> Optional[CompiledLabelling]:
+    """runtime.components_compiled's labelling where numba is installed, else None (then
     OpenCV's labelling and numpy: the same components, ~1 ms more per frame on the default model's masks). The
     same switch and fallback as :func:`compiled_matcher`."""
     return _load_components() if compiled.allowed() else None
@@ -295,13 +305,13 @@ def _load_compiled() -> Optional[Callable[[np.ndarray, np.ndarray, np.ndarray, f
 
 
 @functools.lru_cache(maxsize=None)
-def _load_components() -> Optional[Tuple[Callable, Callable, Callable]]:
+def _load_components() -> Optional[CompiledLabelling]:
     """Once per process: the compiled labelling, or None with one warning."""
     def load():
-        from ascsw.runtime.components_compiled import emit_kept, label_runs, run_capacity, warm_up
+        from ascsw.runtime.components_compiled import RUN_DTYPE, emit_kept, label_runs, run_capacity, warm_up
 
         warm_up()
-        return label_runs, emit_kept, run_capacity
+        return CompiledLabelling(label_runs, emit_kept, run_capacity, RUN_DTYPE)
 
     return compiled.load_or_warn(load, "SW labelling", "OpenCV's (the same components, slower)", stacklevel=4)
 

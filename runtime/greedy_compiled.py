@@ -21,9 +21,10 @@ from numba import njit
 
 from ascsw.runtime.filter import grid_cells
 
-# Up to this many (visited x previous) pairs a plain scan of all of them beats building the grid: the usual frame,
+# Up to this many (visited x previous) pairs a plain scan of all of them beats building the grid (runtime.filter's
+# DENSE_PAIRS is the same size for the numpy paths, where the choice is against the k-d tree): the usual frame,
 # tens of components, is matched in microseconds (numpy's full table takes ~0.25 ms there with the caches cold).
-DENSE_PAIRS = 4096
+PLAIN_SCAN_PAIRS = 4096
 # At most this many grid cells a side: the grid's memory stays bounded whatever the centroids' spread.
 MAX_CELLS_PER_SIDE = 1024
 # The cell side is at least limit / MAX_RINGS: a search reaches the match distance within MAX_RINGS + 2 rings.
@@ -40,7 +41,7 @@ def _compiled(fn):
 
 
 def greedy_match_compiled(cur: np.ndarray, prev: np.ndarray, order: np.ndarray, limit: float,
-                          dense_pairs: int = DENSE_PAIRS) -> np.ndarray:
+                          dense_pairs: int = PLAIN_SCAN_PAIRS) -> np.ndarray:
     """The same result as runtime.filter.greedy_match_dense: for each component in ``order``, the nearest free
     previous centroid (ties: the smaller index), taken when strictly closer than ``limit``; -1 for none. Only the
     components in ``order`` are visited; the others stay -1. Up to ``dense_pairs`` (visited x previous) pairs, by
@@ -68,7 +69,7 @@ def greedy_match_compiled(cur: np.ndarray, prev: np.ndarray, order: np.ndarray, 
 def warm_up() -> None:
     """Compile (or load from numba's cache) now: the first call otherwise pays it (runtime.filter calls this once
     per process)."""
-    for dense_pairs in (0, DENSE_PAIRS):
+    for dense_pairs in (0, PLAIN_SCAN_PAIRS):
         greedy_match_compiled(np.zeros((1, 2)), np.zeros((1, 2)), np.zeros(1, np.int64), 1.0, dense_pairs)
 
 

@@ -33,9 +33,10 @@ def voxel_centroids_compiled(points: np.ndarray, size: float, planar: bool = Fal
 
 def camera_points_compiled(depth: np.ndarray, pixels: np.ndarray, depth_scale: float, z_range: Tuple[float, float],
                            x_rays: np.ndarray, y_rays: np.ndarray) -> np.ndarray:
-    """(N, 3) float32 camera-frame points of the ``pixels`` (flat indices into ``depth``, ascending) whose depth lies
-    in ``z_range``: z from a uint16 depth times ``depth_scale``, or a float depth as float32; x = x_rays[u] z,
-    y = y_rays[v] z. ``x_rays``/``y_rays``: float32 (u - cx) / fx and (v - cy) / fy per column and row."""
+    """(N, 3) float32 camera-frame points of the ``pixels`` whose depth lies in ``z_range``, in their order: z from a
+    uint16 depth times ``depth_scale``, or a float depth as float32; x = x_rays[u] z, y = y_rays[v] z.
+    ``x_rays``/``y_rays``: float32 (u - cx) / fx and (v - cy) / fy per column and row. ``pixels``: flat indices
+    into ``depth``, which the caller has checked (runtime.projector._checked_pixels): they are not checked here."""
     scale = np.float32(depth_scale) if depth.dtype == np.uint16 else np.float32(1)
     return _camera_points(np.ascontiguousarray(depth).ravel(), np.ascontiguousarray(pixels, np.int64),
                           depth.dtype == np.uint16, scale, np.float32(z_range[0]), np.float32(z_range[1]),
@@ -81,7 +82,7 @@ def _voxels(points, size, planar):
         for i in range(n):
             keys[i] = keys[i] * span + (cells[a, i] - lo)
     # Voxels by hashing, not by sorting the points (numba's sort of a few thousand keys costs more than all the
-    # rest): each point joins its voxel's sums in its original order, then only the voxels are sorted by key (by the caller).
+    # rest): each point joins its voxel's sums in its original order; the caller then sorts only the voxels by key.
     bits = 1
     while (1 << bits) < 2 * n:
         bits += 1

@@ -24,6 +24,9 @@ from ascsw.runtime.geometry import extrinsic_from_height_pitch
 DEPTH_DTYPES = (np.dtype(np.uint16), np.dtype(np.float32), np.dtype(np.float64))
 
 MIN_FOCAL_PX, MAX_FOCAL_PX = 1.0, 1e6  # pixels: below a pixel or beyond a 1000 mm lens on 1 um pixels
+# metres: no depth camera measures a kilometre; beyond, float32 depths near their limit (inf, 1e38) would pass the
+# range check and overflow the voxel grid's integer cells
+MAX_RANGE_M = 1000.0
 
 
 class DepthProjector:
@@ -47,8 +50,10 @@ class DepthProjector:
                              f"fy={fy}; check the camera_info (K) or --intrinsics")
         if depth_scale <= 0 or voxel_size < 0:
             raise AscswError(f"depth_scale must be > 0 and voxel_size >= 0, got {depth_scale} and {voxel_size}")
-        if len(z_range) != 2 or not all(finite(v) for v in z_range) or not 0 <= z_range[0] < z_range[1]:
-            raise AscswError(f"z_range must be (near, far) metres with 0 <= near < far, got {z_range!r}")
+        if (len(z_range) != 2 or not all(finite(v) for v in z_range) or not 0 <= z_range[0] < z_range[1]
+                or z_range[1] > MAX_RANGE_M):
+            raise AscswError(f"z_range must be (near, far) metres with 0 <= near < far <= {MAX_RANGE_M:g}, got "
+                             f"{z_range!r}")
         if resize_mask not in ("nearest", "refuse"):
             raise AscswError("resize_mask must be 'nearest' or 'refuse'")
         if image_size is not None:
@@ -158,7 +163,7 @@ class DepthProjector:
             mask = cv2.resize(mask.astype(np.uint8), (depth.shape[1], depth.shape[0]), interpolation=cv2.INTER_NEAREST)
             pixels = None
         if pixels is not None:
-            flat = pixels
+            flat = _checked_pixels(pixels, depth.size)
         else:
             flat = np.flatnonzero(mask if mask.dtype == np.bool_ else mask != 0)  # bool scans ~15x faster than uint8
         if flat.size == 0:
@@ -188,6 +193,20 @@ class DepthProjector:
             voxels = self._compiled.voxel_centroids if self._compiled is not None else voxel_centroids
             pts = voxels(pts, self.voxel_size, planar=self.constant_z is not None)
         return pts
+
+
+def _checked_pixels(pixels: np.ndarray, size: int) -> np.ndarray:
+    """A caller's ``pixels`` as flat indices into an image of ``size`` pixels, or one clear error: the compiled
+    path reads the depth at them without bounds checks, so an index past the image would read (or crash on)
+    memory that is not the depth's."""
+    pixels = np.asarray(pixels)
+    if pixels.ndim != 1 or not (np.issubdtype(pixels.dtype, np.integer) or pixels.size == 0):
+        raise AscswError(f"pixels must be a 1-D array of flat integer indices, got {pixels.dtype} of shape "
+                         f"{pixels.shape}")
+    if pixels.size and (int(pixels.min()) < 0 or int(pixels.max()) >= size):
+        raise AscswError(f"pixels index {int(pixels.min())}..{int(pixels.max())} outside the depth image's {size} "
+                         "pixels: pass the indices of the mask given with them (SlidingWindowFilter.kept_pixels)")
+    return pixels
 
 
 class CompiledProjection(NamedTuple):

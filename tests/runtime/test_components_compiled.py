@@ -6,7 +6,7 @@ import pytest
 pytest.importorskip("numba")
 
 from ascsw.runtime import SlidingWindowFilter  # noqa: E402
-from ascsw.runtime.components_compiled import emit_kept, label_runs, run_capacity  # noqa: E402
+from ascsw.runtime.components_compiled import RUN_DTYPE, emit_kept, label_runs, run_capacity  # noqa: E402
 from tests.runtime.test_filter import LiteralSW, noisy_sequence  # noqa: E402
 
 
@@ -57,7 +57,7 @@ def masks(seed):
 def test_the_components_are_opencvs_with_numpys_statistics_bit_for_bit(seed, connectivity):
     for i, m in enumerate(masks(seed)):
         for row0, col0, width in ((0, 0, m.shape[1]), (5, 7, m.shape[1] + 20)):  # the box at a frame's corner
-            runs = np.empty((5, run_capacity(m.shape)), np.int64)
+            runs = np.empty((5, run_capacity(m.shape)), RUN_DTYPE)
             n_runs, area, centroids, first = label_runs(m, row0, col0, width, connectivity, runs)
             want_first, want_area, cx, cy = opencv_components(m, row0, col0, width, connectivity)
             assert np.array_equal(first, want_first), f"mask {i}: the components differ"
@@ -81,7 +81,7 @@ def test_a_wrongly_joined_diagonal_is_caught():
     """The check above fails on a real mismatch: two pixels touching only at a corner are one component 8-connected
     and two 4-connected; labelling them with the other connectivity must disagree with OpenCV."""
     m = np.array([[1, 0], [0, 1]], np.uint8)
-    runs = np.empty((5, run_capacity(m.shape)), np.int64)
+    runs = np.empty((5, run_capacity(m.shape)), RUN_DTYPE)
     assert len(label_runs(m, 0, 0, 2, 8, runs)[1]) == 1
     assert len(label_runs(m, 0, 0, 2, 4, runs)[1]) == 2
     assert len(opencv_components(m, 0, 0, 2, 4)[0]) != len(label_runs(m, 0, 0, 2, 8, runs)[1])

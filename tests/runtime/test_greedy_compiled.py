@@ -134,7 +134,8 @@ def test_a_numba_that_cannot_load_falls_back_to_the_tree_with_a_warning(monkeypa
     from ascsw.runtime import projector as projector_module
 
     loaders = (sw_module._load_compiled, sw_module._load_components, projector_module._load_projection)
-    monkeypatch.setitem(sys.modules, "ascsw.runtime.greedy_compiled", None)  # import now raises ImportError
+    for module in ("greedy_compiled", "components_compiled", "projection_compiled"):
+        monkeypatch.setitem(sys.modules, f"ascsw.runtime.{module}", None)  # import now raises ImportError
     for loader in loaders:
         loader.cache_clear()
     try:

@@ -142,3 +142,29 @@ def test_intrinsics_without_a_size_are_for_the_first_frame_they_are_used_with():
     with pytest.raises(AscswError, match="carry no image size"):
         p.project(np.full((240, 320), 255, np.uint8), np.full((240, 320), 1000, np.uint16))
     assert p.geometry_error((120, 160), (120, 160)) is None  # the first mode is still projected
+
+
+@pytest.mark.parametrize("pixels, words", [
+    (np.array([15, 16]), "outside the depth image's 16 pixels"),
+    (np.array([10 ** 7]), "outside the depth image's 16 pixels"),
+    (np.array([-1, 3]), "outside"),
+    (np.array([0.9, 5.5]), "flat integer indices"),
+    (np.ones(16, bool), "flat integer indices"),
+    (np.array([[1, 2]]), "1-D array"),
+])
+def test_pixels_out_of_the_image_are_one_clear_error_on_every_path(monkeypatch, pixels, words):
+    """The compiled path reads the depth at these indices unchecked: an index past the image must be refused
+    before it, not read (or crash on) memory that is not the depth's."""
+    mask, depth = np.ones((4, 4), np.uint8), np.full((4, 4), 1000, np.uint16)
+    for switch in ("1", "0"):
+        monkeypatch.setenv("ASCSW_SW_COMPILED", switch)
+        with pytest.raises(AscswError, match=words):
+            DepthProjector(100.0, 100.0, 2.0, 2.0).project(mask, depth, pixels=pixels)
+    assert len(DepthProjector(100.0, 100.0, 2.0, 2.0, voxel_size=0).project(mask, depth, pixels=np.arange(16))) == 16
+
+
+def test_a_far_bound_beyond_any_depth_camera_is_refused():
+    """Beyond it float32 depths near their limit (inf at 1e39) would pass the range check."""
+    with pytest.raises(AscswError, match="far <= 1000"):
+        DepthProjector(100.0, 100.0, 2.0, 2.0, z_range=(0.0, 1e39))
+    DepthProjector(100.0, 100.0, 2.0, 2.0, z_range=(0.0, 1000.0))
