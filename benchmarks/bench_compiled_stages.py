@@ -9,14 +9,13 @@ inference in the pipeline, where they cost about twice what they cost hot). Ever
 points are checked identical between the two. Medians and p99 per path, and the ratio of the medians.
 Run: python -m benchmarks.bench_compiled_stages [BUNDLE]; writes benchmarks/results/compiled_stages.{json,md,png}.
 """
-import os
 import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
-from benchmarks.common import default_bundle, machine, results_dir, save, sized, stats
+from benchmarks.common import compiled_paths, default_bundle, machine, results_dir, save, sized, stats
 
 FLUSH_BYTES = 64 << 20
 
@@ -33,18 +32,12 @@ def paths(bundle, k):
     """(plain, compiled): each an SW filter with the bundle's setting and a projector."""
     from ascsw.runtime import DepthProjector, Pipeline
 
-    made, previous = {}, os.environ.get("ASCSW_SW_COMPILED")
-    try:
-        for name, switch in (("plain", "0"), ("compiled", "1")):
-            os.environ["ASCSW_SW_COMPILED"] = switch
+    made = {}
+    for name, on in (("plain", False), ("compiled", True)):
+        with compiled_paths(on):
             pipe = Pipeline.from_bundle(bundle, precision="fp32", backend="onnxruntime", threads=1,
                                         projector=DepthProjector(k["fx"], k["fy"], k["cx"], k["cy"], voxel_size=0.02))
-            made[name] = (pipe.sw, pipe.projector)
-    finally:
-        if previous is None:
-            del os.environ["ASCSW_SW_COMPILED"]
-        else:
-            os.environ["ASCSW_SW_COMPILED"] = previous
+        made[name] = (pipe.sw, pipe.projector)
     if made["compiled"][0]._components is None or made["compiled"][1]._compiled is None:
         raise SystemExit("the compiled paths did not load: install the fast-sw extra (numba)")
     return made

@@ -16,7 +16,6 @@ Then OpenVINO's own ``benchmark_app`` (when the installed wheel has it) on the s
 Run: python -m benchmarks.bench_overhead [BUNDLE] [--iterations N]; writes benchmarks/results/overhead.{json,md,png}.
 """
 import argparse
-import os
 import re
 import shutil
 import subprocess
@@ -27,7 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
-from benchmarks.common import default_bundle, machine, results_dir, save, sized, stats
+from benchmarks.common import compiled_paths, default_bundle, machine, results_dir, save, sized, stats
 
 VARIANTS = ("bare", "score", "process")
 THREADS = 2
@@ -101,17 +100,10 @@ def plain_twin(pipe, k):
 
     if pipe.sw is None or pipe.sw._components is None:
         return None
-    previous = os.environ.get("ASCSW_SW_COMPILED")
-    os.environ["ASCSW_SW_COMPILED"] = "0"
-    try:
+    with compiled_paths(False):
         s = pipe.sw.settings()
         sw = SlidingWindowFilter(s.kernel, s.window, s.tolerance, s.match_distance, s.morph, s.connectivity)
         projector = DepthProjector(k["fx"], k["fy"], k["cx"], k["cy"])
-    finally:
-        if previous is None:
-            del os.environ["ASCSW_SW_COMPILED"]
-        else:
-            os.environ["ASCSW_SW_COMPILED"] = previous
     return Pipeline(pipe.segmenter, sw, projector)
 
 

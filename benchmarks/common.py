@@ -1,5 +1,6 @@
 """Shared helpers for the benchmark scripts: machine description, stats, result files, and the two switches a test
 run sets (``ASCSW_BENCH_QUICK=1``: a smoke run, ``ASCSW_BENCH_RESULTS=DIR``: where its results go)."""
+import contextlib
 import datetime
 import json
 import os
@@ -78,3 +79,18 @@ def save(name, payload, markdown):
     (out / f"{name}.json").write_text(json.dumps(payload, indent=2))
     (out / f"{name}.md").write_text(markdown)
     print(markdown)
+
+
+@contextlib.contextmanager
+def compiled_paths(on: bool):
+    """Objects made inside use the fast-sw extra's compiled paths (``on``) or the numpy/OpenCV ones
+    (``ASCSW_SW_COMPILED=0``); the variable is restored after, whatever it was."""
+    previous = os.environ.get("ASCSW_SW_COMPILED")
+    os.environ["ASCSW_SW_COMPILED"] = "1" if on else "0"
+    try:
+        yield
+    finally:
+        if previous is None:
+            del os.environ["ASCSW_SW_COMPILED"]
+        else:
+            os.environ["ASCSW_SW_COMPILED"] = previous
