@@ -93,7 +93,7 @@ else
   export ASCSW_BENCH_BUNDLE=$B
 fi
 for script in bench_inference bench_backends bench_runtime_stages bench_memory bench_threading bench_input_limits \
-              bench_overhead bench_sw_noisy bench_compiled_stages; do
+              bench_overhead bench_folded_graph bench_sw_noisy bench_compiled_stages; do
   step "$script"; python -m "benchmarks.$script" "$B"
 done
 step "bench_mask_resize"; python -m benchmarks.bench_mask_resize "$SMALL"

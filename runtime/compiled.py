@@ -13,6 +13,7 @@ import warnings
 from typing import Callable, Optional, TypeVar
 
 T = TypeVar("T")
+F = TypeVar("F", bound=Callable)
 
 
 def allowed() -> bool:
@@ -31,3 +32,15 @@ def load_or_warn(load: Callable[[], T], what: str, instead: str, stacklevel: int
                       f"{instead}. Install a numba that matches this numpy, or set ASCSW_SW_COMPILED=0.",
                       RuntimeWarning, stacklevel=stacklevel + 1)
         return None
+
+
+def jit(fn: F) -> F:
+    """numba's compilation of ``fn`` (for the compiled modules, which import numba anyway), cached on disk where
+    numba finds a writable place (the package's __pycache__, or NUMBA_CACHE_DIR); a read-only install without one
+    compiles once per process instead (~1 s at start)."""
+    from numba import njit
+
+    try:
+        return njit(cache=True)(fn)
+    except RuntimeError:  # "cannot cache function ...: no locator available"
+        return njit(fn)

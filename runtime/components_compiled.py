@@ -19,7 +19,7 @@ from typing import Tuple
 import cv2
 import numpy as np
 
-from ascsw.runtime.greedy_compiled import _compiled
+from ascsw.runtime.compiled import jit
 
 RUN_DTYPE = np.int32  # a run's row, start, end, parent and component: all below 2**31 for any image OpenCV takes
 
@@ -68,7 +68,7 @@ def warm_up() -> None:
     emit_kept(runs, n_runs, np.ones(len(area), np.bool_), 0, 0, 4, 255, np.zeros(frame.size, np.uint8), int(area.sum()))
 
 
-@_compiled
+@jit
 def _join_above(k, run_start, run_end, parent, above_hi, eight, p):
     """Join run k (complete) with the runs of the row above that touch it: overlapping, or (8-connected) diagonal
     at either end. ``p``: the first run above that might. Returns the first that might touch a later run of k's
@@ -87,7 +87,7 @@ def _join_above(k, run_start, run_end, parent, above_hi, eight, p):
     return p
 
 
-@_compiled
+@jit
 def _find(parent, a):
     while parent[a] != a:
         parent[a] = parent[parent[a]]  # path halving
@@ -95,7 +95,7 @@ def _find(parent, a):
     return a
 
 
-@_compiled
+@jit
 def _label(pts, row0, col0, width, eight, runs):
     run_row, run_start, run_end, parent, comp = runs[0], runs[1], runs[2], runs[3], runs[4]
     n_runs = 0
@@ -149,7 +149,7 @@ def _label(pts, row0, col0, width, eight, runs):
     return n_runs, n, area, sx, sy, first
 
 
-@_compiled
+@jit
 def _emit(runs, n_runs, keep, row0, col0, width, on, out, kept):
     run_row, run_start, run_end, comp = runs[0], runs[1], runs[2], runs[4]
     m = 0

@@ -90,43 +90,72 @@ class FrameProcessing:
         self.mean, self.std = [float(v) for v in mean], [float(v) for v in std]
         self.colour_order, self.cable_channel = colour_order, int(cable_channel)
         self.threshold_score = float(threshold_score)
+        # the float32 constants of the normalisation (p - mean_255) * inverse_std_255, as the graph holds them
+        self.mean_255 = np.float32([255.0 * v for v in self.mean]).reshape(1, 1, 1, 3)
+        self.inverse_std_255 = np.float32([1.0 / (255.0 * v) for v in self.std]).reshape(1, 1, 1, 3)
 
-    def fold_input(self, ppp: Any) -> None:
-        """uint8 NHWC RGB frames -> the model's normalised NCHW input: (p - 255 mean) / (255 std)."""
+    def frame_input(self, name: str = "frame", size: Optional[Tuple[Any, Any]] = None) -> Tuple[Any, Any]:
+        """(a uint8 (1, h, w, 3) RGB frame parameter, the model's normalised (1, 3, h, w) float32 input made from
+        it): (p - 255 mean) * (1 / (255 std)), channels in the model's colour order.
+
+        Written as graph operations in the frame's NHWC layout with the transpose last, rather than with
+        OpenVINO's PrePostProcessor: that put its transpose first and the CPU plugin then reordered the normalised
+        tensor back to NHWC for the first convolution (three passes over the frame); here the plugin folds the
+        transpose into that reorder. 1.1 ms less per 480x640 frame on the 2-core Skylake-SP Xeon, the same values
+        (benchmarks/results/folded_graph.md)."""
         import openvino as ov
-        from openvino.preprocess import ColorFormat
-
-        inp = ppp.input(0)
-        inp.tensor().set_element_type(ov.Type.u8).set_layout(ov.Layout("NHWC")).set_color_format(ColorFormat.RGB)
-        inp.model().set_layout(ov.Layout("NCHW"))
-        steps = inp.preprocess().convert_element_type(ov.Type.f32)
-        if self.colour_order == "bgr":
-            steps.convert_color(ColorFormat.BGR)
-        steps.mean([255.0 * v for v in self.mean]).scale([255.0 * v for v in self.std])
-
-    def __call__(self, graph: Any) -> Any:
-        """The model with the frame's preprocessing folded in and, for 1- or 2-channel outputs, a mask output."""
-        from openvino.preprocess import PrePostProcessor
 
         ops = _opset()
-        ppp = PrePostProcessor(graph)
-        self.fold_input(ppp)
-        graph = ppp.build()
-        logits = graph.get_results()[0].input_value(0)
+        h, w = size or self.input_size
+        frame = ops.parameter(ov.PartialShape([1, h, w, 3]), ov.Type.u8, name=name)
+        x = frame.output(0)
+        if self.colour_order == "bgr":
+            x = ops.gather(x, ops.constant(np.int64([2, 1, 0])), ops.constant(np.int64(3))).output(0)
+        x = ops.convert(x, ov.Type.f32)
+        x = ops.multiply(ops.subtract(x, ops.constant(self.mean_255)), ops.constant(self.inverse_std_255))
+        return frame, ops.transpose(x, ops.constant(np.int64([0, 3, 1, 2])))
+
+    def fold_input(self, graph: Any) -> Any:
+        """``graph`` taking uint8 NHWC RGB frames (:meth:`frame_input`) instead of its normalised NCHW input, at the
+        graph's own height and width (a graph that disagrees with its metadata is then refused by name, not by a
+        shape error inside OpenVINO)."""
+        (parameter,) = graph.get_parameters()
+        shape = parameter.get_partial_shape()
+        frame, normalised = self.frame_input(parameter.get_friendly_name(), (shape[2], shape[3]))
+        for consumer in list(parameter.output(0).get_target_inputs()):
+            consumer.replace_source_output(normalised.output(0))
+        graph.replace_parameter(0, frame)
+        graph.validate_nodes_and_infer_types()
+        return graph
+
+    def mask_of(self, logits: Any) -> Optional[Any]:
+        """The uint8 {0, 255} mask node of a 1- or 2-channel logits output (None for more channels: a softmax,
+        whose mask is made from the logits outside the graph)."""
+        ops = _opset()
         channels = logits.get_partial_shape()[1]
         if not channels.is_static or channels.get_length() not in (1, 2):
-            return graph  # a softmax over more classes: the mask is made from the logits outside the graph
-
+            return None
         if channels.get_length() == 1:
             score = logits
         else:
-            # Split, not two Gathers: OpenVINO splits the channels in place, where each Gather copied its channel
-            # (0.6 ms of a 20 ms frame at 480x640 on the 2-core Xeon, the two compiled side by side and interleaved)
-            parts = ops.split(logits, ops.constant(np.int64(1)), 2)
-            score = ops.subtract(parts.output(self.cable_channel), parts.output(1 - self.cable_channel))
+            # The cable channel minus the other as one multiply-and-sum over the channels: x * +-1 is exact and a
+            # sum of two terms is rounded once, so this is the subtraction's float32 value. A Split and a Subtract
+            # cost 2.4 ms more at 480x640 on the Skylake-SP Xeon (the plugin has only a reference Split for the
+            # channels of its NHWC layout); a 1x1 convolution would be cheaper still, but where the CPU infers in
+            # bf16 its plugin runs convolutions in bf16 and keeps only the graph's tail after the last one in f32
+            # (Graph::EnforceInferencePrecision in openvino's src/plugins/intel_cpu/src/graph.cpp)
+            weights = np.full((1, 2, 1, 1), -1.0, np.float32)
+            weights[0, self.cable_channel] = 1.0
+            score = ops.reduce_sum(ops.multiply(logits, ops.constant(weights)), ops.constant(np.int64([1])), True)
         cable = ops.greater(score, ops.constant(np.float32(self.threshold_score)))
-        mask = ops.select(cable, ops.constant(np.uint8(255)), ops.constant(np.uint8(0)))
-        graph.add_outputs([mask.output(0)])
+        return ops.select(cable, ops.constant(np.uint8(255)), ops.constant(np.uint8(0)))
+
+    def __call__(self, graph: Any) -> Any:
+        """The model with the frame's preprocessing folded in and, for 1- or 2-channel outputs, a mask output."""
+        graph = self.fold_input(graph)
+        mask = self.mask_of(graph.get_results()[0].input_value(0))
+        if mask is not None:
+            graph.add_outputs([mask.output(0)])
         return graph
 
     def mask_only(self, graph: Any) -> Any:
@@ -144,15 +173,9 @@ class FrameProcessing:
     def identity(self) -> Any:
         """A model that is only the folded preprocessing: what the network receives, for parity's check."""
         import openvino as ov
-        from openvino.preprocess import PrePostProcessor
 
-        ops = _opset()
-        h, w = self.input_size
-        x = ops.parameter([1, 3, h, w], ov.Type.f32, name="input")
-        graph = ov.Model([ops.result(x)], [x], "preprocessing")
-        ppp = PrePostProcessor(graph)
-        self.fold_input(ppp)
-        return ppp.build()
+        frame, normalised = self.frame_input()
+        return ov.Model([_opset().result(normalised)], [frame], "preprocessing")
 
 
 class OpenVinoEngine:

@@ -17,8 +17,8 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
 
+from ascsw.runtime.compiled import jit
 from ascsw.runtime.filter import grid_cells
 
 # Up to this many (visited x previous) pairs a plain scan of all of them beats building the grid (runtime.filter's
@@ -29,15 +29,6 @@ PLAIN_SCAN_PAIRS = 4096
 MAX_CELLS_PER_SIDE = 1024
 # The cell side is at least limit / MAX_RINGS: a search reaches the match distance within MAX_RINGS + 2 rings.
 MAX_RINGS = 64
-
-
-def _compiled(fn):
-    """numba's compilation, cached on disk where numba finds a writable place (the package's __pycache__, or
-    NUMBA_CACHE_DIR); a read-only install without one compiles once per process instead (~1 s at start)."""
-    try:
-        return njit(cache=True)(fn)
-    except RuntimeError:  # "cannot cache function ...: no locator available"
-        return njit(fn)
 
 
 def greedy_match_compiled(cur: np.ndarray, prev: np.ndarray, order: np.ndarray, limit: float,
@@ -73,7 +64,7 @@ def warm_up() -> None:
         greedy_match_compiled(np.zeros((1, 2)), np.zeros((1, 2)), np.zeros(1, np.int64), 1.0, dense_pairs)
 
 
-@_compiled
+@jit
 def spec_distance(ax: float, ay: float, bx: float, by: float) -> float:
     """runtime.filter._distances for one pair, with its arithmetic (dx, dy as current minus previous)."""
     dx = ax - bx
@@ -81,7 +72,7 @@ def spec_distance(ax: float, ay: float, bx: float, by: float) -> float:
     return math.sqrt(dx * dx + dy * dy)
 
 
-@_compiled
+@jit
 def _match_dense(cur, prev, order, limit, match):
     taken = np.zeros(prev.shape[0], np.bool_)
     for t in range(order.shape[0]):
@@ -99,7 +90,7 @@ def _match_dense(cur, prev, order, limit, match):
             match[c] = best_j
 
 
-@_compiled
+@jit
 def _match(cur, prev, order, limit, size, lo_x, lo_y, nx, ny, key, members, starts, match):
     taken = np.zeros(prev.shape[0], np.bool_)
     free = starts[1:] - starts[:-1]  # free centroids per cell: empty cells are skipped without a look inside

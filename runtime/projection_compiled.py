@@ -18,7 +18,7 @@ from typing import Tuple
 
 import numpy as np
 
-from ascsw.runtime.greedy_compiled import _compiled
+from ascsw.runtime.compiled import jit
 
 
 def voxel_centroids_compiled(points: np.ndarray, size: float, planar: bool = False) -> np.ndarray:
@@ -51,7 +51,7 @@ def warm_up() -> None:
     voxel_centroids_compiled(np.zeros((2, 3), np.float32), 0.02)
 
 
-@_compiled
+@jit
 def _camera_points(depth, pixels, scaled, scale, near, far, x_rays, y_rays, width):
     pts = np.empty((pixels.shape[0], 3), np.float32)
     m = 0
@@ -68,7 +68,7 @@ def _camera_points(depth, pixels, scaled, scale, near, far, x_rays, y_rays, widt
     return pts[:m]
 
 
-@_compiled
+@jit
 def _voxels(points, size, planar):
     n = points.shape[0]
     cells = np.empty((3, n), np.int64)

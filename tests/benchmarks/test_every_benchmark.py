@@ -100,6 +100,7 @@ RUNS: Dict[str, Run] = {
     "bench_input_limits": Run(lambda b: [[str(b.bundle)]], stems("input_limits")),
     "bench_compiled_stages": Run(lambda b: [[str(b.bundle)]],
                                  stems("compiled_stages", kinds=(".json", ".md", ".png"))),
+    "bench_folded_graph": Run(lambda b: [[str(b.bundle)]], stems("folded_graph", kinds=(".json", ".md", ".png"))),
     "bench_mask_resize": Run(lambda b: [[str(b.bundle)]], stems("mask_resize")),
     "bench_memory": Run(lambda b: [[str(b.bundle)]], stems("memory")),
     "bench_overhead": Run(lambda b: [[str(b.bundle)]], stems("overhead", kinds=(".json", ".md", ".png"))),

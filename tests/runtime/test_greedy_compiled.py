@@ -164,12 +164,14 @@ def test_a_numba_that_cannot_load_falls_back_to_the_tree_with_a_warning(monkeypa
 
 def test_without_a_writable_cache_it_compiles_per_process(monkeypatch):
     """numba refuses cache=True where it finds no writable folder (a read-only install, no NUMBA_CACHE_DIR)."""
-    from ascsw.runtime import greedy_compiled
+    import numba
+
+    from ascsw.runtime.compiled import jit
 
     def njit(fn=None, cache=False):
         if cache:
             raise RuntimeError("cannot cache function 'f': no locator available for file 'x.py'")
         return lambda *a: "compiled without a cache"
 
-    monkeypatch.setattr(greedy_compiled, "njit", njit)
-    assert greedy_compiled._compiled(lambda: None)() == "compiled without a cache"
+    monkeypatch.setattr(numba, "njit", njit)
+    assert jit(lambda: None)() == "compiled without a cache"

@@ -115,6 +115,72 @@ def test_the_folded_preprocessing_is_the_numpy_one_within_rounding(colour_order)
 
 
 @pytest.mark.parametrize("precision", ["fp32", "int8"])
+@pytest.mark.parametrize("colour_order", ["rgb", "bgr"])
+def test_the_folded_preprocessing_gives_openvinos_own_logits(tiny_bundle, precision, colour_order):
+    """The runtime's graph for the frame's preprocessing (NHWC operations, the transpose last) gives the network's
+    logits exactly as OpenVINO's PrePostProcessor with the same steps does, which it replaced for speed. Compared
+    through the whole compiled model, as the plugin fuses the normalisation with what follows it."""
+    import openvino as ov
+    from openvino.preprocess import ColorFormat, PrePostProcessor
+
+    from ascsw.runtime.engines import FrameProcessing
+    from ascsw.runtime.sessions import create_openvino
+
+    seg = Segmenter(tiny_bundle, precision=precision, backend="openvino", inference_precision="f32")
+    meta = seg.metadata
+    fold = FrameProcessing(meta.input_size, meta.mean, meta.std, colour_order, meta.cable_channel, 0.0)
+
+    def openvinos_own(graph):
+        ppp = PrePostProcessor(graph)
+        ppp.input(0).tensor().set_element_type(ov.Type.u8).set_layout(ov.Layout("NHWC")) \
+            .set_color_format(ColorFormat.RGB)
+        ppp.input(0).model().set_layout(ov.Layout("NCHW"))
+        steps = ppp.input(0).preprocess().convert_element_type(ov.Type.f32)
+        if colour_order == "bgr":
+            steps.convert_color(ColorFormat.BGR)
+        steps.mean([255 * v for v in meta.mean]).scale([255 * v for v in meta.std])
+        return ppp.build()
+
+    model, external = seg.bundle.read_artifact(seg.bundle.artifact("onnx", seg.precision))
+    frames = np.random.default_rng(4).integers(0, 256, (2, 1, *meta.input_size, 3), dtype=np.uint8)
+    logits = []
+    for prepare in (fold.fold_input, openvinos_own):
+        request = create_openvino(model, "tiny", 2, "f32", external, prepare)[0].create_infer_request()
+        for frame in frames:
+            request.infer({0: frame})
+            logits.append(request.get_output_tensor(0).data.copy())
+    assert logits[0].shape[1] == 2
+    for ours, theirs in zip(logits[:2], logits[2:]):
+        assert np.array_equal(ours, theirs)
+
+
+@pytest.mark.parametrize("precision", ["fp32", "int8"])
+@pytest.mark.parametrize("quantile", [0.5, 0.9])
+def test_the_folded_mask_is_the_float32_threshold_of_the_logits(tiny_bundle, precision, quantile):
+    """The mask the compiled model gives beside its logits is numpy's float32 (cable - other) > threshold score of
+    those same logits, pixel for pixel. The threshold score is one of the scores themselves (a quantile of the
+    first frame's), so that there are pixels on both sides and pixels exactly at it, which must not be cable."""
+    from ascsw.runtime.engines import OpenVinoEngine
+    from ascsw.runtime.preprocess import cable_score
+    from ascsw.runtime.segmenter import frame_processing
+
+    seg = Segmenter(tiny_bundle, precision=precision, backend="openvino", inference_precision="f32")
+    rng = np.random.default_rng(6)
+    rgbs = [rng.integers(0, 256, tuple(seg.preprocess.size) + (3,), dtype=np.uint8) for _ in range(3)]
+    scores = cable_score(seg.engine.infer_frame(seg.frames.prepare(rgbs[0]))[0], seg.cable_channel)
+    frames = frame_processing(seg.metadata)
+    frames.threshold_score = float(np.sort(scores, axis=None)[int(quantile * scores.size)])
+    model, external = seg.bundle.read_artifact(seg.bundle.artifact("onnx", seg.precision))
+    engine = OpenVinoEngine(model, "tiny", 2, external, seg.precision, "f32", frames)
+    for rgb in rgbs:
+        logits, mask = engine.infer_frame(seg.frames.prepare(rgb))
+        score = cable_score(logits, seg.cable_channel)
+        expected = np.where(score > np.float32(frames.threshold_score), 255, 0)
+        assert 0 < np.count_nonzero(mask) < mask.size
+        assert np.array_equal(mask, expected.astype(np.uint8))
+
+
+@pytest.mark.parametrize("precision", ["fp32", "int8"])
 @pytest.mark.parametrize("frame_hw", [(224, 224), (240, 320)])
 def test_the_folded_path_gives_the_tensor_paths_masks(tiny_bundle, precision, frame_hw):
     """Segmenter on OpenVINO (uint8 frame in, mask out of the compiled model) against the same artifact fed the
@@ -143,14 +209,14 @@ def test_parity_checks_the_folded_path_and_catches_a_wrong_fold(tiny_bundle, mon
     from ascsw.runtime.engines import FrameProcessing
 
     assert verify(str(tiny_bundle)).ok
-    good = FrameProcessing.fold_input
+    good = FrameProcessing.frame_input
 
-    def without_normalisation(self, ppp):
+    def without_normalisation(self, *args):
         self_copy = FrameProcessing(self.input_size, (0.0, 0.0, 0.0), (1 / 255, 1 / 255, 1 / 255),
                                     self.colour_order, self.cable_channel, self.threshold_score)
-        good(self_copy, ppp)
+        return good(self_copy, *args)
 
-    monkeypatch.setattr(FrameProcessing, "fold_input", without_normalisation)
+    monkeypatch.setattr(FrameProcessing, "frame_input", without_normalisation)
     report = verify(str(tiny_bundle))
     assert not report.ok
     assert any("openvino" in p and "preprocess_max_abs" in p for p in report.problems), report.problems
