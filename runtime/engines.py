@@ -96,12 +96,13 @@ class FrameProcessing:
 
     def frame_input(self, name: str = "frame", size: Optional[Tuple[Any, Any]] = None) -> Tuple[Any, Any]:
         """(a uint8 (1, h, w, 3) RGB frame parameter, the model's normalised (1, 3, h, w) float32 input made from
-        it): (p - 255 mean) * (1 / (255 std)), channels in the model's colour order.
+        it): (p - 255 mean) * (1 / (255 std)), channels in the model's colour order (the CPU plugin makes the two
+        one multiply-add, as it did PrePostProcessor's steps: tests/runtime/test_openvino.py compares the logits).
 
         Written as graph operations in the frame's NHWC layout with the transpose last, rather than with
         OpenVINO's PrePostProcessor: that put its transpose first and the CPU plugin then reordered the normalised
         tensor back to NHWC for the first convolution (three passes over the frame); here the plugin folds the
-        transpose into that reorder. 1.1 ms less per 480x640 frame on the 2-core Skylake-SP Xeon, the same values
+        transpose into that reorder. About 1.1 ms less per 480x640 frame on the 2-core Skylake-SP Xeon, the same values
         (benchmarks/results/folded_graph.md)."""
         import openvino as ov
 
@@ -140,7 +141,7 @@ class FrameProcessing:
         else:
             # The cable channel minus the other as one multiply-and-sum over the channels: x * +-1 is exact and a
             # sum of two terms is rounded once, so this is the subtraction's float32 value. A Split and a Subtract
-            # cost 2.4 ms more at 480x640 on the Skylake-SP Xeon (the plugin has only a reference Split for the
+            # cost 2.3 ms more at 480x640 on the Skylake-SP Xeon (the plugin has only a reference Split for the
             # channels of its NHWC layout); a 1x1 convolution would be cheaper still, but where the CPU infers in
             # bf16 its plugin runs convolutions in bf16 and keeps only the graph's tail after the last one in f32
             # (Graph::EnforceInferencePrecision in openvino's src/plugins/intel_cpu/src/graph.cpp)
