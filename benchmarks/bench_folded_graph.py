@@ -60,7 +60,8 @@ def previous_fold(frames):
 
 
 def compiled_variants(seg):
-    """{variant: (infer request with PERF_COUNT, the input it is fed per frame: 'tensor' or 'frame')}."""
+    """{variant: an infer request of its compiled model, PERF_COUNT on}: the bare one takes the float tensor, the
+    others the uint8 frame."""
     import openvino as ov
 
     model, external = seg.bundle.read_artifact(seg.bundle.artifact("onnx", seg.precision))
