@@ -19,7 +19,6 @@ reported beside it, its ratio to the bare call the same as ``bench_overhead``'s,
 Run: python -m benchmarks.bench_folded_graph [BUNDLE]; writes benchmarks/results/folded_graph.{json,md,png}.
 """
 import sys
-import tempfile
 import time
 from collections import defaultdict
 from pathlib import Path
@@ -32,7 +31,7 @@ THREADS = 2
 VARIANTS = ("bare", "runtime", "previous")
 
 
-def previous_fold(frames):
+def previous_fold(fold):
     """The fold before 2026-12-16, for comparison: PrePostProcessor steps, then Split and Subtract, mask only."""
     import openvino as ov
     from openvino.preprocess import ColorFormat, PrePostProcessor
@@ -46,13 +45,13 @@ def previous_fold(frames):
         inp.tensor().set_element_type(ov.Type.u8).set_layout(ov.Layout("NHWC")).set_color_format(ColorFormat.RGB)
         inp.model().set_layout(ov.Layout("NCHW"))
         steps = inp.preprocess().convert_element_type(ov.Type.f32)
-        if frames.colour_order == "bgr":
+        if fold.colour_order == "bgr":
             steps.convert_color(ColorFormat.BGR)
-        steps.mean([255.0 * v for v in frames.mean]).scale([255.0 * v for v in frames.std])
+        steps.mean([255.0 * v for v in fold.mean]).scale([255.0 * v for v in fold.std])
         graph = ppp.build()
         parts = ops.split(graph.get_results()[0].input_value(0), ops.constant(np.int64(1)), 2)
-        score = ops.subtract(parts.output(frames.cable_channel), parts.output(1 - frames.cable_channel))
-        cable = ops.greater(score, ops.constant(np.float32(frames.threshold_score)))
+        score = ops.subtract(parts.output(fold.cable_channel), parts.output(1 - fold.cable_channel))
+        cable = ops.greater(score, ops.constant(np.float32(fold.threshold_score)))
         mask = ops.select(cable, ops.constant(np.uint8(255)), ops.constant(np.uint8(0)))
         return ov.Model([ops.result(mask)], graph.get_parameters(), "previous")
 
@@ -60,22 +59,15 @@ def previous_fold(frames):
 
 
 def compiled_variants(seg):
-    """{variant: an infer request of its compiled model, PERF_COUNT on}: the bare one takes the float tensor, the
-    others the uint8 frame."""
-    import openvino as ov
+    """{variant: an infer request of its compiled model, made as the runtime makes it (same threads and precision
+    hint) with PERF_COUNT on}: the bare one takes the float tensor, the others the uint8 frame."""
+    from ascsw.runtime.sessions import create_openvino
 
     model, external = seg.bundle.read_artifact(seg.bundle.artifact("onnx", seg.precision))
-    if external:
-        raise SystemExit("bench_folded_graph reads single-file ONNX artifacts only")
-    path = Path(tempfile.mkdtemp()) / "model.onnx"
-    path.write_bytes(model)
-    config = {"PERFORMANCE_HINT": "LATENCY", "INFERENCE_NUM_THREADS": THREADS, "PERF_COUNT": True}
-    if seg.engine.hint:
-        config["INFERENCE_PRECISION_HINT"] = seg.engine.hint
-    core = ov.Core()
-    frames = seg.engine.frames
-    prepares = {"bare": lambda g: g, "runtime": frames.mask_only, "previous": previous_fold(frames)}
-    return {name: core.compile_model(prepare(core.read_model(str(path))), "CPU", config).create_infer_request()
+    fold = seg.engine.frames
+    prepares = {"bare": None, "runtime": fold.mask_only, "previous": previous_fold(fold)}
+    return {name: create_openvino(model, name, THREADS, seg.engine.hint, external, prepare,
+                                  {"PERF_COUNT": True})[0].create_infer_request()
             for name, prepare in prepares.items()}
 
 

@@ -112,10 +112,12 @@ def openvino_available() -> bool:
 
 def create_openvino(model: bytes, name: str, threads: Optional[int], inference_precision: Optional[str],
                     external: Optional[Dict[str, bytes]] = None,
-                    prepare: Optional[Callable[[Any], Any]] = None) -> Tuple[Any, float]:
+                    prepare: Optional[Callable[[Any], Any]] = None,
+                    extra_config: Optional[Dict[str, Any]] = None) -> Tuple[Any, float]:
     """(OpenVINO CompiledModel on the CPU, seconds to compile it). Latency hint and a fixed thread count, as the
     onnxruntime path has; ``inference_precision`` 'f32' or 'bf16' (None: what OpenVINO picks for this CPU);
-    ``prepare`` rewrites the read model before it is compiled (the runtime folds its pre/post-processing in)."""
+    ``prepare`` rewrites the read model before it is compiled (the runtime folds its pre/post-processing in);
+    ``extra_config``: further CPU plugin settings (a benchmark's per-node counters, PERF_COUNT)."""
     import io
 
     try:
@@ -127,6 +129,7 @@ def create_openvino(model: bytes, name: str, threads: Optional[int], inference_p
         config["INFERENCE_NUM_THREADS"] = int(threads)
     if inference_precision:
         config["INFERENCE_PRECISION_HINT"] = inference_precision
+    config.update(extra_config or {})
     t0 = time.perf_counter()
     with checked_model_file(model, name, external) as path:
         try:
