@@ -14,6 +14,11 @@ The three run in one loop, one call each per iteration, in an order that rotates
 from the shared machine falls on all of them alike; medians and p99 per variant, and the ratios of the medians.
 Then OpenVINO's own ``benchmark_app`` (when the installed wheel has it) on the same file, alone, for reference.
 Run: python -m benchmarks.bench_overhead [BUNDLE] [--iterations N]; writes benchmarks/results/overhead.{json,md,png}.
+
+``--lighter-network`` measures the same way around a lighter stand-in for the bundle's network (benchmarks/
+lighter_network.py: the same architecture, input size, preprocessing and SW; a quarter of the width, random
+weights, masks covering what the bundle's cover): for CPUs on which the bundle's own network is so slow that the
+milliseconds around it vanish in the noise. Writes overhead_lighter.{json,md,png}.
 """
 import argparse
 import re
@@ -273,6 +278,29 @@ def against_benchmark_app(pipe, frames, model_path, threads, rounds, seconds):
     return summary
 
 
+def stand_in(bundle, frames, cover, work, precisions):
+    """(the lighter stand-in's bundle, exported under ``work`` in ``precisions``, and what describes it) for
+    ``bundle``'s network; its masks cover ``cover`` of the first frame, or what the bundle's fp32 masks cover of the
+    first frames."""
+    from ascsw.runtime import Segmenter
+    from ascsw.runtime.bundle import Bundle
+    from benchmarks.lighter_network import HEAD_CHANNELS, WIDTH, lighter_bundle
+
+    seg = Segmenter(bundle, precision="fp32", threads=THREADS)
+    reference_cover = float(np.mean([(seg.segment(f.rgb) > 0).mean() for f in frames[:3]]))
+    del seg
+    cover = reference_cover if cover is None else cover
+    if not 0 < cover < 1:
+        raise SystemExit(f"bench_overhead: the stand-in's masks would cover {cover:.2%} of the frame (the bundle's "
+                         f"cover {reference_cover:.2%}); give --cover, a fraction between 0 and 1")
+    print(f"exporting a lighter stand-in for {bundle}'s network (masks covering {cover:.2%})", flush=True)
+    lighter = lighter_bundle(bundle, work / "lighter", cover, frames[0].rgb, precisions)
+    macs = lambda b: Bundle(b).manifest.complexity.get("macs", 0)  # noqa: E731
+    return lighter, {"reference": str(bundle), "architecture": Bundle(bundle).manifest.metadata.architecture,
+                     "width_mult": WIDTH, "head_channels": HEAD_CHANNELS, "macs": macs(lighter),
+                     "reference_macs": macs(bundle), "cover": cover, "reference_cover": reference_cover}
+
+
 def plot(payload, path):
     import matplotlib
 
@@ -322,7 +350,13 @@ def main():
     ap.add_argument("--app-rounds", type=int, default=sized(18, 3),
                     help="rounds of benchmark_app, the bare call and Pipeline.process (OpenVINO int8), in turn")
     ap.add_argument("--round-seconds", type=int, default=sized(2, 1), help="seconds of each of the three per round")
-    ap.add_argument("--out", default="overhead", help="results name under benchmarks/results/")
+    ap.add_argument("--lighter-network", action="store_true",
+                    help="measure around a lighter stand-in for the bundle's network (benchmarks/lighter_network.py)")
+    ap.add_argument("--cover", type=float, default=None,
+                    help="with --lighter-network: the fraction of a frame its masks cover (default: the bundle's "
+                         "fp32 masks' on the first frames)")
+    ap.add_argument("--out", default=None,
+                    help="results name under benchmarks/results/ (default: overhead, or overhead_lighter)")
     ap.add_argument("--code-label", default=None, help="which runtime code ran (e.g. a commit before the change)")
     args = ap.parse_args()
     global THREADS
@@ -334,6 +368,11 @@ def main():
     bundle = Path(args.bundle) if args.bundle else default_bundle()
     seq = render_sequence(42, 0, frames=sized(60, 3))
     frames, k = list(seq), seq.info["intrinsics"]
+    out = args.out or ("overhead_lighter" if args.lighter_network else "overhead")
+    scratch = tempfile.TemporaryDirectory()
+    network = None
+    if args.lighter_network:
+        bundle, network = stand_in(bundle, frames, args.cover, Path(scratch.name), args.precisions)
     runs = []
     for backend in args.backends:
         if backend == "openvino" and not openvino_available():
@@ -351,10 +390,10 @@ def main():
                   f" stream {r['blocks']['ratio_stream_to_bare']:.3f}x", flush=True)
             del pipe
     app = {}
-    if openvino_available():
-        with tempfile.TemporaryDirectory() as tmp:  # the checked bytes, as the runtime reads them
-            from ascsw.runtime.bundle import Bundle
+    from ascsw.runtime.bundle import Bundle
 
+    if openvino_available() and "int8" in Bundle(bundle).precisions():  # the stand-in has only what is measured
+        with tempfile.TemporaryDirectory() as tmp:  # the checked bytes, as the runtime reads them
             b = Bundle(bundle)
             a = b.artifact("onnx", "int8")
             model, _ = b.read_artifact(a)
@@ -373,7 +412,7 @@ def main():
                "threads": args.threads, "runs": runs, "benchmark_app": app, "code": args.code_label or "this checkout"}
     lines = [f"# Pipeline overhead over the bare backend call, {m['cpu']} ({m['cores']} cores, shared with other "
              f"jobs), {m['date']}\n",
-             f"Bundle {bundle.name}; 640x480 frames; {args.threads} threads; {args.iterations} interleaved iterations "
+             f"Bundle {bundle.name if network is None else 'the stand-in (below)'}; 640x480 frames; {args.threads} threads; {args.iterations} interleaved iterations "
              "(bare call, Segmenter.score, Pipeline.process and, with the fast-sw extra, Pipeline.process without its "
              "compiled paths; one each per iteration, rotating order). "
              "Ratios are of the medians. `python -m benchmarks.bench_overhead`.\n",
@@ -449,8 +488,8 @@ def main():
         lines.insert(2, f"Runtime code: {args.code_label}.\n")
     else:
         lines += ["", "What the runtime does around the network (see runtime/segmenter.py FramePath): on OpenVINO the "
-                  "frame's layout, colour order and mean/std are folded into the compiled model (PrePostProcessor; "
-                  "uint8 NHWC frames passed in shared memory) and the cable mask comes out of the same graph (frames at the "
+                  "frame's layout, colour order and mean/std are folded into the compiled model (graph operations: "
+                  "runtime/engines.py FrameProcessing; uint8 NHWC frames passed in shared memory) and the cable mask comes out of the same graph (frames at the "
                   "network's size run a compiled model whose only output is the mask; outputs are read in "
                   "OpenVINO's buffers, not copied), so `inference` above includes them and `preprocess` / "
                   "`resize_back` are a view and a mask copy; a camera size other than the network's is resized on "
@@ -461,9 +500,19 @@ def main():
                   "backend and precision). Thresholding at the network's resolution and resizing the mask with "
                   "nearest was measured and left out: beyond the fp32 parity tolerance (mask_resize.md). SW on "
                   "noisy masks: sw_noisy.md. The same benchmark on the code before this change: overhead_before.md."]
-    save(args.out, payload, "\n".join(lines) + "\n")
+    if network is not None:
+        payload["network"] = network
+        lines.insert(2, f"Network: a lighter stand-in for {network['reference']}'s (benchmarks/lighter_network.py: "
+                        f"{network['architecture']} at width {network['width_mult']}, head {network['head_channels']}, "
+                        f"random weights, {network['macs'] / 1e9:.1f} GMACs against the bundle's "
+                        f"{network['reference_macs'] / 1e9:.1f}; its fp32 mask covers {network['cover']:.1%} of the "
+                        f"first frame, the bundle's {network['reference_cover']:.1%} of the first frames): what the "
+                        "stages around a network cost in milliseconds, with the same frames, preprocessing, SW and "
+                        "depth; not the bundle's own ratio.\n")
+    scratch.cleanup()
+    save(out, payload, "\n".join(lines) + "\n")
     if runs:
-        plot(payload, results_dir() / f"{args.out}.png")
+        plot(payload, results_dir() / f"{out}.png")
 
 
 if __name__ == "__main__":

@@ -53,7 +53,7 @@ CKPT=(); [ -n "${ASCSW_BENCH_CHECKPOINT:-}" ] && CKPT=("$ASCSW_BENCH_CHECKPOINT"
 EVAL_MODELS=(--checkpoint "${ASCSW_BENCH_CHECKPOINT:-ascnet}")
 [ -n "${ASCSW_BENCH_CHECKPOINT:-}" ] || EVAL_MODELS+=(--checkpoint deeplabv3plus_mobilenetv2)
 RECORD=(); [ -z "${ASCSW_BENCH_RESULTS:-}" ] && RECORD=(--record)  # only a run into benchmarks/results/ records
-DATA=(); FRONTIER=(); BENCH=()
+DATA=(); FRONTIER=(); BENCH=(); LIGHTER=()
 WORK=$(mktemp -d)
 trap 'rm -rf "$WORK"' EXIT
 if [ "$QUICK" = 1 ]; then
@@ -63,8 +63,9 @@ if [ "$QUICK" = 1 ]; then
   FRONTIER=(--data "$WORK/test" --val-data "$WORK/val" --input-size 64x64 --precision int8 --frames 0 --duration 0.1
             --workers 1)
   BENCH=(--duration 0.2)
+  LIGHTER=(--cover 0.05 --backends openvino --precisions fp32)  # the tiny test model's masks are empty
 fi
-STEPS=28
+STEPS=29
 [ "$QUICK" = 1 ] || STEPS=$((STEPS + 1))  # eval_robot: full data sets only
 [ -n "${ASCSW_BENCH_BUNDLE:-}" ] && STEPS=$((STEPS - 2))  # no exports
 n=0
@@ -96,6 +97,7 @@ for script in bench_inference bench_backends bench_runtime_stages bench_memory b
               bench_overhead bench_folded_graph bench_sw_noisy bench_compiled_stages; do
   step "$script"; python -m "benchmarks.$script" "$B"
 done
+step "bench_overhead around a lighter stand-in network"; python -m benchmarks.bench_overhead "$B" --lighter-network "${LIGHTER[@]}"
 step "bench_mask_resize"; python -m benchmarks.bench_mask_resize "$SMALL"
 step "bench_corpus"; python -m benchmarks.bench_corpus
 step "eval with the SW sweep"

@@ -84,6 +84,16 @@ def recordings_compared_equal(b: Bench, outputs: List[str]) -> None:
     assert "| onnxruntime/fp32 (fp32) | 2 | 2 |" in table and "MISMATCH" not in table, table
 
 
+def measured_a_stand_in(b: Bench, outputs: List[str]) -> None:
+    """The stand-in was measured, not the bundle under its name: the report says what it measured and against what."""
+    report = json.loads((b.results / "overhead_lighter.json").read_text())
+    network = report["network"]
+    assert network["reference"] == str(b.bundle) and report["bundle"] != str(b.bundle), report["bundle"]
+    assert network["cover"] == 0.05 and network["macs"] > 0, network
+    assert [(r["backend"], r["precision"]) for r in report["runs"]] == [("openvino", "fp32")], report["runs"]
+    assert "a lighter stand-in" in (b.results / "overhead_lighter.md").read_text()
+
+
 def remade_estimated_rows(b: Bench, outputs: List[str]) -> None:
     report = json.loads((b.results / "bench_orin-nano.json").read_text())
     assert "estimated_rows_remade" in report["provenance"], "the report was not rewritten"
@@ -103,7 +113,13 @@ RUNS: Dict[str, Run] = {
     "bench_folded_graph": Run(lambda b: [[str(b.bundle)]], stems("folded_graph", kinds=(".json", ".md", ".png"))),
     "bench_mask_resize": Run(lambda b: [[str(b.bundle)]], stems("mask_resize")),
     "bench_memory": Run(lambda b: [[str(b.bundle)]], stems("memory")),
-    "bench_overhead": Run(lambda b: [[str(b.bundle)]], stems("overhead", kinds=(".json", ".md", ".png"))),
+    # the stand-in run exports only what it measures (fp32), and its masks are given a cover: the tiny model's are
+    # empty, which it refuses
+    "bench_overhead": Run(lambda b: [[str(b.bundle)],
+                                     [str(b.bundle), "--lighter-network", "--cover", "0.05", "--backends", "openvino",
+                                      "--precisions", "fp32"]],
+                          stems("overhead", "overhead_lighter", kinds=(".json", ".md", ".png")),
+                          check=measured_a_stand_in),
     "bench_runtime_stages": Run(lambda b: [[str(b.bundle)]], stems("runtime_stages")),
     "bench_sw_noisy": Run(lambda b: [[str(b.bundle)]], stems("sw_noisy", kinds=(".json", ".md", ".png"))),
     "bench_threading": Run(lambda b: [[str(b.bundle)]], stems("threading")),
