@@ -412,7 +412,8 @@ def main():
                "threads": args.threads, "runs": runs, "benchmark_app": app, "code": args.code_label or "this checkout"}
     lines = [f"# Pipeline overhead over the bare backend call, {m['cpu']} ({m['cores']} cores, shared with other "
              f"jobs), {m['date']}\n",
-             f"Bundle {bundle.name if network is None else 'the stand-in (below)'}; 640x480 frames; {args.threads} threads; {args.iterations} interleaved iterations "
+             f"Bundle {bundle.name if network is None else 'the stand-in (below)'}; 640x480 frames; {args.threads} "
+             f"threads; {args.iterations} interleaved iterations "
              "(bare call, Segmenter.score, Pipeline.process and, with the fast-sw extra, Pipeline.process without its "
              "compiled paths; one each per iteration, rotating order). "
              "Ratios are of the medians. `python -m benchmarks.bench_overhead`.\n",

@@ -1,8 +1,9 @@
 """A lighter stand-in for a bundle's network, for measuring what the pipeline adds around a network in milliseconds.
 
 On a CPU where the bundle's network is slow (the default ASCNet's int8 takes ~250 ms at 480x640 on an x86 without
-VNNI, against ~23 ms with it), the few milliseconds of preprocessing, SW and projection vanish in the shared
-machine's noise, and any pipeline looks like 1.0x of the bare call. The stand-in keeps everything the stages
+VNNI or AMX, against ~23 ms on the Sapphire Rapids CPU the 1.10x target was set on), the few milliseconds of
+preprocessing, SW and projection vanish in the shared machine's noise, and any pipeline looks like 1.0x of the
+bare call. The stand-in keeps everything the stages
 around the network see and changes only the network's cost:
 
 * the same architecture and head at the bundle's input size, mean, std, colour order and recommended SW, exported
@@ -61,7 +62,7 @@ def lighter_bundle(reference: Path, out: Path, cover: float, frame: np.ndarray,
         logits = model(torch.from_numpy(np.ascontiguousarray(x.transpose(2, 0, 1)[None])))[0]
         c = meta.cable_channel
         score = (logits[c] - logits[1 - c] if len(logits) == 2 else logits[c]).flatten()
-        # the mask is score > score_threshold(threshold), and the cable bias moves the score by what it moves
+        # the mask is score > score_threshold(threshold), and the cable logit's bias shifts the score one for one
         shift = float(torch.quantile(score[::7], 1 - cover)) - score_threshold(meta.threshold)
         model.decoder.classifier.bias.data[c] -= shift
     out.mkdir(parents=True, exist_ok=False)
