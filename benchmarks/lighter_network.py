@@ -3,8 +3,7 @@
 On a CPU where the bundle's network is slow (the default ASCNet's int8 takes ~250 ms at 480x640 on an x86 without
 VNNI or AMX, against ~23 ms on the Sapphire Rapids CPU the 1.10x target was set on), the few milliseconds of
 preprocessing, SW and projection vanish in the shared machine's noise, and any pipeline looks like 1.0x of the
-bare call. The stand-in keeps everything the stages
-around the network see and changes only the network's cost:
+bare call. The stand-in keeps everything the stages around the network see and changes only the network's cost:
 
 * the same architecture and head at the bundle's input size, mean, std, colour order and recommended SW, exported
   through ascsw-export like any bundle (ONNX, fp32 and int8 by default), so the runtime folds the same pre- and
