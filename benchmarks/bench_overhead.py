@@ -295,10 +295,10 @@ def stand_in(bundle, frames, cover, work, precisions):
                          f"cover {reference_cover:.2%}); give --cover, a fraction between 0 and 1")
     print(f"exporting a lighter stand-in for {bundle}'s network (masks covering {cover:.2%})", flush=True)
     lighter = lighter_bundle(bundle, work / "lighter", cover, frames[0].rgb, precisions)
-    macs = lambda b: Bundle(b).manifest.complexity.get("macs", 0)  # noqa: E731
-    return lighter, {"reference": str(bundle), "architecture": Bundle(bundle).manifest.metadata.architecture,
-                     "width_mult": WIDTH, "head_channels": HEAD_CHANNELS, "macs": macs(lighter),
-                     "reference_macs": macs(bundle), "cover": cover, "reference_cover": reference_cover}
+    ref, light = Bundle(bundle).manifest, Bundle(lighter).manifest
+    return lighter, {"reference": str(bundle), "architecture": ref.metadata.architecture,
+                     "width_mult": WIDTH, "head_channels": HEAD_CHANNELS, "macs": light.complexity.get("macs", 0),
+                     "reference_macs": ref.complexity.get("macs", 0), "cover": cover, "reference_cover": reference_cover}
 
 
 def plot(payload, path):
@@ -392,9 +392,9 @@ def main():
     app = {}
     from ascsw.runtime.bundle import Bundle
 
-    if openvino_available() and "int8" in Bundle(bundle).precisions():  # the stand-in has only what is measured
+    b = Bundle(bundle)
+    if openvino_available() and "int8" in b.precisions():  # the stand-in has only the precisions measured
         with tempfile.TemporaryDirectory() as tmp:  # the checked bytes, as the runtime reads them
-            b = Bundle(bundle)
             a = b.artifact("onnx", "int8")
             model, _ = b.read_artifact(a)
             path = Path(tmp) / a.file
