@@ -2,8 +2,9 @@
 
 The default model's own masks (fp32, so the same on every CPU) of the synthetic test sequence, 640x480, with the
 bundle's SW setting and a depth projector (2 cm voxels): per frame, SW then the projector on the numpy/OpenCV
-path (``ASCSW_SW_COMPILED=0``) and on the compiled one (runtime/components_compiled.py, greedy_compiled.py,
-projection_compiled.py), their order alternating frame by frame. Before each call a 64 MB buffer is touched, so
+path (``ASCSW_SW_COMPILED=0``), on the compiled one (runtime/components_compiled.py, greedy_compiled.py,
+projection_compiled.py), and on the compiled one with SW's erosion taken by OpenCV on the foreground's box before
+the compiled labelling (as before the erosion was taken on the runs), their order rotating frame by frame. Before each call a 64 MB buffer is touched, so
 that the caches are as cold as they are after the network has run (SW and the projector run right after
 inference in the pipeline, where they cost about twice what they cost hot). Every frame's mask, kept pixels and
 points are checked identical between the two. Medians and p99 per path, and the ratio of the medians.
@@ -38,6 +39,14 @@ def paths(bundle, k):
             pipe = Pipeline.from_bundle(bundle, precision="fp32", backend="onnxruntime", threads=1,
                                         projector=DepthProjector(k["fx"], k["fy"], k["cx"], k["cy"], voxel_size=0.02))
         made[name] = (pipe.sw, pipe.projector)
+    with compiled_paths(True):
+        pipe = Pipeline.from_bundle(bundle, precision="fp32", backend="onnxruntime", threads=1,
+                                    projector=DepthProjector(k["fx"], k["fy"], k["cx"], k["cy"], voxel_size=0.02))
+    pipe.sw._fused = False  # OpenCV's erosion of the box, then the compiled labelling of it
+    made["compiled_box"] = (pipe.sw, pipe.projector)
+    if not made["compiled"][0]._fused:
+        raise SystemExit(f"SW's setting {made['compiled'][0].settings().to_dict()} is not an erosion: nothing to "
+                         "compare the box path with")
     if made["compiled"][0]._components is None or made["compiled"][1]._compiled is None:
         raise SystemExit("the compiled paths did not load: install the fast-sw extra (numba)")
     return made
@@ -59,7 +68,8 @@ def main():
             sw.reset()
         for i, (f, m) in enumerate(zip(frames, masks)):
             got = {}
-            for name in (("plain", "compiled") if (i + r) % 2 == 0 else ("compiled", "plain")):
+            names = list(made)
+            for name in names[(i + r) % 3:] + names[:(i + r) % 3]:
                 sw, projector = made[name]
                 junk[::64] += 1
                 t0 = time.perf_counter()
@@ -72,9 +82,10 @@ def main():
                 times[f"{name}_sw"].append(t1 - t0)
                 times[f"{name}_projection"].append(t3 - t2)
                 got[name] = (out, sw.kept_pixels, pts)
-            (a, ka, pa), (b, kb, pb) = got["plain"], got["compiled"]
-            if not (np.array_equal(a, b) and np.array_equal(ka, kb) and np.array_equal(pa, pb)):
-                raise SystemExit(f"frame {i}: the compiled paths' mask, pixels or points differ from numpy's")
+            for other in ("compiled", "compiled_box"):
+                (a, ka, pa), (b, kb, pb) = got["plain"], got[other]
+                if not (np.array_equal(a, b) and np.array_equal(ka, kb) and np.array_equal(pa, pb)):
+                    raise SystemExit(f"frame {i}: the {other} path's mask, pixels or points differ from numpy's")
             components.append(len(made["plain"][0]._prev_ids))
             pixels.append(len(ka))
     res = {name: stats(t) for name, t in times.items()}
@@ -85,7 +96,8 @@ def main():
                "identical": True,
                "ratio_sw": res["compiled_sw"]["p50"] / res["plain_sw"]["p50"],
                "ratio_projection": res["compiled_projection"]["p50"] / res["plain_projection"]["p50"],
-               "saved_ms_p50": both["plain"]["p50"] - both["compiled"]["p50"]}
+               "saved_ms_p50": both["plain"]["p50"] - both["compiled"]["p50"],
+               "erosion_on_runs_saved_ms_p50": res["compiled_box_sw"]["p50"] - res["compiled_sw"]["p50"]}
     plot(payload, times, results_dir() / "compiled_stages.png")
     m, p = payload["machine"], payload
     sw_text = ", ".join(f"{key} {value}" for key, value in p["sw"].items())
@@ -105,6 +117,11 @@ def main():
     lines.append(f"| both | {a['p50']:.3f} / {a['p99']:.3f} | {b['p50']:.3f} / {b['p99']:.3f} | "
                  f"{b['p50'] / a['p50']:.2f}x |")
     lines.append(f"\nSaved per frame (p50 of both): {p['saved_ms_p50']:.3f} ms.")
+    a, b = res["compiled_box_sw"], res["compiled_sw"]
+    lines.append(f"\nSW's erosion on the foreground's runs (runtime/components_compiled.py label_eroded) against OpenCV's "
+                 f"erosion of the foreground's box then the compiled labelling, in the same loop: SW p50 / p99 "
+                 f"{b['p50']:.3f} / {b['p99']:.3f} against {a['p50']:.3f} / {a['p99']:.3f} ms ({b['p50'] / a['p50']:.2f}x, "
+                 f"{p['erosion_on_runs_saved_ms_p50']:.3f} ms saved); the same masks, pixels and points.")
     save("compiled_stages", payload, "\n".join(lines) + "\n")
 
 
@@ -115,9 +132,10 @@ def plot(payload, times, path):
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(figsize=(6.5, 3.6))
-    names = ["plain_sw", "compiled_sw", "plain_projection", "compiled_projection"]
+    names = ["plain_sw", "compiled_box_sw", "compiled_sw", "plain_projection", "compiled_projection"]
     ax.boxplot([np.asarray(times[n]) * 1e3 for n in names], showfliers=False)
-    ax.set_xticks(range(1, 5), ["SW\nnumpy/OpenCV", "SW\ncompiled", "projection\nnumpy", "projection\ncompiled"])
+    ax.set_xticks(range(1, 6), ["SW\nnumpy/OpenCV", "SW compiled,\nbox eroded", "SW\ncompiled", "projection\nnumpy",
+                                "projection\ncompiled"], fontsize=8)
     ax.set_ylabel("ms per frame (caches cold)")
     ax.set_title(f"SW and projection, default-model masks, {payload['machine']['cpu']}", fontsize=8)
     fig.tight_layout()

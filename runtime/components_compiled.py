@@ -1,6 +1,6 @@
 """SW's per-frame labelling compiled with numba (the ``fast-sw`` extra): a mask's connected components, their area,
-centroid and first pixel, and the kept components written back: one scan of the box and two compiled passes over
-its foreground, where the OpenCV and numpy path (runtime.filter) makes about a dozen passes.
+centroid and first pixel, and the kept components written back: one scan of the box (or the frame) and two
+compiled passes over its foreground, where the OpenCV and numpy path (runtime.filter) makes about a dozen passes.
 
 Why by hand: on the default model's masks the cables cross the image, so the box SW labels is nearly the whole
 frame (~280,000 pixels) while a few thousand of them are cable. OpenCV's labelling writes a label for every one of
@@ -11,6 +11,11 @@ scan), and one compiled pass turns them into runs, joins each run with the runs 
 components are those OpenCV finds; they are numbered in order of their first pixel, which SW does not depend on
 (it orders them by area and first pixel). Sums are exact integers, so the centroids equal numpy's bit for bit
 (tests/runtime/test_components_compiled.py checks this against the OpenCV path, and the whole filter against it).
+
+An erosion (SW's usual morphology) needs no morphed frame either: :func:`label_eroded` lists the whole frame's
+foreground, erodes its runs (each row's runs shrunk by the kernel's width, then intersected over the kernel's
+rows) and labels those, one scan of the frame where the box, OpenCV's erosion and the box's scan made three (~0.3
+ms a frame on the default model's masks with the caches cold). Dilation and closing keep OpenCV's morphology.
 """
 from __future__ import annotations
 
@@ -41,13 +46,23 @@ def label_runs(box: np.ndarray, row0: int, col0: int, width: int, connectivity: 
     # loop over its bytes); everything after it walks only those, in the row-major order findNonZero gives
     pts = cv2.findNonZero(box)
     pts = pts.reshape(-1, 2) if pts is not None else np.zeros((0, 2), np.int32)  # (N,1,2) in 4.x, (N,2) in 5.x
-    n_runs, n, area, sx, sy, first = _label(pts, int(row0), int(col0), int(width), 1 if connectivity == 8 else 0,
+    n_runs, area, centroids, first = _label(pts, int(row0), int(col0), int(width), 1 if connectivity == 8 else 0,
                                             runs)
-    centroids = np.empty((n, 2), np.float64)
-    # integer sums (exact) divided as numpy divides its float sums of the same integers: the same float64 bits
-    centroids[:, 0] = sx.astype(np.float64) / area
-    centroids[:, 1] = sy.astype(np.float64) / area
     return n_runs, area, centroids, first
+
+
+def label_eroded(mask: np.ndarray, kernel: Tuple[int, int], connectivity: int, runs: np.ndarray,
+                 raw: np.ndarray):
+    """:func:`label_runs` of ``cv2.erode(mask, np.ones(kernel, np.uint8))`` over the whole frame, without the
+    erosion's pass over the frame or a box around its foreground: OpenCV's findNonZero lists the frame's foreground
+    pixels once (one vectorised scan, where the box, the erosion and the box's own scan made three), their runs are
+    eroded as runs (the same pixels as OpenCV's erosion: anchor at the kernel's centre, beyond the frame counting as
+    foreground), and the eroded runs labelled. ``raw``: a second work buffer like ``runs`` (3 rows suffice), for
+    the runs before erosion."""
+    pts = cv2.findNonZero(np.ascontiguousarray(mask))
+    pts = pts.reshape(-1, 2) if pts is not None else np.zeros((0, 2), np.int32)
+    return _label_eroded(pts, int(mask.shape[0]), int(mask.shape[1]), int(kernel[0]), int(kernel[1]),
+                         1 if connectivity == 8 else 0, raw, runs)
 
 
 def emit_kept(runs: np.ndarray, n_runs: int, keep: np.ndarray, row0: int, col0: int, width: int, on: int,
@@ -66,6 +81,7 @@ def warm_up() -> None:
     runs = np.empty((5, run_capacity(frame.shape)), RUN_DTYPE)
     n_runs, area, _, _ = label_runs(frame, 0, 0, 4, 8, runs)
     emit_kept(runs, n_runs, np.ones(len(area), np.bool_), 0, 0, 4, 255, np.zeros(frame.size, np.uint8), int(area.sum()))
+    label_eroded(frame, (2, 1), 8, runs, np.empty_like(runs))
 
 
 @jit
@@ -97,33 +113,120 @@ def _find(parent, a):
 
 @jit
 def _label(pts, row0, col0, width, eight, runs):
-    run_row, run_start, run_end, parent, comp = runs[0], runs[1], runs[2], runs[3], runs[4]
+    n_runs = _runs(pts, runs)
+    area, centroids, first = _components(runs, n_runs, row0, col0, width, eight)
+    return n_runs, area, centroids, first
+
+
+@jit
+def _label_eroded(pts, height, width, kh, kw, eight, raw, runs):
+    n_raw = _runs(pts, raw)
+    n_runs = _erode_runs(raw, n_raw, kh, kw, height, width, runs)
+    area, centroids, first = _components(runs, n_runs, 0, 0, width, eight)
+    return n_runs, area, centroids, first
+
+
+@jit
+def _runs(pts, runs):
+    """The runs (row, start, end) of the foreground pixels ``pts`` (x, y in row-major order); their number."""
+    run_row, run_start, run_end = runs[0], runs[1], runs[2]
     n_runs = 0
-    row = -1
-    row_lo = 0  # the first run of the current row
-    above_lo = 0
-    above_hi = 0  # the runs of the row above: [above_lo, above_hi), empty when that row has none
-    p = 0
-    for i in range(pts.shape[0]):  # the foreground pixels in row-major order
+    for i in range(pts.shape[0]):
         x = pts[i, 0]
         y = pts[i, 1]
-        if n_runs and y == row and x == run_end[n_runs - 1]:
+        if n_runs and y == run_row[n_runs - 1] and x == run_end[n_runs - 1]:
             run_end[n_runs - 1] = x + 1  # the run goes on
             continue
-        if n_runs:  # the run before ended
-            p = _join_above(n_runs - 1, run_start, run_end, parent, above_hi, eight, p)
-        if y != row:
-            above_lo, above_hi = (row_lo, n_runs) if y == row + 1 else (n_runs, n_runs)
-            p = above_lo
-            row = y
-            row_lo = n_runs
         run_row[n_runs] = y
         run_start[n_runs] = x
         run_end[n_runs] = x + 1
-        parent[n_runs] = n_runs
         n_runs += 1
-    if n_runs:
-        _join_above(n_runs - 1, run_start, run_end, parent, above_hi, eight, p)
+    return n_runs
+
+
+@jit
+def _erode_runs(src, n_src, kh, kw, height, width, dst):
+    """The runs of the erosion by an all-ones kh x kw kernel, anchored at its centre (row kh // 2, column kw // 2),
+    beyond the frame counting as foreground (OpenCV's defaults), of the runs ``src``, into ``dst``; their number.
+    A pixel stays where every row of its window holds it in a run shrunk by the kernel's width: each row's runs
+    are shrunk (not at the frame's edges), then the window's rows intersected."""
+    ay, ax = kh // 2, kw // 2
+    lo = np.zeros(height, np.int64)  # each row's runs in src: [lo, hi)
+    hi = np.zeros(height, np.int64)
+    for k in range(n_src):
+        r = src[0, k]
+        if hi[r] == 0:
+            lo[r] = k
+        hi[r] = k + 1
+    cur_s, cur_e = np.empty(width + 1, np.int64), np.empty(width + 1, np.int64)  # the window's rows so far
+    row_s, row_e = np.empty(width + 1, np.int64), np.empty(width + 1, np.int64)  # the next row's
+    res_s, res_e = np.empty(width + 1, np.int64), np.empty(width + 1, np.int64)  # the two intersected
+    n = 0
+    k = 0
+    while k < n_src:
+        y = src[0, k]  # only rows with runs can keep pixels: a row is in its own window
+        k = hi[y]
+        r0, r1 = max(y - ay, 0), min(y - ay + kh, height)
+        m = _shrunk(src, lo[r0], hi[r0], ax, kw, width, cur_s, cur_e)
+        for r in range(r0 + 1, r1):
+            if m == 0:
+                break
+            t = _shrunk(src, lo[r], hi[r], ax, kw, width, row_s, row_e)
+            i = j = out = 0
+            while i < m and j < t:  # both sorted and disjoint: two pointers
+                s = max(cur_s[i], row_s[j])
+                e = min(cur_e[i], row_e[j])
+                if s < e:
+                    res_s[out] = s
+                    res_e[out] = e
+                    out += 1
+                if cur_e[i] < row_e[j]:
+                    i += 1
+                else:
+                    j += 1
+            cur_s, res_s = res_s, cur_s
+            cur_e, res_e = res_e, cur_e
+            m = out
+        for i in range(m):
+            dst[0, n] = y
+            dst[1, n] = cur_s[i]
+            dst[2, n] = cur_e[i]
+            n += 1
+    return n
+
+
+@jit
+def _shrunk(src, lo, hi, ax, kw, width, out_s, out_e):
+    """Row runs src[:, lo:hi] eroded along the row by a kernel kw wide anchored at ax (the frame's edges stay):
+    into out_s/out_e; their number."""
+    m = 0
+    for k in range(lo, hi):
+        s = src[1, k] + ax if src[1, k] > 0 else 0
+        e = src[2, k] - (kw - 1 - ax) if src[2, k] < width else width
+        if s < e:
+            out_s[m] = s
+            out_e[m] = e
+            m += 1
+    return m
+
+
+@jit
+def _components(runs, n_runs, row0, col0, width, eight):
+    """Each run joined with the runs of the row above that touch it (union-find), the components numbered by
+    their first run, and per component: area, centroid (x, y), first pixel (flat index in the frame)."""
+    run_row, run_start, run_end, parent, comp = runs[0], runs[1], runs[2], runs[3], runs[4]
+    row = -1
+    row_lo = 0  # the first run of the current row
+    above_hi = 0  # the runs of the row above end here (from above_lo; empty when that row has none)
+    p = 0
+    for k in range(n_runs):
+        parent[k] = k
+        y = run_row[k]
+        if y != row:
+            p, above_hi = (row_lo, k) if y == row + 1 else (k, k)
+            row = y
+            row_lo = k
+        p = _join_above(k, run_start, run_end, parent, above_hi, eight, p)
     n = 0
     for k in range(n_runs):
         root = _find(parent, k)
@@ -146,7 +249,12 @@ def _label(pts, row0, col0, width, eight, runs):
         area[i] += length
         sx[i] += length * x0 + length * (length - 1) // 2
         sy[i] += length * y
-    return n_runs, n, area, sx, sy, first
+    centroids = np.empty((n, 2), np.float64)
+    for i in range(n):
+        # integer sums (exact) divided as numpy divides its float sums of the same integers: the same float64 bits
+        centroids[i, 0] = np.float64(sx[i]) / np.float64(area[i])
+        centroids[i, 1] = np.float64(sy[i]) / np.float64(area[i])
+    return area, centroids, first
 
 
 @jit

@@ -22,7 +22,9 @@ Bounded in time and memory whatever the mask holds (a noisy mask can have tens o
   (tests/runtime/test_filter.py, test_greedy_compiled.py); benchmarks/bench_sw_noisy.py times them on noisy masks.
 * Labelling: OpenCV's connected components and numpy's sums over the foreground pixels, or, where numba is
   installed, one compiled pass over the foreground's runs (runtime/components_compiled.py): the same components,
-  areas, centroids and first pixels, ~1 ms less per frame on the default model's masks.
+  areas, centroids and first pixels, ~1 ms less per frame on the default model's masks. There an erosion (the
+  bundles' setting) is taken on the runs too, so the frame is scanned once, not for the box, the morphology and
+  the labelling in turn (~0.3 ms less again).
 * The one bound beyond the spec, so that a burst of noise (tens of thousands of specks: a glare, a sensor fault)
   cannot stall the robot: only the first ``max_matched`` components in the spec's visiting order (the largest)
   are matched; the rest, the smallest, start new ids as if nothing lay within the match distance. Matching is
@@ -92,6 +94,9 @@ class SlidingWindowFilter:
         # ~0.7 s from its cache; once per process) never stall a live frame.
         self._compiled = compiled_matcher()
         self._components = compiled_components()
+        # erosion (or none) is taken on the foreground's runs inside the compiled labelling: one scan of the frame
+        # instead of the box's, the morphology's and the labelling's
+        self._fused = self._components is not None and (self.morph == "erode" or self.kernel == (1, 1))
         self._buffers: Dict[str, np.ndarray] = {}
         self.reset()
 
@@ -160,12 +165,15 @@ class SlidingWindowFilter:
         # Only the box around the foreground is morphed and labelled, with a margin the morphology can reach into
         # and out of: a mask holds a few thousand cable pixels of a 300,000-pixel frame, and right after inference,
         # with the caches cold, each full-frame pass costs 0.2-0.5 ms. Results are the full frame's.
-        rows, cols = self._box(src)
-        morphed = src[rows, cols]
-        if morphed.size:
-            morphed = self._morph(morphed, self._scratch(mask.shape, np.uint8, "morph")[rows, cols])
-        labelled = self._label_compiled if self._components is not None else self._label_opencv
-        area, first, centroids, emit = labelled(morphed, rows, cols, mask.shape)
+        if self._fused:
+            area, first, centroids, emit = self._label_eroded(src)
+        else:
+            rows, cols = self._box(src)
+            morphed = src[rows, cols]
+            if morphed.size:
+                morphed = self._morph(morphed, self._scratch(mask.shape, np.uint8, "morph")[rows, cols])
+            labelled = self._label_compiled if self._components is not None else self._label_opencv
+            area, first, centroids, emit = labelled(morphed, rows, cols, mask.shape)
         n = len(area)
         ids, ages = self._assign(area, first, centroids, mask.shape)
         counts, top = self._push(ages)
@@ -227,6 +235,19 @@ class SlidingWindowFilter:
 
         return area, first, centroids, emit
 
+    def _label_eroded(self, src: np.ndarray):
+        """The same as :meth:`_label_compiled` of the eroded box, from the frame's foreground pixels
+        (runtime/components_compiled.py label_eroded): no box, no morphed copy."""
+        labelling = self._components
+        runs = self._scratch((5, labelling.run_capacity(src.shape)), labelling.run_dtype, "runs")
+        raw = self._scratch((3, labelling.run_capacity(src.shape)), labelling.run_dtype, "raw runs")
+        n_runs, area, centroids, first = labelling.label_eroded(src, self.kernel, self.connectivity, runs, raw)
+
+        def emit(keep: np.ndarray, out: np.ndarray, on: int) -> np.ndarray:
+            return labelling.emit_kept(runs, n_runs, keep, 0, 0, src.shape[1], on, out.ravel(), int(area.sum()))
+
+        return area, first, centroids, emit
+
     def _assign(self, area: np.ndarray, first: np.ndarray, centroids: np.ndarray,
                 shape: Tuple[int, int]) -> Tuple[np.ndarray, np.ndarray]:
         """Each component's id and age (consecutive frames it has held that id, this one included)."""
@@ -279,6 +300,7 @@ def compiled_matcher() -> Optional[Callable[[np.ndarray, np.ndarray, np.ndarray,
 
 class CompiledLabelling(NamedTuple):
     label_runs: Callable
+    label_eroded: Callable
     emit_kept: Callable
     run_capacity: Callable[[Tuple[int, int]], int]
     run_dtype: type
@@ -308,10 +330,11 @@ def _load_compiled() -> Optional[Callable[[np.ndarray, np.ndarray, np.ndarray, f
 def _load_components() -> Optional[CompiledLabelling]:
     """Once per process: the compiled labelling, or None with one warning."""
     def load():
-        from ascsw.runtime.components_compiled import RUN_DTYPE, emit_kept, label_runs, run_capacity, warm_up
+        from ascsw.runtime import components_compiled as labelling
 
-        warm_up()
-        return CompiledLabelling(label_runs, emit_kept, run_capacity, RUN_DTYPE)
+        labelling.warm_up()
+        return CompiledLabelling(labelling.label_runs, labelling.label_eroded, labelling.emit_kept,
+                                 labelling.run_capacity, labelling.RUN_DTYPE)
 
     return compiled.load_or_warn(load, "SW labelling", "OpenCV's (the same components, slower)", stacklevel=4)
 

@@ -6,7 +6,7 @@ import pytest
 pytest.importorskip("numba")
 
 from ascsw.runtime import SlidingWindowFilter  # noqa: E402
-from ascsw.runtime.components_compiled import RUN_DTYPE, emit_kept, label_runs, run_capacity  # noqa: E402
+from ascsw.runtime.components_compiled import RUN_DTYPE, emit_kept, label_eroded, label_runs, run_capacity  # noqa: E402
 from tests.runtime.test_filter import LiteralSW, noisy_sequence  # noqa: E402
 
 
@@ -77,6 +77,44 @@ def test_the_components_are_opencvs_with_numpys_statistics_bit_for_bit(seed, con
             assert np.array_equal(np.flatnonzero(out), kept) and set(out[kept].tolist()) <= {7}
 
 
+@pytest.mark.parametrize("kernel", [(1, 1), (2, 1), (1, 2), (2, 2), (3, 2), (2, 5), (4, 4), (7, 3)])
+@pytest.mark.parametrize("seed", range(2))
+def test_erosion_on_the_runs_is_opencvs_erosion_then_labelled(seed, kernel):
+    """label_eroded (erosion as runs, no morphed frame) against cv2.erode of the whole frame then label_runs: the
+    same components, statistics and kept pixels, on the shapes above, on masks touching every edge and corner (where
+    OpenCV's border counts as foreground), and on a mask of grey levels (erosion is of nonzero)."""
+    rng = np.random.default_rng(seed)
+    edged = (rng.random((30, 41)) < 0.7).astype(np.uint8)
+    edged[0, :] = edged[-1, :] = edged[:, 0] = edged[:, -1] = 1
+    grey = (rng.integers(0, 4, (25, 33)) * 60).astype(np.uint8)
+    for i, m in enumerate([*masks(seed), edged, grey, (rng.random((50, 70)) < 0.9).astype(np.uint8)]):
+        if kernel[0] > m.shape[0] or kernel[1] > m.shape[1]:
+            continue
+        eroded = cv2.erode(m, np.ones(kernel, np.uint8))
+        for connectivity in (4, 8):
+            want_runs = np.empty((5, run_capacity(m.shape)), RUN_DTYPE)
+            want = label_runs(eroded, 0, 0, m.shape[1], connectivity, want_runs)
+            runs = np.empty((5, run_capacity(m.shape)), RUN_DTYPE)
+            got = label_eroded(m, kernel, connectivity, runs, np.empty((3, run_capacity(m.shape)), RUN_DTYPE))
+            assert got[0] == want[0], f"mask {i}: the runs differ"
+            assert np.array_equal(runs[:3, :got[0]], want_runs[:3, :want[0]]), f"mask {i}: the runs differ"
+            for g, w, what in zip(got[1:], want[1:], ("areas", "centroids", "first pixels")):
+                assert np.array_equal(g, w), f"mask {i}, kernel {kernel}: {what}"
+
+
+def test_an_erosion_anchored_off_centre_is_caught():
+    """The check above fails on a real mismatch: OpenCV anchors a 2-row kernel on its second row, so a lone pair of
+    rows keeps its lower row; the same labelling against the erosion anchored on the first row (the upper row kept)
+    disagrees."""
+    m = np.zeros((6, 5), np.uint8)
+    m[2:4, 1:4] = 1
+    runs = np.empty((5, run_capacity(m.shape)), RUN_DTYPE)
+    first = label_eroded(m, (2, 1), 8, runs, np.empty_like(runs))[3]
+    assert first.tolist() == [3 * 5 + 1]
+    shifted = cv2.erode(m, np.ones((2, 1), np.uint8), anchor=(0, 0))
+    assert label_runs(shifted, 0, 0, 5, 8, np.empty_like(runs))[3].tolist() != first.tolist()
+
+
 def test_a_wrongly_joined_diagonal_is_caught():
     """The check above fails on a real mismatch: two pixels touching only at a corner are one component 8-connected
     and two 4-connected; labelling them with the other connectivity must disagree with OpenCV."""
@@ -108,6 +146,7 @@ def test_with_and_without_it_the_filter_gives_the_same_masks_ids_and_pixels(monk
     monkeypatch.setenv("ASCSW_SW_COMPILED", "0")
     plain = SlidingWindowFilter(window=3, tolerance=1, kernel=(2, 1))
     assert compiled._components is not None and plain._components is None
+    assert compiled._fused  # erosion on the foreground's runs, against OpenCV's erosion of the box
     for i, m in enumerate(frames + [np.zeros_like(frames[0])] + frames[:2]):
         a, b = compiled.update(m), plain.update(m)
         assert np.array_equal(a, b) and np.array_equal(compiled.kept_pixels, plain.kept_pixels), f"frame {i}"
