@@ -18,7 +18,8 @@ Bounded in time and memory whatever the mask holds (a noisy mask can have tens o
   component alone is settled by a scan of the free centroids. Small frames (the usual tens of components) use
   the plain n x m scan, which is cheaper there. Where numba is installed (the ``fast-sw`` extra), matching is
   compiled instead (runtime/greedy_compiled.py): the plain scan on small frames, a grid search on large ones,
-  ~12x faster than the tree at 10,000 components. All give the spec's result exactly
+  ~12x faster than the tree at 10,000 components. On small frames (the usual tens of components) the visiting
+  order and the ids come from the same compiled call, where numpy's bookkeeping cost ~0.1 ms with cold caches. All give the spec's result exactly
   (tests/runtime/test_filter.py, test_greedy_compiled.py); benchmarks/bench_sw_noisy.py times them on noisy masks.
 * Labelling: OpenCV's connected components and numpy's sums over the foreground pixels, or, where numba is
   installed, one compiled pass over the foreground's runs (runtime/components_compiled.py): the same components,
@@ -35,6 +36,7 @@ Bounded in time and memory whatever the mask holds (a noisy mask can have tens o
 from __future__ import annotations
 
 import functools
+import importlib
 import math
 from collections import deque
 from typing import Callable, Deque, Dict, NamedTuple, Optional, Tuple
@@ -93,6 +95,7 @@ class SlidingWindowFilter:
         # Loaded and compiled here, not at the first noisy frame, so that numba's import and compilation (~1.7 s, or
         # ~0.7 s from its cache; once per process) never stall a live frame.
         self._compiled = compiled_matcher()
+        self._assign_small, self._small_pairs = compiled_small_frames()
         self._components = compiled_components()
         # erosion (or none) is taken on the foreground's runs inside the compiled labelling: one scan of the frame
         # instead of the box's, the morphology's and the labelling's
@@ -254,17 +257,22 @@ class SlidingWindowFilter:
         n = len(area)
         if n == 0:
             return np.zeros(0, np.int64), np.zeros(0, np.int64)
-        order = np.lexsort((first, -area))  # decreasing area, ties by row-major scan position
         limit = self.match_distance if self.match_distance is not None else 0.05 * float(np.hypot(*shape))
+        visits = n if self.max_matched is None else min(n, self.max_matched)
+        if visits < n:
+            self.frames_over_bound += 1
+        if self._assign_small is not None and visits * len(self._prev_ids) <= self._small_pairs:
+            # the usual frame, tens of components: ordering, matching and ids in one compiled call
+            ids, ages, self._next_id = self._assign_small(area, first, centroids, self._prev_ids, self._prev_ages,
+                                                          self._prev_centroids, self._next_id, limit, visits)
+            return ids, ages
+        order = np.lexsort((first, -area))  # decreasing area, ties by row-major scan position
         by_id = np.argsort(self._prev_ids, kind="stable")  # previous components in id order: index ties = id ties
         prev = self._prev_centroids[by_id]
-        visit = order
-        if self.max_matched is not None and n > self.max_matched:
-            visit = order[:self.max_matched]  # the greedy pass is sequential: the first ones' ids are the spec's
-            self.frames_over_bound += 1
+        visit = order[:visits]  # the greedy pass is sequential: the first ones' ids are the spec's
         if len(prev) == 0:
             match = np.full(n, -1, np.int64)
-        elif self._compiled is not None:  # a compiled scan of every pair on small frames, a grid search on large
+        elif self._compiled is not None:  # a grid search on large frames (small ones are matched above)
             match = self._compiled(centroids, prev, visit, limit)
         elif n * len(prev) <= DENSE_PAIRS:
             match = greedy_match_dense(centroids, prev, visit, limit)
@@ -298,6 +306,16 @@ def compiled_matcher() -> Optional[Callable[[np.ndarray, np.ndarray, np.ndarray,
     return _load_compiled() if compiled.allowed() else None
 
 
+def compiled_small_frames() -> Tuple[Optional[Callable], int]:
+    """runtime.greedy_compiled's assign_small where numba is installed (else None), and the most (visited x
+    previous) component pairs it takes: the usual frame's ordering, matching and ids in one compiled call. The
+    same switch and fallback as :func:`compiled_matcher`."""
+    if not compiled.allowed():
+        return None, 0
+    loaded = _load_small_frames()
+    return (None, 0) if loaded is None else loaded
+
+
 class CompiledLabelling(NamedTuple):
     label_runs: Callable
     label_eroded: Callable
@@ -327,11 +345,21 @@ def _load_compiled() -> Optional[Callable[[np.ndarray, np.ndarray, np.ndarray, f
 
 
 @functools.lru_cache(maxsize=None)
+def _load_small_frames() -> Optional[Tuple[Callable, int]]:
+    """Once per process: the compiled small-frame assignment and its size limit, or None with one warning."""
+    def load():
+        greedy_compiled = importlib.import_module("ascsw.runtime.greedy_compiled")
+        greedy_compiled.warm_up()
+        return greedy_compiled.assign_small, greedy_compiled.PLAIN_SCAN_PAIRS
+
+    return compiled.load_or_warn(load, "SW assignment", "numpy's (the same ids, slower)", stacklevel=4)
+
+
+@functools.lru_cache(maxsize=None)
 def _load_components() -> Optional[CompiledLabelling]:
     """Once per process: the compiled labelling, or None with one warning."""
     def load():
-        from ascsw.runtime import components_compiled as labelling
-
+        labelling = importlib.import_module("ascsw.runtime.components_compiled")
         labelling.warm_up()
         return CompiledLabelling(labelling.label_runs, labelling.label_eroded, labelling.emit_kept,
                                  labelling.run_capacity, labelling.RUN_DTYPE)

@@ -15,6 +15,7 @@ the result equals runtime.filter.greedy_match_dense's, checked in tests/runtime/
 from __future__ import annotations
 
 import math
+from typing import Tuple
 
 import numpy as np
 
@@ -57,11 +58,53 @@ def greedy_match_compiled(cur: np.ndarray, prev: np.ndarray, order: np.ndarray, 
     return match
 
 
+def assign_small(area: np.ndarray, first: np.ndarray, centroids: np.ndarray, prev_ids: np.ndarray,
+                 prev_ages: np.ndarray, prev_centroids: np.ndarray, next_id: int, limit: float,
+                 visits: int) -> Tuple[np.ndarray, np.ndarray, int]:
+    """runtime.filter.SlidingWindowFilter._assign in one compiled call, for the usual frame, whose visited
+    components times previous ones are at most PLAIN_SCAN_PAIRS (the caller checks): the components visited by
+    decreasing area (ties by first pixel), the first ``visits`` of them matched by the plain scan, ids and ages
+    inherited or handed out in visiting order. Returns (ids, ages, the next free id). The same as the numpy
+    bookkeeping around the matcher, which costs ~0.2 ms a frame with the caches cold in some twenty numpy calls."""
+    return _assign_small(area, first, centroids, prev_ids, prev_ages, np.ascontiguousarray(prev_centroids, np.float64),
+                         int(next_id), float(limit), int(visits))
+
+
 def warm_up() -> None:
     """Compile (or load from numba's cache) now: the first call otherwise pays it (runtime.filter calls this once
     per process)."""
     for dense_pairs in (0, PLAIN_SCAN_PAIRS):
         greedy_match_compiled(np.zeros((1, 2)), np.zeros((1, 2)), np.zeros(1, np.int64), 1.0, dense_pairs)
+    one = np.ones(1, np.int64)
+    assign_small(one, one, np.zeros((1, 2)), one, one, np.zeros((1, 2)), 2, 1.0, 1)
+
+
+@jit
+def _assign_small(area, first, centroids, prev_ids, prev_ages, prev_centroids, next_id, limit, visits):
+    n = area.shape[0]
+    by_first = np.argsort(first)  # first pixels are distinct: any sort gives the scan order
+    order = by_first[np.argsort(-area[by_first], kind="mergesort")]  # stable: equal areas stay in scan order
+    by_id = np.argsort(prev_ids)  # ids are distinct: index ties are then id ties, as the spec breaks them
+    m = prev_ids.shape[0]
+    prev = np.empty((m, 2), np.float64)
+    for j in range(m):
+        prev[j, 0] = prev_centroids[by_id[j], 0]
+        prev[j, 1] = prev_centroids[by_id[j], 1]
+    match = np.full(n, -1, np.int64)
+    if m:
+        _match_dense(centroids, prev, order[:visits], limit, match)
+    ids = np.empty(n, np.int64)
+    ages = np.ones(n, np.int64)
+    for t in range(n):
+        c = order[t]
+        if match[c] >= 0:
+            j = by_id[match[c]]
+            ids[c] = prev_ids[j]
+            ages[c] = prev_ages[j] + 1
+        else:  # new ids in visiting order, as the spec hands them out
+            ids[c] = next_id
+            next_id += 1
+    return ids, ages, next_id
 
 
 @jit

@@ -9,7 +9,7 @@ pytest.importorskip("numba")
 from ascsw.runtime import SlidingWindowFilter  # noqa: E402
 from ascsw.runtime import filter as sw_module  # noqa: E402
 from ascsw.runtime.greedy_compiled import greedy_match_compiled, spec_distance  # noqa: E402
-from tests.runtime.test_filter import LiteralSW, noisy_sequence  # noqa: E402
+from tests.runtime.test_filter import LiteralSW, noisy_sequence, sequence  # noqa: E402
 
 
 def test_the_distance_is_the_specs_to_the_last_bit():
@@ -108,6 +108,44 @@ def test_the_compiled_path_is_bit_exact_against_the_literal_spec(monkeypatch, pa
     assert len(calls) == 7  # every frame after the first went through it
 
 
+@pytest.mark.parametrize("params", [
+    {"window": 5, "tolerance": 1, "kernel": (2, 1)},
+    {"window": 8, "tolerance": 2, "match_distance": 6.0, "connectivity": 4},
+    {"window": 4, "tolerance": 0, "max_matched": 2},  # the bound: only the two largest are matched
+])
+def test_small_frames_are_assigned_in_one_compiled_call_bit_exact_against_the_literal_spec(params):
+    """The usual frame (tens of components) takes its order, matching and ids from greedy_compiled.assign_small:
+    the same masks as the spec's, frame after frame (ids carry from frame to frame, so a wrong id shows later)."""
+    calls = []
+    for seed in range(3):
+        fast, literal = SlidingWindowFilter(**params), LiteralSW(**{k: v for k, v in params.items()
+                                                                      if k != "max_matched"})
+        assign = fast._assign_small
+        fast._assign_small = lambda *a: calls.append(1) or assign(*a)
+        for i, m in enumerate(sequence(seed)):
+            got = fast.update(m)
+            if "max_matched" not in params:
+                assert np.array_equal(got, literal.update(m)), f"seed {seed}, frame {i} differs"
+    assert len(calls) > 100
+    if "max_matched" in params:
+        assert fast.frames_over_bound > 0
+
+
+def test_the_compiled_assignment_gives_the_ids_of_numpys():
+    """Ids and ages, not only masks, against the numpy bookkeeping (the compiled assignment turned off), on frames
+    with equal areas (ties by first pixel) and components that appear, vanish and split."""
+    small = SlidingWindowFilter(window=6, tolerance=2)
+    plain = SlidingWindowFilter(window=6, tolerance=2)
+    plain._assign_small = None
+    assert small._assign_small is not None
+    for seed in range(3):
+        small.reset(), plain.reset()
+        for i, m in enumerate(sequence(seed)):
+            assert np.array_equal(small.update(m), plain.update(m)), f"seed {seed}, frame {i}: masks"
+            assert np.array_equal(_ids(small), _ids(plain)), f"seed {seed}, frame {i}: ids"
+            assert small._next_id == plain._next_id
+
+
 @pytest.mark.parametrize("dense_pairs", [0, 10 ** 12])
 def test_ties_go_to_the_smaller_index(dense_pairs):
     """Two previous centroids at exactly the same distance, listed in both orders: index 0 (the smaller id) both
@@ -126,14 +164,15 @@ def test_it_can_be_turned_off(monkeypatch):
 
 
 def test_a_numba_that_cannot_load_falls_back_to_the_tree_with_a_warning(monkeypatch):
-    """Every compiled path (SW's matcher and labelling, the projector's) falls back, with one warning each per
+    """Every compiled path (SW's matcher, small-frame assignment and labelling, the projector's) falls back, with one warning each per
     process, and the results are the plain path's."""
     import sys
 
     from ascsw.runtime import DepthProjector
     from ascsw.runtime import projector as projector_module
 
-    loaders = (sw_module._load_compiled, sw_module._load_components, projector_module._load_projection)
+    loaders = (sw_module._load_compiled, sw_module._load_small_frames, sw_module._load_components,
+               projector_module._load_projection)
     for module in ("greedy_compiled", "components_compiled", "projection_compiled"):
         monkeypatch.setitem(sys.modules, f"ascsw.runtime.{module}", None)  # import now raises ImportError
     for loader in loaders:
@@ -143,10 +182,10 @@ def test_a_numba_that_cannot_load_falls_back_to_the_tree_with_a_warning(monkeypa
             f = SlidingWindowFilter(window=3, tolerance=1)
             p = DepthProjector(100.0, 100.0, 25.0, 20.0)
         messages = [str(w.message) for w in caught]
-        assert len(messages) == 3
-        for what in ("SW matcher", "SW labelling", "projection"):
+        assert len(messages) == 4
+        for what in ("SW matcher", "SW assignment", "SW labelling", "projection"):
             assert any(f"the compiled {what} failed to load" in m for m in messages), what
-        assert f._compiled is None and f._components is None and p._compiled is None
+        assert f._compiled is None and f._assign_small is None and f._components is None and p._compiled is None
         with warnings.catch_warnings():
             warnings.simplefilter("error")
             SlidingWindowFilter(window=3, tolerance=1)  # one warning per process, not per filter
