@@ -162,8 +162,8 @@ class DepthProjector:
         if mask.shape != depth.shape:
             mask = cv2.resize(mask.astype(np.uint8), (depth.shape[1], depth.shape[0]), interpolation=cv2.INTER_NEAREST)
             pixels = None
-        if pixels is not None:
-            flat = _checked_pixels(pixels, depth.size)
+        if pixels is not None:  # the compiled path checks the bounds in its own pass over them
+            flat = _checked_pixels(pixels, depth.size, bounds=self._compiled is None)
         else:
             flat = np.flatnonzero(mask if mask.dtype == np.bool_ else mask != 0)  # bool scans ~15x faster than uint8
         if flat.size == 0:
@@ -171,6 +171,8 @@ class DepthProjector:
         xr, yr = self._ray_tables(depth.shape)
         if self._compiled is not None:
             pts = self._compiled.camera_points(depth, flat, self.depth_scale, self.z_range, xr, yr)
+            if pts is None:  # an index outside the depth: the numpy path's message
+                _checked_pixels(flat, depth.size)
         else:
             raw = depth.ravel()[flat]
             if depth.dtype == np.uint16:
@@ -195,15 +197,14 @@ class DepthProjector:
         return pts
 
 
-def _checked_pixels(pixels: np.ndarray, size: int) -> np.ndarray:
-    """A caller's ``pixels`` as flat indices into an image of ``size`` pixels, or one clear error: the compiled
-    path reads the depth at them without bounds checks, so an index past the image would read (or crash on)
-    memory that is not the depth's."""
+def _checked_pixels(pixels: np.ndarray, size: int, bounds: bool = True) -> np.ndarray:
+    """A caller's ``pixels`` as flat indices into an image of ``size`` pixels, or one clear error; with ``bounds``
+    False, only their type and shape (the compiled path checks the bounds as it reads)."""
     pixels = np.asarray(pixels)
     if pixels.ndim != 1 or not (np.issubdtype(pixels.dtype, np.integer) or pixels.size == 0):
         raise AscswError(f"pixels must be a 1-D array of flat integer indices, got {pixels.dtype} of shape "
                          f"{pixels.shape}")
-    if pixels.size and (int(pixels.min()) < 0 or int(pixels.max()) >= size):
+    if bounds and pixels.size and (int(pixels.min()) < 0 or int(pixels.max()) >= size):
         raise AscswError(f"pixels index {int(pixels.min())}..{int(pixels.max())} outside the depth image's {size} "
                          "pixels: pass the indices of the mask given with them (SlidingWindowFilter.kept_pixels)")
     return pixels

@@ -46,6 +46,10 @@ def test_the_points_are_numpys_for_every_depth_type_and_option(seed, monkeypatch
             pixels = np.flatnonzero(mask)
             assert np.array_equal(compiled.project(mask, depth, pixels=pixels), b), (trial, dtype)
             assert len(b)  # not vacuous
+            # pixels in any order, rows revisited and skipped: the row is divided out only where it changes
+            shuffled = rng.permutation(pixels)
+            a, b = compiled.project(mask, depth, pixels=shuffled), plain.project(mask, depth, pixels=shuffled)
+            assert np.array_equal(a, b) and len(a), (trial, dtype)
 
 
 def test_voxels_are_numpys_bit_for_bit():

@@ -153,8 +153,8 @@ def test_intrinsics_without_a_size_are_for_the_first_frame_they_are_used_with():
     (np.array([[1, 2]]), "1-D array"),
 ])
 def test_pixels_out_of_the_image_are_one_clear_error_on_every_path(monkeypatch, pixels, words):
-    """The compiled path reads the depth at these indices unchecked: an index past the image must be refused
-    before it, not read (or crash on) memory that is not the depth's."""
+    """The compiled path reads the depth at these indices without numpy's checks: an index past the image must be
+    refused (it checks them as it reads), not read (or crash on) memory that is not the depth's."""
     mask, depth = np.ones((4, 4), np.uint8), np.full((4, 4), 1000, np.uint16)
     for switch in ("1", "0"):
         monkeypatch.setenv("ASCSW_SW_COMPILED", switch)
