@@ -4,10 +4,11 @@ The default model's own masks (fp32, so the same on every CPU) of the synthetic 
 bundle's SW setting and a depth projector (2 cm voxels): per frame, SW then the projector on the numpy/OpenCV
 path (``ASCSW_SW_COMPILED=0``), on the compiled one (runtime/components_compiled.py, greedy_compiled.py,
 projection_compiled.py), and on the compiled one with SW's erosion taken by OpenCV on the foreground's box before
-the compiled labelling (as before the erosion was taken on the runs), their order rotating frame by frame. Before each call a 64 MB buffer is touched, so
-that the caches are as cold as they are after the network has run (SW and the projector run right after
-inference in the pipeline, where they cost about twice what they cost hot). Every frame's mask, kept pixels and
-points are checked identical between the two. Medians and p99 per path, and the ratio of the medians.
+the compiled labelling (as before the erosion was taken on the runs), their order rotating frame by frame. Before
+each call a 64 MB buffer is touched, so that the caches are as cold as they are after the network has run (SW and
+the projector run right after inference in the pipeline, where they cost about twice what they cost hot). Every
+frame's mask, kept pixels and points are checked identical between the three. Medians and p99 per path, and the
+ratios of the medians.
 Run: python -m benchmarks.bench_compiled_stages [BUNDLE]; writes benchmarks/results/compiled_stages.{json,md,png}.
 """
 import sys
@@ -118,10 +119,11 @@ def main():
                  f"{b['p50'] / a['p50']:.2f}x |")
     lines.append(f"\nSaved per frame (p50 of both): {p['saved_ms_p50']:.3f} ms.")
     a, b = res["compiled_box_sw"], res["compiled_sw"]
-    lines.append(f"\nSW's erosion on the foreground's runs (runtime/components_compiled.py label_eroded) against OpenCV's "
-                 f"erosion of the foreground's box then the compiled labelling, in the same loop: SW p50 / p99 "
-                 f"{b['p50']:.3f} / {b['p99']:.3f} against {a['p50']:.3f} / {a['p99']:.3f} ms ({b['p50'] / a['p50']:.2f}x, "
-                 f"{p['erosion_on_runs_saved_ms_p50']:.3f} ms saved); the same masks, pixels and points.")
+    lines.append(f"\nSW's erosion on the foreground's runs (runtime/components_compiled.py label_eroded) against "
+                 "OpenCV's erosion of the foreground's box then the compiled labelling, in the same loop: SW p50 / p99 "
+                 f"{b['p50']:.3f} / {b['p99']:.3f} against {a['p50']:.3f} / {a['p99']:.3f} ms "
+                 f"({b['p50'] / a['p50']:.2f}x, {p['erosion_on_runs_saved_ms_p50']:.3f} ms saved); the same masks, "
+                 "pixels and points.")
     save("compiled_stages", payload, "\n".join(lines) + "\n")
 
 

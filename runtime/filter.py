@@ -18,9 +18,10 @@ Bounded in time and memory whatever the mask holds (a noisy mask can have tens o
   component alone is settled by a scan of the free centroids. Small frames (the usual tens of components) use
   the plain n x m scan, which is cheaper there. Where numba is installed (the ``fast-sw`` extra), matching is
   compiled instead (runtime/greedy_compiled.py): the plain scan on small frames, a grid search on large ones,
-  ~12x faster than the tree at 10,000 components. On small frames (the usual tens of components) the visiting
-  order and the ids come from the same compiled call, where numpy's bookkeeping cost ~0.1 ms with cold caches. All give the spec's result exactly
-  (tests/runtime/test_filter.py, test_greedy_compiled.py); benchmarks/bench_sw_noisy.py times them on noisy masks.
+  ~12x faster than the tree at 10,000 components; on small frames the visiting order and the ids come from the
+  same compiled call (numpy's bookkeeping around it cost ~0.1 ms with cold caches). All give the spec's result
+  exactly (tests/runtime/test_filter.py, test_greedy_compiled.py); benchmarks/bench_sw_noisy.py times them on
+  noisy masks.
 * Labelling: OpenCV's connected components and numpy's sums over the foreground pixels, or, where numba is
   installed, one compiled pass over the foreground's runs (runtime/components_compiled.py): the same components,
   areas, centroids and first pixels, ~1 ms less per frame on the default model's masks. There an erosion (the
@@ -165,9 +166,10 @@ class SlidingWindowFilter:
         # Morphology with a flat kernel commutes with "nonzero": a uint8 mask is filtered as it is (min/max of its
         # values), which saves a binarising pass over the frame; other dtypes are made 0/1 first.
         src = mask if mask.dtype == np.uint8 else (mask != 0).view(np.uint8)
-        # Only the box around the foreground is morphed and labelled, with a margin the morphology can reach into
-        # and out of: a mask holds a few thousand cable pixels of a 300,000-pixel frame, and right after inference,
-        # with the caches cold, each full-frame pass costs 0.2-0.5 ms. Results are the full frame's.
+        # A mask holds a few thousand cable pixels of a 300,000-pixel frame, and right after inference, with the
+        # caches cold, each full-frame pass costs 0.2-0.5 ms. So the compiled labelling lists the foreground once and
+        # erodes its runs; otherwise only the box around the foreground is morphed and labelled, with a margin the
+        # morphology can reach into and out of. Results are the full frame's either way.
         if self._fused:
             area, first, centroids, emit = self._label_eroded(src)
         else:

@@ -164,8 +164,8 @@ def test_it_can_be_turned_off(monkeypatch):
 
 
 def test_a_numba_that_cannot_load_falls_back_to_the_tree_with_a_warning(monkeypatch):
-    """Every compiled path (SW's matcher, small-frame assignment and labelling, the projector's) falls back, with one warning each per
-    process, and the results are the plain path's."""
+    """Every compiled path (SW's matcher, small-frame assignment and labelling, the projector's) falls back, with
+    one warning each per process, and the results are the plain path's."""
     import sys
 
     from ascsw.runtime import DepthProjector
