@@ -43,9 +43,9 @@ def paths(bundle, k):
     with compiled_paths(True):
         pipe = Pipeline.from_bundle(bundle, precision="fp32", backend="onnxruntime", threads=1,
                                     projector=DepthProjector(k["fx"], k["fy"], k["cx"], k["cy"], voxel_size=0.02))
-    pipe.sw._fused = False  # OpenCV's erosion of the box, then the compiled labelling of it
+    pipe.sw._erode_on_runs = False  # OpenCV's erosion of the box, then the compiled labelling of it
     made["compiled_box"] = (pipe.sw, pipe.projector)
-    if not made["compiled"][0]._fused:
+    if not made["compiled"][0]._erode_on_runs:
         raise SystemExit(f"SW's setting {made['compiled'][0].settings().to_dict()} is not an erosion: nothing to "
                          "compare the box path with")
     if made["compiled"][0]._components is None or made["compiled"][1]._compiled is None:

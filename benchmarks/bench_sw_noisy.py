@@ -56,11 +56,11 @@ def run_pair(frames, settings, dense, before=None):
     fast, slow = SlidingWindowFilter(**settings, max_matched=None), SlidingWindowFilter(**settings, max_matched=None)
     bounded = SlidingWindowFilter(**settings)
     # the full scan is numpy's (the compiled matcher, where numba is installed, would take every size itself)
-    slow._compiled = slow._components = None
+    slow._compiled = slow._assign_small = slow._components = None
     tree = None
     if fast._compiled is not None:  # numba installed: the exact filter matches compiled; time the k-d tree beside it
         tree = SlidingWindowFilter(**settings, max_matched=None)
-        tree._compiled = tree._components = None  # the filter without numba
+        tree._compiled = tree._assign_small = tree._components = None  # the filter without numba
     old = before(**settings) if before is not None else None
     t_fast, t_slow, cpu, t_old, t_bounded, cpu_bounded, t_tree = [], [], [], [], [], [], []
     limit = sw.DENSE_PAIRS

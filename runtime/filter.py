@@ -98,9 +98,9 @@ class SlidingWindowFilter:
         self._compiled = compiled_matcher()
         self._assign_small, self._small_pairs = compiled_small_frames()
         self._components = compiled_components()
-        # erosion (or none) is taken on the foreground's runs inside the compiled labelling: one scan of the frame
-        # instead of the box's, the morphology's and the labelling's
-        self._fused = self._components is not None and (self.morph == "erode" or self.kernel == (1, 1))
+        # with the compiled labelling, an erosion (or none) is taken on the foreground's runs inside it: one scan of
+        # the frame instead of the box's, the morphology's and the labelling's
+        self._erode_on_runs = self.morph == "erode" or self.kernel == (1, 1)
         self._buffers: Dict[str, np.ndarray] = {}
         self.reset()
 
@@ -170,7 +170,7 @@ class SlidingWindowFilter:
         # caches cold, each full-frame pass costs 0.2-0.5 ms. So the compiled labelling lists the foreground once and
         # erodes its runs; otherwise only the box around the foreground is morphed and labelled, with a margin the
         # morphology can reach into and out of. Results are the full frame's either way.
-        if self._fused:
+        if self._components is not None and self._erode_on_runs:
             area, first, centroids, emit = self._label_eroded(src)
         else:
             rows, cols = self._box(src)

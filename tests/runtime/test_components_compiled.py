@@ -146,7 +146,7 @@ def test_with_and_without_it_the_filter_gives_the_same_masks_ids_and_pixels(monk
     monkeypatch.setenv("ASCSW_SW_COMPILED", "0")
     plain = SlidingWindowFilter(window=3, tolerance=1, kernel=(2, 1))
     assert compiled._components is not None and plain._components is None
-    assert compiled._fused  # erosion on the foreground's runs, against OpenCV's erosion of the box
+    assert compiled._erode_on_runs  # erosion on the foreground's runs, against OpenCV's erosion of the box
     for i, m in enumerate(frames + [np.zeros_like(frames[0])] + frames[:2]):
         a, b = compiled.update(m), plain.update(m)
         assert np.array_equal(a, b) and np.array_equal(compiled.kept_pixels, plain.kept_pixels), f"frame {i}"
