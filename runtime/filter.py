@@ -19,9 +19,9 @@ Bounded in time and memory whatever the mask holds (a noisy mask can have tens o
   the plain n x m scan, which is cheaper there. Where numba is installed (the ``fast-sw`` extra), matching is
   compiled instead (runtime/greedy_compiled.py): the plain scan on small frames, a grid search on large ones,
   ~12x faster than the tree at 10,000 components; on small frames the visiting order and the ids come from the
-  same compiled call (numpy's bookkeeping around it cost ~0.1 ms with cold caches). All give the spec's result
-  exactly (tests/runtime/test_filter.py, test_greedy_compiled.py); benchmarks/bench_sw_noisy.py times them on
-  noisy masks.
+  same compiled call (~0.1 ms less a frame than numpy's bookkeeping around it, with cold caches). All give the
+  spec's result exactly (tests/runtime/test_filter.py, test_greedy_compiled.py); benchmarks/bench_sw_noisy.py
+  times them on noisy masks.
 * Labelling: OpenCV's connected components and numpy's sums over the foreground pixels, or, where numba is
   installed, one compiled pass over the foreground's runs (runtime/components_compiled.py): the same components,
   areas, centroids and first pixels, ~1 ms less per frame on the default model's masks. There an erosion (the
