@@ -99,11 +99,11 @@ def _voxels(points, size, planar):
     sums = np.empty((n, 3), np.float64)  # each voxel's, zeroed when it is first seen
     counts = np.empty(n, np.int64)
     m = 0
-    last_key = -1  # keys are >= 0
+    last_key = 0
     v = 0
     for i in range(n):
         key = ((cells[0, i] - lo0) * span1 + (cells[1, i] - lo1)) * span2 + (cells[2, i] - lo2)
-        if key != last_key:
+        if i == 0 or key != last_key:  # no sentinel key: spans past 2**64 wrap keys to any value, as numpy's do
             h = ((key * -7046029254386353131) >> (64 - bits)) & mask  # Fibonacci hashing (2^64 / golden ratio)
             while table[h] >= 0 and voxel_key[table[h]] != key:
                 h = (h + 1) & mask

@@ -64,6 +64,14 @@ def test_voxels_are_numpys_bit_for_bit():
             assert a.dtype == np.float32 and np.array_equal(a, b), (trial, planar)
 
 
+def test_keys_that_wrap_past_int64_still_group_as_numpys():
+    """Cell spans multiplying to 2**64 wrap the voxel key, as numpy's int64 arithmetic does: the first point's key is
+    -1 here, which a "no key yet" sentinel of -1 would take for a voxel already seen, losing the point."""
+    pts = np.array([[65535, 2 ** 23 - 1, 2 ** 23 - 1], [0, -2 ** 23, -2 ** 23]], np.float32)
+    want = voxel_centroids(pts, 1.0)
+    assert len(want) == 2 and np.array_equal(voxel_centroids_compiled(pts, 1.0), want)
+
+
 def test_a_comparison_in_float64_would_be_caught():
     """numpy compares a float32 depth with the Python float bound in float32: 0.7 m as float32 is kept by
     numpy at z_range (0.7, ...); in float64 it would be dropped. The compiled path must keep it too."""
