@@ -44,11 +44,7 @@ def label_runs(box: np.ndarray, row0: int, col0: int, width: int, connectivity: 
     last three per component; the runs stay in ``runs`` for :func:`emit_kept`."""
     # OpenCV's vectorised scan finds the few thousand foreground pixels of the box (~3x faster than a compiled
     # loop over its bytes); everything after it walks only those, in the row-major order findNonZero gives
-    pts = cv2.findNonZero(box)
-    pts = pts.reshape(-1, 2) if pts is not None else np.zeros((0, 2), np.int32)  # (N,1,2) in 4.x, (N,2) in 5.x
-    n_runs, area, centroids, first = _label(pts, int(row0), int(col0), int(width), 1 if connectivity == 8 else 0,
-                                            runs)
-    return n_runs, area, centroids, first
+    return _label(_foreground(box), int(row0), int(col0), int(width), 1 if connectivity == 8 else 0, runs)
 
 
 def label_eroded(mask: np.ndarray, kernel: Tuple[int, int], connectivity: int, runs: np.ndarray,
@@ -59,10 +55,16 @@ def label_eroded(mask: np.ndarray, kernel: Tuple[int, int], connectivity: int, r
     eroded as runs (the same pixels as OpenCV's erosion: anchor at the kernel's centre, beyond the frame counting as
     foreground), and the eroded runs labelled. ``raw``: a second work buffer like ``runs`` (3 rows suffice), for
     the runs before erosion."""
-    pts = cv2.findNonZero(np.ascontiguousarray(mask))
-    pts = pts.reshape(-1, 2) if pts is not None else np.zeros((0, 2), np.int32)
-    return _label_eroded(pts, int(mask.shape[0]), int(mask.shape[1]), int(kernel[0]), int(kernel[1]),
-                         1 if connectivity == 8 else 0, raw, runs)
+    pts, eight = _foreground(np.ascontiguousarray(mask)), 1 if connectivity == 8 else 0
+    if tuple(kernel) == (1, 1):  # no erosion: the runs as they are
+        return _label(pts, 0, 0, int(mask.shape[1]), eight, runs)
+    return _label_eroded(pts, int(mask.shape[0]), int(mask.shape[1]), int(kernel[0]), int(kernel[1]), eight, raw, runs)
+
+
+def _foreground(mask: np.ndarray) -> np.ndarray:
+    """The nonzero pixels of ``mask`` as (x, y) int32 rows in row-major order (OpenCV's vectorised scan)."""
+    pts = cv2.findNonZero(mask)
+    return pts.reshape(-1, 2) if pts is not None else np.zeros((0, 2), np.int32)  # (N,1,2) in 4.x, (N,2) in 5.x
 
 
 def emit_kept(runs: np.ndarray, n_runs: int, keep: np.ndarray, row0: int, col0: int, width: int, on: int,
@@ -81,7 +83,8 @@ def warm_up() -> None:
     runs = np.empty((5, run_capacity(frame.shape)), RUN_DTYPE)
     n_runs, area, _, _ = label_runs(frame, 0, 0, 4, 8, runs)
     emit_kept(runs, n_runs, np.ones(len(area), np.bool_), 0, 0, 4, 255, np.zeros(frame.size, np.uint8), int(area.sum()))
-    label_eroded(frame, (2, 1), 8, runs, np.empty_like(runs))
+    for kernel in ((1, 1), (2, 1)):
+        label_eroded(frame, kernel, 8, runs, np.empty_like(runs))
 
 
 @jit
@@ -217,7 +220,7 @@ def _components(runs, n_runs, row0, col0, width, eight):
     run_row, run_start, run_end, parent, comp = runs[0], runs[1], runs[2], runs[3], runs[4]
     row = -1
     row_lo = 0  # the first run of the current row
-    above_hi = 0  # the runs of the row above end here (from above_lo; empty when that row has none)
+    above_hi = 0  # the runs of the row above: [p's start, above_hi), empty when that row has none
     p = 0
     for k in range(n_runs):
         parent[k] = k
