@@ -96,6 +96,10 @@ class SlidingWindowFilter:
         # Loaded and compiled here, not at the first noisy frame, so that numba's import and compilation (~1.7 s, or
         # ~0.7 s from its cache; once per process) never stall a live frame.
         self._compiled = compiled_matcher()
+        if self._compiled is None:
+            # likewise the k-d tree's import (scipy.spatial, ~1 s on a 2-core Xeon): paid at the first frame with
+            # more components than the dense table takes, it stalled a live node for a second and it dropped a frame
+            import scipy.spatial  # noqa: F401
         self._assign_small, self._small_pairs = compiled_small_frames()
         self._components = compiled_components()
         # with the compiled labelling, an erosion (or none) is taken on the foreground's runs inside it: one scan of

@@ -1,6 +1,8 @@
 """SW against an independent, literal transcription of SW.md, on generated sequences nobody tuned for."""
 import math
+import os
 from collections import deque
+from pathlib import Path
 
 import cv2
 import numpy as np
@@ -8,6 +10,7 @@ import pytest
 
 from ascsw.errors import AscswError
 from ascsw.runtime import SlidingWindowFilter
+from ascsw.runtime.filter import DENSE_PAIRS
 
 
 class LiteralSW:
@@ -352,3 +355,34 @@ def test_under_the_bound_nothing_changes():
 def test_a_bad_bound_is_refused(bad):
     with pytest.raises(AscswError, match="max_matched must be a whole number"):
         SlidingWindowFilter(max_matched=bad)
+
+
+@pytest.mark.parametrize("compiled", ["1", "0"])
+def test_no_frame_imports_a_module(compiled):
+    """Whatever SW and the projector import, they import when built: an import at the first noisy frame (scipy's
+    k-d tree, ~1 s) stalled a live node, which then dropped a frame. In a fresh process, with and without the
+    compiled paths, over frames that take every matching path (none, the dense table, the k-d tree or grid)."""
+    import subprocess
+    import sys
+
+    script = f"""
+import sys
+import numpy as np
+from ascsw.runtime import SlidingWindowFilter
+from ascsw.runtime.projector import DepthProjector
+from tests.runtime.test_filter import noisy_sequence
+
+sw, projector = SlidingWindowFilter(), DepthProjector(300.0, 300.0, 80.0, 60.0, voxel_size=0.02)
+depth = np.full((120, 160), 1500, np.uint16)
+frames = [np.zeros((120, 160), np.uint8)] + noisy_sequence(3, 2, (120, 160), 20) + noisy_sequence(4, 3, (120, 160), 1500)
+before = set(sys.modules)
+for m in frames:
+    projector.project(sw.update(m), depth, sw.kept_pixels)
+assert len(sw._prev_ids) * len(sw._prev_ids) > {DENSE_PAIRS}, "the noisy frames did not reach the k-d tree"
+print("imported at a frame:", sorted(set(sys.modules) - before))
+"""
+    env = {**os.environ, "ASCSW_SW_COMPILED": compiled}
+    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, env=env, timeout=300,
+                          cwd=Path(__file__).resolve().parents[2])
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.strip().endswith("imported at a frame: []"), done.stdout

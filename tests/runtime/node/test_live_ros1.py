@@ -92,7 +92,7 @@ def test_the_node_live_on_a_roscore_equals_ascsw_run(tmp_path, lively_bundle, ba
     assert f"ascsw-node stopped: received {N} colour frames" in log, log
 
     report = json.loads(summary.read_text())
-    assert report["received"] == N and report["dropped"] == 0, report
+    assert report["received"] == N and report["dropped"] == 0, json.dumps(report, indent=1) + "\n" + log
     assert report["failed"] == len(MALFORMED_COLOUR) and report["failed_by_reason"] == {"colour undecodable": 3}
     assert report["received"] == report["processed"] + report["dropped"] + report["failed"]
     assert report["depth_failed_by_reason"] == {"undecodable": 1}
