@@ -15,8 +15,16 @@ def build_pipeline(settings: NodeSettings):
     backend or precision ends the node here with one AscswError. The projector comes later, from camera_info."""
     from ascsw.runtime.pipeline import Pipeline
 
-    return Pipeline.from_bundle(settings.bundle, precision=settings.precision, backend=settings.backend,
-                                threads=settings.threads, expect_sha256=settings.expect_sha256, sw=settings.sw)
+    pipeline = Pipeline.from_bundle(settings.bundle, precision=settings.precision, backend=settings.backend,
+                                    threads=settings.threads, expect_sha256=settings.expect_sha256, sw=settings.sw)
+    if settings.depth_topic is not None:
+        # The projector is built at the first camera_info, in a subscription's callback: its compiled paths are
+        # loaded now (~0.7 s from numba's cache, seconds the first time ever), not while the first frames go by
+        # without obstacle points.
+        from ascsw.runtime.projector import compiled_projection
+
+        compiled_projection()
+    return pipeline
 
 
 def stop_event() -> threading.Event:

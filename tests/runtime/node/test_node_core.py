@@ -433,3 +433,15 @@ def test_a_camera_info_change_while_a_frame_is_ahead_applies_from_the_next_frame
     assert labels[0] == "old" and labels[-1] == "new" and labels == sorted(labels, key=("old", "new").index)
     ahead = [i for i, _ in seen if any(np.array_equal(frames[i].rgb, b) for b in taken_before)]
     assert ahead and all(dict(seen)[i] == "old" for i in ahead)  # started before the change: the old intrinsics
+
+
+def test_the_projectors_compiled_paths_load_before_the_node_subscribes(tiny_bundle):
+    """The projector comes at the first camera_info; what it compiles is loaded with the pipeline, or the first
+    frames would go by without points while numba loads (~0.7 s) in the camera_info callback."""
+    from ascsw.runtime import compiled, projector
+
+    if not compiled.allowed():
+        pytest.skip("needs numba (the fast-sw extra)")
+    projector._load_projection.cache_clear()
+    build_pipeline(settings(tiny_bundle))
+    assert projector._load_projection.cache_info().currsize == 1
