@@ -47,7 +47,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--int8-report", action="store_true", help="write the per-node int8 sensitivity report "
                    "(parity/int8_sensitivity.md; always written when int8 misses its tolerance)")
     p.add_argument("--no-auto-fallback", action="store_true",
-                   help="do not retry int8 with the decoder's last convs in fp32 when it misses its tolerance")
+                   help="when int8 misses its tolerance, do not retry it with one more node in fp32 each try (up to four: "
+                        "the int8 report's most sensitive first)")
     p.add_argument("--parity-data", help="frames for parity: image folder (with masks/ for IoU) or 'synthetic'")
     p.add_argument("--parity-frames", type=int, default=16)
     p.add_argument("--tol", nargs="+", default=[], metavar="PRECISION.MEASURE=VALUE",

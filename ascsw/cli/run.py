@@ -43,7 +43,7 @@ def build_parser() -> argparse.ArgumentParser:
     opt.add_backend(p, several=False, default_help="OpenVINO on a CPU when installed, else onnxruntime")
     p.add_argument("--expect-sha256", metavar="SHA256", help="the bundle's manifest.json sha256; anything else is refused")
     opt.add_threads(p, "the backend's")
-    opt.add_sw(p, both=False)
+    opt.add_sw(p, both=False, match_distance=True)
     p.add_argument("--voxel", type=float, default=0.02, help="voxel leaf in metres (0: off)")
     p.add_argument("--height", type=float, help="camera height above the floor (m): points in the base frame")
     p.add_argument("--pitch", type=float, default=0.0, help="camera pitch down (degrees), with --height")

@@ -103,7 +103,8 @@ def train(opts: TrainOptions, progress: bool = True) -> Dict[str, object]:
         state = torch.load(str(state_path), map_location="cpu", weights_only=True)
         if state.get("model_name") != opts.model or int(state.get("steps", -1)) != opts.steps:
             raise AscswError(f"{state_path} is the state of another run ({state.get('model_name')}, "
-                             f"{state.get('steps')} steps); delete it or pass --state to start afresh")
+                             f"{state.get('steps')} steps); delete it to start afresh, or give that run's "
+                             f"--model and --steps to resume it")
         model.load_state_dict(state["model"])
         optim.load_state_dict(state["optim"])
         sched.load_state_dict(state["sched"])

@@ -107,6 +107,8 @@ def test_sw_overrides_are_read_one_way():
     assert opt.sw_overrides(a) == {"window": 25, "kernel": (1, 2), "match_distance": 9.0}
     r = run.build_parser().parse_args(["X", "--bundle", "B", "-o", "O", "--sw-tolerance", "4"])
     assert opt.sw_overrides(r) == {"tolerance": 4}
+    r = run.build_parser().parse_args(["X", "--bundle", "B", "-o", "O", "--sw-match-distance", "40"])
+    assert opt.sw_overrides(r) == {"match_distance": 40.0}  # every setting eval scores, replay can run
 
 
 def test_corpus_sw_puts_the_overrides_on_the_bundles_recommended_setting(tiny_bundle):

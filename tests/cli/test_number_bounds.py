@@ -43,6 +43,7 @@ CASES = [
     ("run", ["IN", "--bundle", "B", "-o", "O", "--sw-kernel", "0", "1"], "--sw-kernel"),
     ("run", ["IN", "--bundle", "B", "-o", "O", "--sw-kernel", "100", "100"], "--sw-kernel"),
     ("run", ["IN", "--bundle", "B", "-o", "O", "--sw-tolerance", "-1"], "--sw-tolerance"),
+    ("run", ["IN", "--bundle", "B", "-o", "O", "--sw-match-distance", "0"], "--sw-match-distance"),
     ("eval", ["--data", "D", "--sw-kernel", "0", "1"], "--sw-kernel"),
     ("eval", ["--data", "D", "--sw-window", "0"], "--sw-window"),
     ("eval", ["--data", "D", "--sw-match-distance", "nan"], "--sw-match-distance"),

@@ -76,3 +76,18 @@ def test_init_fine_tunes_from_a_checkpoint_and_keeps_its_provenance(tiny_data, t
     with pytest.raises(AscswError, match="is a ascnet checkpoint, not deeplabv3plus"):
         train(TrainOptions(model="deeplabv3plus_mobilenetv2", data=str(tiny_data), out=str(tmp_path / "c.safetensors"),
                            steps=1, batch=2, size=(64, 64), threads=1, init=str(first)), progress=False)
+
+
+def test_a_state_left_by_another_run_is_refused_with_what_to_do(tiny_data, tmp_path):
+    from ascsw.errors import AscswError
+
+    out = tmp_path / "m.safetensors"
+    state = out.with_name(out.name + ".state.pt")
+    torch.save({"model_name": "ascnet", "steps": 7}, str(state))  # an interrupted 7-step run's
+    opts = TrainOptions(model="ascnet", data=str(tiny_data), out=str(out), steps=4, batch=2, size=(64, 64), threads=1)
+    with pytest.raises(AscswError) as err:
+        train(opts, progress=False)
+    message = str(err.value)
+    assert str(state) in message and "7 steps" in message and "delete it" in message and "--steps" in message
+    assert "--state" not in message  # the CLI has no such option
+    assert state.exists() and not out.exists()  # nothing of the earlier run lost
