@@ -13,6 +13,7 @@ import json
 import platform
 import sys
 import tarfile
+import tempfile
 import time
 from pathlib import Path
 from typing import Any, Callable, Dict, List, Optional, Tuple
@@ -84,6 +85,7 @@ class ExportPlan:
     complexity: Dict[str, Any]
     say: Callable[[str], None]
     timings: Dict[str, float] = dataclasses.field(default_factory=dict)
+    scratch: Optional[Path] = None  # outside the bundle: what the stages keep for each other (int8's ranges)
     started: float = dataclasses.field(default_factory=time.perf_counter)
 
     @property
@@ -237,9 +239,15 @@ def export_int8_onnx(plan: ExportPlan, fp32: Made, tmp: Path, keep_fp32: List[st
     c_rgb, c_desc = plan.calibration
     x_cal = [reference.reference_preprocess(f, plan.model.config) for f in c_rgb]
     path = tmp / ARTIFACT_FILES[("onnx", "int8")]
-    with progress_bar(len(x_cal), f"calibrate int8 ({plan.opts.calib_method})", disable=plan.opts.quiet) as bar:
+    # a fallback's retry quantises with the first try's ranges: the same graph as calibrating again, minutes sooner
+    ranges = plan.scratch / "int8_ranges.json" if plan.scratch is not None else None
+    reused = ranges is not None and ranges.is_file()
+    if reused:
+        plan.say("int8: the calibrated ranges of the first try, reused")
+    with progress_bar(len(x_cal), f"calibrate int8 ({plan.opts.calib_method})",
+                      disable=plan.opts.quiet or reused) as bar:
         qinfo = quantize.quantize_int8(fp32.path, path, x_cal, plan.metadata.input_name, plan.opts.calib_method,
-                                       plan.opts.int8_activations, keep_fp32, tick=bar.update)
+                                       plan.opts.int8_activations, keep_fp32, tick=bar.update, ranges=ranges)
     qmodel = onnx.load(str(path))
     _save_onnx(qmodel, path, plan.metadata.for_artifact("int8", int8=qinfo))
     structure = quantize.int8_structure(path)
@@ -424,7 +432,8 @@ def build(opts: ExportOptions) -> Manifest:
     ort.set_default_logger_severity(3)
     plan = plan_export(opts)
     fused = fold(plan)
-    with atomic_dir(plan.opts.out, plan.opts.force) as tmp:
+    with atomic_dir(plan.opts.out, plan.opts.force) as tmp, tempfile.TemporaryDirectory() as scratch:
+        plan.scratch = Path(scratch)
         made = make_artifacts(plan, fused, tmp)
         t = time.perf_counter()
         ref = reference_outputs(plan)

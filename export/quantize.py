@@ -87,9 +87,25 @@ def fold_resize_into_int8(model) -> int:
     return count
 
 
+def ranges_can_be_kept() -> bool:
+    """Whether this onnxruntime's quantize_static can keep its calibrated tensor ranges in a file (recent releases:
+    1.32 can)."""
+    import inspect
+
+    from onnxruntime.quantization import quantize_static
+
+    return "calibration_cache_path" in inspect.signature(quantize_static).parameters
+
+
 def quantize_int8(fp32_path: Path, out_path: Path, calibration: Iterable[np.ndarray], input_name: str,
                   method: str = "minmax", activations: str = "uint8", keep_fp32: Iterable[str] = (),
-                  tick: Optional[Callable[[int], None]] = None) -> Dict[str, object]:
+                  tick: Optional[Callable[[int], None]] = None,
+                  ranges: Optional[Path] = None) -> Dict[str, object]:
+    """``ranges``: a file for the calibrated tensor ranges, written by the first call and read by the next ones,
+    which then run no calibration. The ranges are those of the fp32 graph's tensors, the same whichever nodes are
+    kept in fp32, so a retry with another ``keep_fp32`` gets the graph a fresh calibration would give. Only for
+    calls on one fp32 model, calibration set, method and activation type; ignored where onnxruntime has no such
+    file (:func:`ranges_can_be_kept`)."""
     import onnx
     from onnxruntime.quantization import CalibrationMethod, QuantFormat, QuantType, quantize_static
     from onnxruntime.quantization.shape_inference import quant_pre_process
@@ -106,12 +122,13 @@ def quantize_int8(fp32_path: Path, out_path: Path, calibration: Iterable[np.ndar
         pre = Path(tmp) / "pre.onnx"
         quant_pre_process(str(fp32_path), str(pre), skip_symbolic_shape=True)
         raw = Path(tmp) / "q.onnx"
+        kept = {"calibration_cache_path": str(ranges)} if ranges is not None and ranges_can_be_kept() else {}
         quantize_static(
             str(pre), str(raw), FrameReader(list(calibration), input_name, tick),
             quant_format=QuantFormat.QDQ, per_channel=True,
             activation_type=QuantType.QInt8 if symmetric else QuantType.QUInt8, weight_type=QuantType.QInt8,
             calibrate_method=getattr(CalibrationMethod, METHODS[method]), nodes_to_exclude=exclude,
-            extra_options={"ActivationSymmetric": symmetric, "WeightSymmetric": True},
+            extra_options={"ActivationSymmetric": symmetric, "WeightSymmetric": True}, **kept,
         )
         q = onnx.load(str(raw))
     folded = fold_resize_into_int8(q) if not symmetric else 0
