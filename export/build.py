@@ -54,13 +54,20 @@ def versions() -> Dict[str, str]:
             "numpy": np.__version__, "python": platform.python_version()}
 
 
+def checkpoint_path(spec: Optional[str]) -> Path:
+    """The file a checkpoint option names: a path, else a bundled checkpoint's name (none: the bundled ascnet)."""
+    from ascsw import checkpoint
+
+    name = spec or "ascnet"
+    return Path(name) if Path(name).exists() else checkpoint.bundled(name) if name in checkpoint.list_bundled() \
+        else Path(name)
+
+
 def load_source(spec: Optional[str]):
     from ascsw import checkpoint
     from ascsw.fsutil import sha256_file
 
-    name = spec or "ascnet"
-    path = Path(name) if Path(name).exists() else checkpoint.bundled(name) if name in checkpoint.list_bundled() \
-        else Path(name)
+    path = checkpoint_path(spec)
     model = checkpoint.load(path)
     return model, {"path": str(path), "name": path.stem if spec is None or not Path(spec).exists() else str(spec),
                    "bundled": spec is None or not Path(spec).exists(), "sha256": sha256_file(path)}
@@ -114,7 +121,8 @@ def plan_export(opts: ExportOptions) -> ExportPlan:
     opts = resolve(opts, profile)
     if not opts.out:
         raise AscswError("-o/--out DIR is required: the bundle folder to write")
-    inputs = [opts.checkpoint if opts.checkpoint and Path(opts.checkpoint).exists() else None,
+    source_file = checkpoint_path(opts.checkpoint)  # a bundled one too: -o onto its folder would delete the package's
+    inputs = [source_file if source_file.exists() else None,
               opts.calib if opts.calib not in (None, "synthetic") else None,
               opts.parity_data if opts.parity_data not in (None, "synthetic") else None]
     check_writable(opts.out, opts.force, inputs=inputs)

@@ -112,3 +112,22 @@ def test_int8_outside_tolerance_falls_back_then_names_nodes(session_checkpoint, 
     assert int8["fallback"]["order"] == "int8 sensitivity report" and (out / "parity" / "int8_sensitivity.md").is_file()
     assert int8["cpu_structure"]["fp32_convs"] >= 1 and int8["cpu_structure"]["int8_convs"] < 67  # recorded
     assert m["int8_keep_fp32_suggestion"] == int8["fallback"]["kept_fp32"]
+
+
+@pytest.mark.parametrize("spec", [None, "ascnet"])
+def test_the_bundled_checkpoints_folder_is_an_input_even_by_name(session_checkpoint, tmp_path, capsys, monkeypatch,
+                                                                 spec):
+    """`-o` onto the folder of the bundled checkpoints, with --force, had deleted them: a checkpoint named (or the
+    default) is an input like a path is."""
+    import shutil
+
+    from ascsw import checkpoint
+
+    package = tmp_path / "checkpoints"
+    package.mkdir()
+    shutil.copy(session_checkpoint, package / "ascnet.safetensors")
+    monkeypatch.setattr(checkpoint, "BUNDLED_DIR", package)
+    monkeypatch.chdir(tmp_path)  # no file named ascnet here: the name is the bundled one
+    rc, _, err = run(([spec] if spec else []) + ["-o", str(package), "--force", "-q"], capsys)
+    assert rc == 1 and "holds or lies inside the input" in err and "ascnet.safetensors" in err
+    assert (package / "ascnet.safetensors").read_bytes() == session_checkpoint.read_bytes()
