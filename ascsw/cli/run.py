@@ -75,6 +75,8 @@ def replay_command(argv: Optional[List[str]]) -> int:
         raise AscswError("give an INPUT recording, or --corpus SPEC ...")
     if args.constant_z is not None and args.height is None:
         raise AscswError("--constant-z is a base-frame height: give --height (and --pitch) too")
+    if args.pitch and args.height is None:  # it would be ignored: points in the optical frame
+        raise AscswError("--pitch is the camera's pitch above the floor: give --height too")
     check_writable(args.out, args.force, inputs=[args.input, args.bundle])  # before any work
     bag_options = dict(colour_topic=args.colour_topic, depth_topic=args.depth_topic, info_topic=args.info_topic,
                        pair_tolerance=args.pair_tolerance) if input_kind(args.input) == "bag" else {}

@@ -7,7 +7,8 @@ from typing import List, Optional
 from ascsw.cli._common import Bound, check_bounds, run_cli, threads_bound
 from ascsw.runtime.sizes import parse_hw
 
-TRAIN_BOUNDS = {"steps": Bound(1, 10 ** 7), "batch": Bound(1, 1024), "threads": threads_bound(),
+TRAIN_BOUNDS = {"steps": Bound(1, 10 ** 7), "threads": threads_bound(),
+                "batch": Bound(2, 1024, why="samples a step: BatchNorm in training needs two"),
                 "val_every": Bound(1, 10 ** 7), "seed": Bound(0, 2 ** 32 - 1),
                 "lr": Bound(0.0, 10.0, integer=False, low_open=True),
                 "zoom_out": Bound(1.0, 16.0, integer=False, unit="times")}

@@ -195,8 +195,8 @@ def validate(raw: Dict[str, Any], ros: int = 1) -> NodeSettings:
                          "and from the input topics")
     if not (math.isfinite(v["pair_tolerance"]) and 0 < v["pair_tolerance"] < 10):
         raise _bad("pair_tolerance", f"{v['pair_tolerance']} must be a positive number of seconds below 10")
-    if not (math.isfinite(v["voxel"]) and 0 <= v["voxel"] <= 10):
-        raise _bad("voxel", f"{v['voxel']} must be between 0 (off) and 10 metres")
+    if not (math.isfinite(v["voxel"]) and (v["voxel"] == 0 or 1e-3 <= v["voxel"] <= 10)):  # ascsw-run's bound
+        raise _bad("voxel", f"{v['voxel']} must be 0 (off) or between 0.001 and 10 metres")
     if not (math.isfinite(v["height"]) and 0 <= v["height"] <= 100):
         raise _bad("height", f"{v['height']} must be between 0 (not given) and 100 metres")
     if not (math.isfinite(v["pitch"]) and -90 <= v["pitch"] <= 90):
@@ -209,8 +209,10 @@ def validate(raw: Dict[str, Any], ros: int = 1) -> NodeSettings:
             extrinsic = ()
         if len(extrinsic) != 16 or not all(math.isfinite(x) for x in extrinsic):
             raise _bad("extrinsic", "must be 16 finite numbers (a 4x4 matrix, row-major)")
-        if v["height"]:
+        if v["height"] or v["pitch"]:
             raise AscswError("give either parameter extrinsic or height (+ pitch), not both")
+    elif v["pitch"] and not v["height"]:  # it would be ignored: points in the optical frame, as if no pitch was given
+        raise _bad("pitch", "is the camera's pitch above the floor: give height too (or an extrinsic instead)")
     constant_z = v["constant_z"] if not math.isnan(v["constant_z"]) else None
     if constant_z is not None and (not math.isfinite(constant_z) or (extrinsic is None and not v["height"])):
         raise _bad("constant_z", "is a height in output_frame: finite, and with height (+ pitch) or extrinsic")

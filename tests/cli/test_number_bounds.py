@@ -37,6 +37,7 @@ CASES = [
     ("run", ["IN", "--bundle", "B", "-o", "O", "--height", "0.3", "--pitch", "nan"], "--pitch"),
     ("run", ["IN", "--bundle", "B", "-o", "O", "--height", "0.3", "--constant-z", "nan"], "--constant-z"),
     ("run", ["IN", "--bundle", "B", "-o", "O", "--pair-tolerance", "nan"], "--pair-tolerance"),
+    ("run", ["IN", "--bundle", "B", "-o", "O", "--pitch", "30"], "--pitch"),  # without --height it had been ignored
     # the SW options say which option was typed (they had said "SW override: `kernel` ...; re-export the bundle")
     ("run", ["IN", "--bundle", "B", "-o", "O", "--sw-window", "0"], "--sw-window"),
     ("run", ["IN", "--bundle", "B", "-o", "O", "--sw-window", "1000000"], "--sw-window"),
@@ -69,6 +70,7 @@ CASES = [
     ("export", ["-o", "O", "--input-size", "16384x16384"], "--input-size"),
     ("train", ["D", "-o", "O", "--threads", BIG], "--threads"),
     ("train", ["D", "-o", "O", "--batch", BIG], "--batch"),
+    ("train", ["D", "-o", "O", "--batch", "1"], "--batch"),  # had been a traceback from BatchNorm, after loading
     ("train", ["D", "-o", "O", "--lr", "nan"], "--lr"),
     ("train", ["D", "-o", "O", "--steps", "0"], "--steps"),
     ("train", ["D", "-o", "O", "--zoom-out", "inf"], "--zoom-out"),

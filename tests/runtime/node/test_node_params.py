@@ -41,12 +41,15 @@ def test_ros_parameters_given_as_strings_are_typed():
     ({"threads": 1.5}, "--threads / threads: must be an integer"),
     ({"pair_tolerance": -1}, "--pair-tolerance / pair_tolerance: -1.0 must be a positive number of seconds"),
     ({"pair_tolerance": float("nan")}, "--pair-tolerance / pair_tolerance: nan"),
-    ({"voxel": float("inf")}, "--voxel / voxel: inf must be between 0"),
+    ({"voxel": float("inf")}, "--voxel / voxel: inf must be 0 (off) or between"),
     ({"pitch": 200}, "--pitch / pitch: 200.0 must be between -90 and 90"),
     ({"height": -0.3}, "--height / height"),
     ({"extrinsic": "1 2 3"}, "--extrinsic / extrinsic: must be 16 finite numbers"),
     ({"extrinsic": " ".join(["1"] * 16), "height": 0.3}, "either parameter extrinsic or height"),
     ({"constant_z": 0.05}, "--constant-z / constant_z: is a height in output_frame"),
+    ({"voxel": 1e-300}, "--voxel / voxel: 1e-300 must be 0 (off) or between 0.001"),  # had divided by zero per frame
+    ({"pitch": 30}, "--pitch / pitch: is the camera's pitch above the floor: give height"),  # had been ignored
+    ({"pitch": 30, "extrinsic": " ".join(["1"] * 16)}, "either parameter extrinsic or height"),
     ({"colour_topic": "camera color"}, "--colour-topic / colour_topic: 'camera color' is not a ROS topic name"),
     ({"mask_topic": "/camera/color/image_raw", "colour_topic": "/camera/color/image_raw"}, "must differ"),
     ({"expect_sha256": "abc"}, "is not a sha256"),
@@ -93,3 +96,22 @@ def test_without_a_ros_client_library_the_node_says_so(monkeypatch, capsys):
     assert "no ROS client library found" in capsys.readouterr().err
     monkeypatch.setenv("ROS_VERSION", "2")
     assert node.ros_generation(None) == 2 and node.ros_generation(1) == 1
+
+
+def test_a_summary_path_that_cannot_take_the_summary_is_refused_at_start(tmp_path, capsys):
+    """--summary-json is written when the node stops: a folder there had been replaced by the file, and the
+    bundle's own manifest overwritten. Refused before the node starts (here: before looking for ROS at all)."""
+    from ascsw.cli import node
+
+    bundle = tmp_path / "bundle"
+    bundle.mkdir()
+    (bundle / "manifest.json").write_text("{}")
+    logs = tmp_path / "logs"
+    logs.mkdir()
+    for path, words in ((logs, "is a folder; give a file name"), (bundle / "manifest.json", "lies inside the input"),
+                        (bundle, "is a folder")):
+        assert node.main(["--bundle", str(bundle), "--summary-json", str(path), "--ros", "1"]) == 1
+        err = capsys.readouterr().err
+        assert words in err and "Traceback" not in err, err
+    assert logs.is_dir() and (bundle / "manifest.json").read_text() == "{}"
+    node.check_summary_path(str(tmp_path / "summary.json"), str(bundle))  # a new file, or the last run's: fine
