@@ -60,7 +60,11 @@ def load(path: Path | str, architecture: Optional[str] = None, strict: bool = Tr
         if not isinstance(info.get("config"), dict):
             raise AscswError(f"{path}: its ascsw metadata has no `config` object (architecture, input size, ...); "
                              "the file is damaged or was not written by ascsw.checkpoint.save")
-        if info.get("format") != FORMAT or int(info.get("format_version", 0)) > FORMAT_VERSION:
+        version = info.get("format_version", 0)
+        if isinstance(version, bool) or not isinstance(version, int):
+            raise AscswError(f"{path}: its ascsw metadata's `format_version` is {version!r}, not an integer; the "
+                             "file is damaged or was not written by ascsw.checkpoint.save")
+        if info.get("format") != FORMAT or version > FORMAT_VERSION:
             raise AscswError(f"{path}: checkpoint format {info.get('format')} v{info.get('format_version')} "
                              f"is newer than this ascsw reads (v{FORMAT_VERSION}); upgrade ascsw")
         config = ModelConfig.from_dict(info["config"])

@@ -172,10 +172,11 @@ def read_limited(path: Union[Path, str], max_bytes: int, what: str = "file", fix
         fd = os.open(str(p), os.O_RDONLY | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_CLOEXEC", 0))
     except OSError as exc:
         raise AscswError(f"cannot read {p}: {exc.strerror or exc}") from None
+    st = os.fstat(fd)  # before fdopen, which refuses a folder with an IsADirectoryError of its own
+    if not stat.S_ISREG(st.st_mode):
+        os.close(fd)
+        raise AscswError(f"{p} is not a regular file (a pipe, device or folder): a {what} must be one")
     with os.fdopen(fd, "rb") as f:  # opened once: the size checked is the size of what is read
-        st = os.fstat(fd)
-        if not stat.S_ISREG(st.st_mode):
-            raise AscswError(f"{p} is not a regular file (a pipe, device or folder): a {what} must be one")
         if st.st_size > max_bytes:
             raise AscswError(f"{p} is {_mib(st.st_size)}, larger than the {_mib(max_bytes)} a {what} may be; {fix}")
         try:

@@ -19,6 +19,9 @@ def write_safetensors(path, ascsw_meta):
     (json.dumps(["not", "an", "object"]), "is a list, not an object"),
     (json.dumps({"format": "ascsw-checkpoint", "format_version": 1}), "has no `config` object"),
     ("{not json", "not valid JSON"),
+    # an adversarial pass: int() of these had been a ValueError / TypeError traceback in every command
+    (json.dumps({"format": "ascsw-checkpoint", "format_version": "abc", "config": {}}), "'abc', not an integer"),
+    (json.dumps({"format": "ascsw-checkpoint", "format_version": [1], "config": {}}), r"\[1\], not an integer"),
 ])
 def test_checkpoint_metadata_that_is_not_usable(tmp_path, meta, words):
     pytest.importorskip("safetensors")
@@ -143,3 +146,13 @@ def test_a_sequence_json_larger_than_its_content_needs_is_refused_naming_it_and_
                                                           "yaw_deg": 29.036756808386066}}
     path.write_text(json.dumps({"fps": 30, "frames": [frame] * 70000}, indent=1))
     assert path.stat().st_size < MAX_SEQUENCE_JSON_BYTES and len(read_sequence_json(path)["frames"]) == 70000
+
+
+def test_a_folder_named_like_an_image_is_one_message_not_a_traceback(tmp_path):
+    """An adversarial pass: a folder `x.png` among a recording's frames raised IsADirectoryError from os.fdopen,
+    before the regular-file check could name it; the frame now fails with the message, like a FIFO's."""
+    from ascsw.runtime.io.images import read_image_file
+
+    (tmp_path / "x.png").mkdir()
+    with pytest.raises(AscswError, match="x.png is not a regular file"):
+        read_image_file(tmp_path / "x.png")

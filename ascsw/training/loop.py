@@ -60,6 +60,20 @@ def cable_loss(logits: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
     return ce + dice
 
 
+def load_state(path: Path) -> Dict:
+    """A resumable state saved by :func:`save_state`, read without unpickling code (``weights_only``); a file that
+    is empty, damaged or something else is one message naming it."""
+    import pickle
+
+    try:
+        state = torch.load(str(path), map_location="cpu", weights_only=True)
+    except (EOFError, OSError, RuntimeError, ValueError, pickle.UnpicklingError) as exc:
+        raise AscswError(f"{path}: not a training state ascsw can read ({type(exc).__name__}); delete it to start "
+                         "afresh") from None
+    if not isinstance(state, dict):
+        raise AscswError(f"{path}: not a training state (a {type(state).__name__}); delete it to start afresh")
+    return state
+
 
 def save_state(path: Path, state: Dict) -> None:
     """The resumable state, written atomically (a kill mid-save leaves the previous one) and by Python, so that a
@@ -100,16 +114,20 @@ def train(opts: TrainOptions, progress: bool = True) -> Dict[str, object]:
     step, elapsed, history = 0, 0.0, []
     rng = np.random.default_rng(opts.seed)
     if state_path.is_file():
-        state = torch.load(str(state_path), map_location="cpu", weights_only=True)
-        if state.get("model_name") != opts.model or int(state.get("steps", -1)) != opts.steps:
+        state = load_state(state_path)
+        if state.get("model_name") != opts.model or state.get("steps") != opts.steps:
             raise AscswError(f"{state_path} is the state of another run ({state.get('model_name')}, "
                              f"{state.get('steps')} steps); delete it to start afresh, or give that run's "
                              f"--model and --steps to resume it")
-        model.load_state_dict(state["model"])
-        optim.load_state_dict(state["optim"])
-        sched.load_state_dict(state["sched"])
+        try:
+            model.load_state_dict(state["model"])
+            optim.load_state_dict(state["optim"])
+            sched.load_state_dict(state["sched"])
+            step, elapsed = int(state["step"]), float(state["elapsed"])
+        except (KeyError, TypeError, ValueError, RuntimeError) as exc:  # RuntimeError: tensors of another shape
+            raise AscswError(f"{state_path}: not a usable training state ({type(exc).__name__}); delete it to "
+                             "start afresh") from None
         history = list(load_json(state["history"], f"{state_path}: its history", fix="delete it to start afresh"))
-        step, elapsed = int(state["step"]), float(state["elapsed"])
         rng = np.random.default_rng([opts.seed, step])
     dataset_meta = Path(opts.data) / "dataset.json"
     data_info = read_json(dataset_meta) if dataset_meta.is_file() else {}

@@ -91,3 +91,22 @@ def test_a_state_left_by_another_run_is_refused_with_what_to_do(tiny_data, tmp_p
     assert str(state) in message and "7 steps" in message and "delete it" in message and "--steps" in message
     assert "--state" not in message  # the CLI has no such option
     assert state.exists() and not out.exists()  # nothing of the earlier run lost
+
+
+@pytest.mark.parametrize("content", [b"", b"\x80\x04garbage", "a list", "a foreign dict"])
+def test_a_damaged_state_is_one_message_naming_it(tiny_data, tmp_path, capsys, content):
+    """An adversarial pass: an empty, garbage or foreign OUT.state.pt had been an EOFError, UnpicklingError or
+    KeyError traceback."""
+    out = tmp_path / "m.safetensors"
+    state = out.with_name(out.name + ".state.pt")
+    if content == "a list":
+        torch.save([1, 2], str(state))
+    elif content == "a foreign dict":
+        torch.save({"model_name": "ascnet", "steps": 1}, str(state))  # no model, optimiser or step
+    else:
+        state.write_bytes(content)
+    rc = train_cli.main([str(tiny_data), "-o", str(out), "--steps", "1", "--batch", "2", "--input-size", "64x64",
+                         "--threads", "1", "-q"])
+    err = capsys.readouterr().err
+    assert rc == 1 and str(state) in err and "delete it to start afresh" in err and "Traceback" not in err, err
+    assert state.exists() and not out.exists()
