@@ -181,8 +181,20 @@ def check_not_input(dest: Path, inputs: Iterable[Optional[PathLike]], option: st
                              "destroy it, even with --force: choose another output path")
 
 
+STAGING_NAME_EXTRA = 40  # what staging_dir adds around an output's name: ".NAME.PID.RANDOM.tmp" and its lock
+
+
 def _check_target(dest: Path, force: bool, option: str, inputs: Iterable[Optional[PathLike]] = ()) -> None:
+    if dest.name in ("", ".", ".."):  # "." and ".." would be staged as their own parent's child, then replaced
+        raise AscswError(f"the output {dest} names a folder by its relation, not by a name; give the output's own "
+                         "name (e.g. out/run1)")
+    if len(os.fsencode(dest.name)) + STAGING_NAME_EXTRA > 255:  # NAME_MAX of the usual file systems
+        raise AscswError(f"the output's name {dest.name[:40]}... is {len(os.fsencode(dest.name))} bytes; "
+                         f"at most {255 - STAGING_NAME_EXTRA} can be staged beside it: choose a shorter name")
     check_not_input(dest, inputs)
+    if dest.is_symlink() and not dest.exists() and not force:  # exists() follows the link; the rename would not
+        raise AscswError(f"{dest} already exists (a link to the missing {os.readlink(dest)}); pass {option} to "
+                         "replace the link")
     if dest.exists() and not force:
         raise AscswError(f"{dest} already exists; pass {option} to replace it")
     parent = dest.parent if str(dest.parent) else Path(".")

@@ -289,3 +289,27 @@ def test_no_command_writes_its_report_over_its_inputs(tmp_path, tiny_bundle, com
     err = capsys.readouterr().err
     assert "would destroy it" in err and "Traceback" not in err
     assert (bundle / "manifest.json").read_bytes() == before and (data / "images").is_dir()
+
+
+def test_a_dangling_link_as_the_output_is_refused_before_any_work_without_force(tmp_path):
+    """An adversarial pass: exists() follows the link, so `-o LINK` to a missing target passed the check and the
+    whole run was then thrown away as "appeared while this run was writing it"."""
+    link = tmp_path / "out"
+    link.symlink_to(tmp_path / "nowhere")
+    with pytest.raises(AscswError, match="already exists \\(a link to the missing .*nowhere\\); pass --force"):
+        fsutil.check_writable(link)
+    fsutil.check_writable(link, force=True)  # with --force the link itself is replaced, as replace_with does
+    staged = tmp_path / "staged"
+    staged.write_text("new")
+    fsutil.replace_with(staged, link, force=True)
+    assert not link.is_symlink() and link.read_text() == "new" and not (tmp_path / "nowhere").exists()
+
+
+@pytest.mark.parametrize("name", [".", "..", "x" * 250])
+def test_an_output_named_by_relation_or_too_long_to_stage_is_refused_first(tmp_path, monkeypatch, name):
+    """An adversarial pass: `-o .` / `-o ..` with --force was a FileExistsError or ValueError traceback (ascsw-data
+    only after generating everything), and a 250-byte name an ENAMETOOLONG from the staging folder."""
+    monkeypatch.chdir(tmp_path)
+    with pytest.raises(AscswError, match="names a folder by its relation|choose a shorter name"):
+        fsutil.check_writable(name, force=True)
+    fsutil.check_writable("x" * 200, force=True)  # long, and stageable
