@@ -14,6 +14,7 @@ jump or run backwards cost only the frames they touch, depth that pairs with not
 """
 from __future__ import annotations
 
+import json
 from collections import OrderedDict
 from pathlib import Path
 from typing import Any, Callable, Dict, Iterator, List, Optional, Tuple, Union
@@ -456,16 +457,17 @@ class McapBagWriter:
         """rosbag2 metadata, version 5 (what ROS 2 Humble writes; newer distros read it)."""
         start, end = self.first or 0, self.last or 0
         total = sum(self.counts.values())
+        q = json.dumps  # a JSON string is a YAML scalar: a name with ": " or " #" (an -o path) stays one string
         topics = "".join(
-            f"    - topic_metadata:\n        name: {t}\n        type: {m}\n        serialization_format: cdr\n"
+            f"    - topic_metadata:\n        name: {q(t)}\n        type: {m}\n        serialization_format: cdr\n"
             f"        offered_qos_profiles: ''\n      message_count: {self.counts[t]}\n"
             for t, (_, m) in self.topics.items())
         return ("rosbag2_bagfile_information:\n  version: 5\n  storage_identifier: mcap\n"
                 f"  duration:\n    nanoseconds: {end - start}\n  starting_time:\n    nanoseconds_since_epoch: {start}\n"
                 f"  message_count: {total}\n  topics_with_message_count:\n{topics}"
                 "  compression_format: ''\n  compression_mode: ''\n"
-                f"  relative_file_paths:\n    - {self.file.name}\n"
-                f"  files:\n    - path: {self.file.name}\n      starting_time:\n        nanoseconds_since_epoch: {start}\n"
+                f"  relative_file_paths:\n    - {q(self.file.name)}\n"
+                f"  files:\n    - path: {q(self.file.name)}\n      starting_time:\n        nanoseconds_since_epoch: {start}\n"
                 f"      duration:\n        nanoseconds: {end - start}\n      message_count: {total}\n")
 
 

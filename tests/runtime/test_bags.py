@@ -74,3 +74,19 @@ def test_a_compressed_ros2_sqlite3_bag_is_refused_before_rosbags_inflates_it(tmp
                     .replace("compression_format: ''", "compression_format: zstd"))
     with pytest.raises(AscswError, match=f"compressed ROS 2 sqlite3 bag .compression_mode: {mode}.*ros2 bag decompress"):
         BagSource(bag)
+
+
+def test_an_output_bag_named_with_yaml_syntax_reads_back(tmp_path):
+    """An adversarial pass: `-o "x: b #c"` wrote `- path: x: b #c_0.mcap` into metadata.yaml, which rosbags could
+    not parse; names are written as quoted scalars now."""
+    from rosbags.highlevel import AnyReader
+
+    from ascsw.runtime.io.bags import McapBagWriter
+
+    path = tmp_path / "x: b #c"
+    writer = McapBagWriter(path)
+    writer.write_mask(1_000, (0, 1_000), "camera", np.zeros((4, 6), np.uint8))
+    writer.close()
+    with AnyReader([path]) as reader:
+        assert {c.topic for c in reader.connections} == {"/ascsw/cable_mask", "/ascsw/cable_points"}
+        assert [t for _, t, _ in reader.messages()] == [1_000]
