@@ -48,6 +48,8 @@ def replay(source, pipeline, out: str, force: bool = False, save_masks: bool = F
         bag_dir = stage / out_path.name
         summary = _run(source, pipeline, bag_dir, save_masks, save_overlays, base_frame, progress, progress_bar,
                        follow_camera_info, pipeline.overlap_pays() if overlap is None else overlap)
+        if not summary["processed"]:  # nothing to keep: an earlier output (--force) stays, exit 1 means nothing written
+            raise AscswError(_nothing_processed(source.path, summary, out_path))
         summary.update(input=str(source.path), notes=list(notes or []) + summary.pop("notes"), **source.describe())
         (bag_dir / "summary.json").write_text(json.dumps(summary, indent=2))
         for f in bag_dir.iterdir():  # the bag and summary synced: late write errors fail the run, not the reader
@@ -55,6 +57,13 @@ def replay(source, pipeline, out: str, force: bool = False, save_masks: bool = F
                 fsync_file(f)
         replace_with(bag_dir, out_path, force)  # without force, an output another run wrote meanwhile is kept
     return summary
+
+
+def _nothing_processed(path, summary: Dict[str, Any], out: Path) -> str:
+    first = "; ".join(f"frame {f['index']}: {f['error']}" for f in summary["failures"][:3])
+    kept = f"{out} left as it was" if out.exists() or out.is_symlink() else f"{out} not written"
+    return (f"{path}: no frame could be processed ({summary['frames']} read, {summary['failed']} failed"
+            f"{': ' + first if first else ''}); {kept}")
 
 
 class _CameraInfoFollower:

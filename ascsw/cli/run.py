@@ -2,7 +2,8 @@
 
 Exit status: 0 every frame processed; 3 the output was written but some frames failed or lost their depth (each
 named with its reason in summary.json); 1 the run as a whole failed (unreadable input, missing topic, unusable
-bundle), with one message and nothing written.
+bundle, no frame that could be processed), with one message and nothing written (an earlier output is kept, even
+with --force).
 """
 from __future__ import annotations
 
@@ -114,10 +115,7 @@ def replay_command(argv: Optional[List[str]]) -> int:
           f"end (decoding and writing included{ahead}) on {s['segmenter']}")
     for f in s["failures"][:5] + s["depth_failures"][:5]:
         print(f"  frame {f['index']}: {f['error']}")
-    if not s["processed"]:
-        print("no frame could be processed (see summary.json)")
-        return 1
-    return 0 if s["complete"] else EXIT_PARTIAL
+    return 0 if s["complete"] else EXIT_PARTIAL  # a run that processed no frame raised: nothing written
 
 
 def _projector(args, source, camera_info):

@@ -308,3 +308,24 @@ def test_two_overlapping_runs_to_one_output_never_both_say_wrote(tmp_path, tiny_
     assert len(first_err.strip().splitlines()) == 1
     assert (out / "summary.json").read_bytes() == written  # the second run's output, whole and untouched
     assert not list(tmp_path.glob(".out*"))
+
+
+def test_a_run_that_processes_no_frame_writes_nothing_even_with_force(tmp_path, tiny_bundle, capsys):
+    """An adversarial pass: a folder of undecodable images replaced a good earlier output (--force) with an empty
+    bag, and exited 1, which says nothing was written."""
+    from ascsw.data.io import write_oblique
+
+    seqs = tmp_path / "seqs"
+    write_oblique(seqs, 1, 3, seed=3, width=160, height=120)
+    out = tmp_path / "o"
+    assert run_cli.main([str(seqs / "seq_000"), "--bundle", str(tiny_bundle), "-o", str(out), "-q"]) == 0
+    good = {p.name: p.read_bytes() for p in out.iterdir() if p.is_file()}
+    for png in (seqs / "seq_000" / "rgb").glob("*.png"):
+        png.write_bytes(b"not a png")
+    capsys.readouterr()
+    assert run_cli.main([str(seqs / "seq_000"), "--bundle", str(tiny_bundle), "-o", str(out), "-q", "--force"]) == 1
+    err = capsys.readouterr().err.strip()
+    assert "no frame could be processed (3 read, 3 failed: frame 0:" in err and "left as it was" in err, err
+    assert len(err.splitlines()) == 1 and "Traceback" not in err
+    assert {p.name: p.read_bytes() for p in out.iterdir() if p.is_file()} == good
+    assert not list(tmp_path.glob(".o.*"))  # the staging folder is gone
