@@ -320,14 +320,23 @@ def int8_fallback(plan: ExportPlan, made: List[Made], results: List[Dict[str, An
     candidates = list(ranked[:4]) if ranked else suggest_keep_fp32(fp32.path, count=4)[::-1]
     if plan.opts.auto_fallback and not plan.opts.keep_fp32:
         fallback: Dict[str, Any] = {}
+        int8_on_cpu: List[str] = []
         for k in range(1, len(candidates) + 1):
             keep = candidates[:k]
             plan.say(f"int8 outside tolerance; retrying with {', '.join(keep)} in fp32")
+            before = made[i].entry.details["cpu_structure"]["int8_convs"]
             made[i] = export_int8_onnx(plan, fp32, tmp, keep)
+            if made[i].entry.details["cpu_structure"]["int8_convs"] == before:
+                # onnxruntime's CPU optimiser quantises again the fp32 weights of a conv between quantised tensors
+                # (with its own scales: the results still differ a little from the last try's, so parity runs)
+                int8_on_cpu.append(keep[-1])
+                plan.say(f"  {keep[-1]} still runs in int8 on onnxruntime's CPU: it re-quantises a conv between "
+                         "quantised tensors")
             results[i] = parity.check([made[i].entry], StagedFiles(tmp), plan.parity_frames, ref,
                                       plan.tolerances)[0]
             fallback = {"kept_fp32": keep, "tries": k, "passed": results[i]["passed"],
-                        "order": "int8 sensitivity report" if ranked else "the decoder's last convs"}
+                        "order": "int8 sensitivity report" if ranked else "the decoder's last convs",
+                        **({"int8_on_cpu": list(int8_on_cpu)} if int8_on_cpu else {})}
             if results[i]["passed"]:
                 break
         made[i].entry = dataclasses.replace(made[i].entry, details={**made[i].entry.details, "fallback": fallback})

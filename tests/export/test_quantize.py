@@ -39,3 +39,21 @@ def test_a_retry_with_the_kept_ranges_is_the_graph_a_fresh_calibration_gives(tin
     other = tmp_path / "other.json"
     quantized_bytes(fp32, tmp_path, "other_first", frames(2), ranges=other)
     assert quantized_bytes(fp32, tmp_path, "other_retry", frames(1), keep=keep, ranges=other) != retry
+
+
+def test_onnxruntime_runs_an_inner_conv_kept_in_fp32_in_int8_yet_not_the_first(tiny_bundle, tmp_path):
+    """What the fallback's note ("still runs in int8 on onnxruntime's CPU") rests on: the CPU optimiser quantises
+    again the fp32 weights of a conv between quantised tensors, while the first conv (fed by the fp32 input)
+    stays fp32. Found on the default bundle, whose first two fallback tries changed no conv's precision."""
+    import onnx
+
+    fp32 = tiny_bundle / "model.onnx"
+    convs = [n.name for n in onnx.load(str(fp32)).graph.node if n.op_type == "Conv"]
+    ranges = tmp_path / "ranges.json"
+    counts = {}
+    for keep in ([], [convs[1]], [convs[0]]):
+        out = tmp_path / f"q{len(counts)}.onnx"
+        quantize.quantize_int8(fp32, out, frames(1), "input", keep_fp32=keep, ranges=ranges)
+        counts[tuple(keep)] = quantize.int8_structure(out)["int8_convs"]
+    assert counts[(convs[1],)] == counts[()] == len(convs)
+    assert counts[(convs[0],)] < len(convs)
