@@ -181,7 +181,8 @@ def check_not_input(dest: Path, inputs: Iterable[Optional[PathLike]], option: st
                              "destroy it, even with --force: choose another output path")
 
 
-STAGING_NAME_EXTRA = 40  # what staging_dir adds around an output's name: ".NAME.PID.RANDOM.tmp" and its lock
+# what staging adds around an output's name at most: ".NAME.PID.RANDOM8.lock" (a pid has at most 7 digits)
+STAGING_NAME_EXTRA = 23
 
 
 def _check_target(dest: Path, force: bool, option: str, inputs: Iterable[Optional[PathLike]] = ()) -> None:

@@ -259,10 +259,11 @@ def export_int8_onnx(plan: ExportPlan, fp32: Made, tmp: Path, keep_fp32: List[st
     qmodel = onnx.load(str(path))
     _save_onnx(qmodel, path, plan.metadata.for_artifact("int8", int8=qinfo))
     structure = quantize.int8_structure(path)
-    plan.timings["onnx_int8"] = time.perf_counter() - t
+    took = time.perf_counter() - t
+    key = "onnx_int8_retries" if "onnx_int8" in plan.timings else "onnx_int8"  # a fallback's retries on their own
+    plan.timings[key] = plan.timings.get(key, 0.0) + took
     plan.say(f"model.int8.onnx: {structure['int8_convs']} int8 convs, {structure['fp32_convs']} fp32 convs, "
-             f"{structure['inner_quantize']}/{structure['inner_dequantize']} inner Q/DQ left, "
-             f"{plan.timings['onnx_int8']:.1f} s")
+             f"{structure['inner_quantize']}/{structure['inner_dequantize']} inner Q/DQ left, {took:.1f} s")
     return Made(ArtifactEntry(file=path.name, format="onnx", precision="int8", details={
         "opset": onnx_export.opset_of(qmodel), **onnx_export.input_output_spec(qmodel),
         "nodes": {"quantized": len(qmodel.graph.node), "ops": onnx_export.op_counts(qmodel)},
@@ -320,23 +321,23 @@ def int8_fallback(plan: ExportPlan, made: List[Made], results: List[Dict[str, An
     candidates = list(ranked[:4]) if ranked else suggest_keep_fp32(fp32.path, count=4)[::-1]
     if plan.opts.auto_fallback and not plan.opts.keep_fp32:
         fallback: Dict[str, Any] = {}
-        int8_on_cpu: List[str] = []
+        convs = {n.name for n in fp32.proto.graph.node if n.op_type == "Conv"} if fp32.proto is not None else set()
+        int8_convs = [made[i].entry.details["cpu_structure"]["int8_convs"]]
         for k in range(1, len(candidates) + 1):
             keep = candidates[:k]
             plan.say(f"int8 outside tolerance; retrying with {', '.join(keep)} in fp32")
-            before = made[i].entry.details["cpu_structure"]["int8_convs"]
             made[i] = export_int8_onnx(plan, fp32, tmp, keep)
-            if made[i].entry.details["cpu_structure"]["int8_convs"] == before:
+            int8_convs.append(made[i].entry.details["cpu_structure"]["int8_convs"])
+            if keep[-1] in convs and int8_convs[-1] == int8_convs[-2]:
                 # onnxruntime's CPU optimiser quantises again the fp32 weights of a conv between quantised tensors
                 # (with its own scales: the results still differ a little from the last try's, so parity runs)
-                int8_on_cpu.append(keep[-1])
-                plan.say(f"  {keep[-1]} still runs in int8 on onnxruntime's CPU: it re-quantises a conv between "
-                         "quantised tensors")
+                plan.say(f"  {keep[-1]} still runs in int8 on onnxruntime's CPU, which re-quantises a conv between "
+                         "quantised tensors: this try changed no conv's precision there")
             results[i] = parity.check([made[i].entry], StagedFiles(tmp), plan.parity_frames, ref,
                                       plan.tolerances)[0]
             fallback = {"kept_fp32": keep, "tries": k, "passed": results[i]["passed"],
                         "order": "int8 sensitivity report" if ranked else "the decoder's last convs",
-                        **({"int8_on_cpu": list(int8_on_cpu)} if int8_on_cpu else {})}
+                        "int8_convs_on_cpu": list(int8_convs)}  # before the first try, then after each
             if results[i]["passed"]:
                 break
         made[i].entry = dataclasses.replace(made[i].entry, details={**made[i].entry.details, "fallback": fallback})

@@ -312,4 +312,8 @@ def test_an_output_named_by_relation_or_too_long_to_stage_is_refused_first(tmp_p
     monkeypatch.chdir(tmp_path)
     with pytest.raises(AscswError, match="names a folder by its relation|choose a shorter name"):
         fsutil.check_writable(name, force=True)
-    fsutil.check_writable("x" * 200, force=True)  # long, and stageable
+    long = "x" * (255 - fsutil.STAGING_NAME_EXTRA)
+    fsutil.check_writable(long, force=True)  # the longest stageable name: staged, locked and put in place
+    with fsutil.atomic_file(long, force=True) as tmp:
+        tmp.write_text("ok")
+    assert (tmp_path / long).read_text() == "ok"

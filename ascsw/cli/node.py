@@ -58,25 +58,14 @@ def ros_generation(asked: Optional[int]) -> int:
                      "first, or choose with --ros 1|2")
 
 
-def check_summary_path(path: str, bundle: Optional[str]) -> None:
-    """--summary-json is written when the node stops, hours later: a path that cannot take it is refused now. A file
-    there is replaced (the last run's summary; a restarted node writes its own), a folder or the bundle never."""
-    from pathlib import Path
-
-    from ascsw.errors import AscswError
-    from ascsw.fsutil import check_writable
-
-    if Path(path).is_dir():
-        raise AscswError(f"--summary-json {path} is a folder; give a file name (e.g. {Path(path) / 'summary.json'})")
-    check_writable(path, force=True, inputs=[bundle or None])
-
-
 def node_command(argv: Optional[List[str]]) -> int:
     import sys
 
     ours, ros_args = split_ros_args(list(sys.argv[1:] if argv is None else argv))
     args = build_parser().parse_args(ours)
-    if args.summary_json:
+    if args.summary_json:  # again once ROS parameters are read: the bundle may be one (runtime/node/run.py)
+        from ascsw.runtime.node.run import check_summary_path
+
         check_summary_path(args.summary_json, args.bundle)
     generation = ros_generation(args.ros)
     flags = {k: v for k, v in vars(args).items() if k not in ("ros", "summary_json")}

@@ -67,7 +67,9 @@ def load_state(path: Path) -> Dict:
 
     try:
         state = torch.load(str(path), map_location="cpu", weights_only=True)
-    except (EOFError, OSError, RuntimeError, ValueError, pickle.UnpicklingError) as exc:
+    except OSError as exc:  # the file may be fine: say why it cannot be read, not to delete it
+        raise AscswError(f"cannot read the training state {path}: {exc.strerror or exc}") from None
+    except (EOFError, RuntimeError, ValueError, pickle.UnpicklingError) as exc:
         raise AscswError(f"{path}: not a training state ascsw can read ({type(exc).__name__}); delete it to start "
                          "afresh") from None
     if not isinstance(state, dict):
@@ -124,10 +126,10 @@ def train(opts: TrainOptions, progress: bool = True) -> Dict[str, object]:
             optim.load_state_dict(state["optim"])
             sched.load_state_dict(state["sched"])
             step, elapsed = int(state["step"]), float(state["elapsed"])
+            history = list(load_json(state["history"], f"{state_path}: its history", fix="delete it to start afresh"))
         except (KeyError, TypeError, ValueError, RuntimeError) as exc:  # RuntimeError: tensors of another shape
             raise AscswError(f"{state_path}: not a usable training state ({type(exc).__name__}); delete it to "
                              "start afresh") from None
-        history = list(load_json(state["history"], f"{state_path}: its history", fix="delete it to start afresh"))
         rng = np.random.default_rng([opts.seed, step])
     dataset_meta = Path(opts.data) / "dataset.json"
     data_info = read_json(dataset_meta) if dataset_meta.is_file() else {}

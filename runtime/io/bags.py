@@ -451,13 +451,13 @@ class McapBagWriter:
             return
         self.writer.finish()
         self._stream.close()
-        (self.path / "metadata.yaml").write_text(self._metadata())
+        (self.path / "metadata.yaml").write_text(self._metadata(), encoding="utf-8")
 
     def _metadata(self) -> str:
         """rosbag2 metadata, version 5 (what ROS 2 Humble writes; newer distros read it)."""
         start, end = self.first or 0, self.last or 0
         total = sum(self.counts.values())
-        q = json.dumps  # a JSON string is a YAML scalar: a name with ": " or " #" (an -o path) stays one string
+        q = _yaml_string
         topics = "".join(
             f"    - topic_metadata:\n        name: {q(t)}\n        type: {m}\n        serialization_format: cdr\n"
             f"        offered_qos_profiles: ''\n      message_count: {self.counts[t]}\n"
@@ -469,6 +469,12 @@ class McapBagWriter:
                 f"  relative_file_paths:\n    - {q(self.file.name)}\n"
                 f"  files:\n    - path: {q(self.file.name)}\n      starting_time:\n        nanoseconds_since_epoch: {start}\n"
                 f"      duration:\n        nanoseconds: {end - start}\n      message_count: {total}\n")
+
+
+def _yaml_string(text: str) -> str:
+    """A JSON string is a YAML scalar: a name with ": " or " #" in it (an -o path) stays one string. Not ASCII-only:
+    YAML readers take the \\u escapes of a character beyond the BMP as two lone surrogates."""
+    return json.dumps(text, ensure_ascii=False)
 
 
 def read_colour_frames(path: Union[Path, str], limit: Optional[int] = None) -> List[np.ndarray]:

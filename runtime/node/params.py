@@ -209,8 +209,10 @@ def validate(raw: Dict[str, Any], ros: int = 1) -> NodeSettings:
             extrinsic = ()
         if len(extrinsic) != 16 or not all(math.isfinite(x) for x in extrinsic):
             raise _bad("extrinsic", "must be 16 finite numbers (a 4x4 matrix, row-major)")
-        if v["height"] or v["pitch"]:
+        if v["height"]:
             raise AscswError("give either parameter extrinsic or height (+ pitch), not both")
+        if v["pitch"]:
+            raise _bad("pitch", "goes with height; with an extrinsic, put the pitch in the matrix")
     elif v["pitch"] and not v["height"]:  # it would be ignored: points in the optical frame, as if no pitch was given
         raise _bad("pitch", "is the camera's pitch above the floor: give height too (or an extrinsic instead)")
     constant_z = v["constant_z"] if not math.isnan(v["constant_z"]) else None

@@ -14,7 +14,7 @@ from ascsw.runtime.io.ros_messages import pointcloud2_fields
 from ascsw.runtime.node.core import ERROR, OK, WARN, NodeCore
 from ascsw.runtime.node.params import NodeSettings, resolve
 from ascsw.runtime.node.publishing import ImageOutputs
-from ascsw.runtime.node.run import build_pipeline, finish, stop_event, wait
+from ascsw.runtime.node.run import build_pipeline, check_summary_path, finish, stop_event, wait
 
 NODE_NAME = "ascsw_node"
 BUFF_SIZE = 1 << 25
@@ -72,6 +72,7 @@ def run(flags: Dict[str, Any], ros_args: List[str], summary_json: Optional[str] 
     stop = stop or stop_event()
     try:
         settings = resolve(1, flags, lambda name, default: rospy.get_param("~" + name, default))
+        check_summary_path(summary_json, settings.bundle)  # the bundle may have been a ROS parameter
         pipeline = build_pipeline(settings)
     except AscswError:
         rospy.signal_shutdown("startup failed")

@@ -15,7 +15,7 @@ from ascsw.runtime.io.ros_messages import pointcloud2_fields
 from ascsw.runtime.node.core import ERROR, OK, WARN, NodeCore
 from ascsw.runtime.node.params import NodeSettings, resolve
 from ascsw.runtime.node.publishing import ImageOutputs
-from ascsw.runtime.node.run import build_pipeline, finish, stop_event, wait
+from ascsw.runtime.node.run import build_pipeline, check_summary_path, finish, stop_event, wait
 
 NODE_NAME = "ascsw_node"
 OUT_QUEUE = 10
@@ -77,6 +77,7 @@ def run(flags: Dict[str, Any], ros_args: List[str], summary_json: Optional[str] 
     node = rclpy.create_node(NODE_NAME)
     try:
         settings = resolve(2, flags, lambda name, default: node.declare_parameter(name, default).value)
+        check_summary_path(summary_json, settings.bundle)  # the bundle may have been a ROS parameter
         pipeline = build_pipeline(settings)
     except AscswError:
         node.destroy_node()

@@ -48,12 +48,27 @@ def wait(stop: threading.Event, ok: Callable[[], bool], step: Optional[Callable[
             stop.wait(0.1)
 
 
+def check_summary_path(path: Optional[str], bundle: Optional[str]) -> None:
+    """--summary-json is written when the node stops, hours later: a path that cannot take it is refused now. A file
+    there is replaced (the last run's summary; a restarted node writes its own), a folder or the bundle never."""
+    from pathlib import Path
+
+    from ascsw.errors import AscswError
+    from ascsw.fsutil import check_writable
+
+    if not path:
+        return
+    if Path(path).is_dir():
+        raise AscswError(f"--summary-json {path} is a folder; give a file name (e.g. {Path(path) / 'summary.json'})")
+    check_writable(path, force=True, inputs=[bundle or None])
+
+
 def finish(core, log: Callable[[str], None], summary_json: Optional[str]) -> Dict[str, Any]:
     snapshot = core.stop()
     log("ascsw-node stopped: " + core.summary())
     if summary_json:
         from ascsw.fsutil import atomic_file
 
-        with atomic_file(summary_json, force=True) as tmp:
+        with atomic_file(summary_json, force=True, inputs=[core.settings.bundle or None]) as tmp:
             tmp.write_text(json.dumps({"settings": dict(core.settings.describe()), **snapshot}, indent=2, default=str))
     return snapshot

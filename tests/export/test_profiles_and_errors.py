@@ -110,7 +110,8 @@ def test_int8_outside_tolerance_falls_back_then_names_nodes(session_checkpoint, 
     report = json.loads((out / "parity" / "int8_sensitivity.json").read_text())
     assert int8["fallback"]["kept_fp32"] == [r["node"] for r in report["ranked"][:4]]
     assert int8["fallback"]["order"] == "int8 sensitivity report" and (out / "parity" / "int8_sensitivity.md").is_file()
-    assert set(int8["fallback"].get("int8_on_cpu", [])) <= set(int8["fallback"]["kept_fp32"])
+    counts = int8["fallback"]["int8_convs_on_cpu"]  # before the first try, then after each: the last is what runs
+    assert len(counts) == 5 and counts[-1] == int8["cpu_structure"]["int8_convs"] and counts[0] >= counts[-1]
     assert int8["cpu_structure"]["fp32_convs"] >= 1 and int8["cpu_structure"]["int8_convs"] < 67  # recorded
     assert m["int8_keep_fp32_suggestion"] == int8["fallback"]["kept_fp32"]
 

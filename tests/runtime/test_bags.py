@@ -83,7 +83,7 @@ def test_an_output_bag_named_with_yaml_syntax_reads_back(tmp_path):
 
     from ascsw.runtime.io.bags import McapBagWriter
 
-    path = tmp_path / "x: b #c"
+    path = tmp_path / "x: b #c läufe \U0001F600"  # and non-ASCII, beyond the BMP too
     writer = McapBagWriter(path)
     writer.write_mask(1_000, (0, 1_000), "camera", np.zeros((4, 6), np.uint8))
     writer.close()

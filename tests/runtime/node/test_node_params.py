@@ -49,7 +49,7 @@ def test_ros_parameters_given_as_strings_are_typed():
     ({"constant_z": 0.05}, "--constant-z / constant_z: is a height in output_frame"),
     ({"voxel": 1e-300}, "--voxel / voxel: 1e-300 must be 0 (off) or between 0.001"),  # had divided by zero per frame
     ({"pitch": 30}, "--pitch / pitch: is the camera's pitch above the floor: give height"),  # had been ignored
-    ({"pitch": 30, "extrinsic": " ".join(["1"] * 16)}, "either parameter extrinsic or height"),
+    ({"pitch": 30, "extrinsic": " ".join(["1"] * 16)}, "--pitch / pitch: goes with height; with an extrinsic"),
     ({"colour_topic": "camera color"}, "--colour-topic / colour_topic: 'camera color' is not a ROS topic name"),
     ({"mask_topic": "/camera/color/image_raw", "colour_topic": "/camera/color/image_raw"}, "must differ"),
     ({"expect_sha256": "abc"}, "is not a sha256"),
@@ -114,4 +114,6 @@ def test_a_summary_path_that_cannot_take_the_summary_is_refused_at_start(tmp_pat
         err = capsys.readouterr().err
         assert words in err and "Traceback" not in err, err
     assert logs.is_dir() and (bundle / "manifest.json").read_text() == "{}"
-    node.check_summary_path(str(tmp_path / "summary.json"), str(bundle))  # a new file, or the last run's: fine
+    from ascsw.runtime.node.run import check_summary_path
+
+    check_summary_path(str(tmp_path / "summary.json"), str(bundle))  # a new file, or the last run's: fine

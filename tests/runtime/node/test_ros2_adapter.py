@@ -169,3 +169,23 @@ def test_sigint_and_sigterm_stop_the_node(sig):
             f"os.kill(os.getpid(), signal.{sig}); print('stopped' if e.wait(5) else 'not stopped')")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
     assert out.returncode == 0 and out.stdout.strip() == "stopped", out.stderr
+
+
+def test_a_summary_path_in_a_bundle_given_as_a_ros_parameter_is_refused_at_start(fake_rclpy, tiny_bundle, tmp_path):
+    """A review: the CLI's check of --summary-json saw only the --bundle flag; with the bundle as a ROS parameter
+    (the README's examples) the manifest was overwritten when the node stopped."""
+    import shutil
+
+    from ascsw.errors import AscswError
+    from ascsw.runtime.node import ros2
+
+    bundle = tmp_path / "bundle"
+    shutil.copytree(tiny_bundle, bundle)
+    manifest = (bundle / "manifest.json").read_bytes()
+    fake_rclpy.params = {"bundle": str(bundle), "backend": "onnxruntime", "threads": 1}
+    stop = threading.Event()
+    stop.set()  # were the check missing, the node would stop at once and write its summary over the manifest
+    with pytest.raises(AscswError, match="lies inside the input"):
+        ros2.run({}, [], summary_json=str(bundle / "manifest.json"), stop=stop)
+    assert (bundle / "manifest.json").read_bytes() == manifest
+    assert not fake_rclpy.node.subs  # refused before the node subscribed, not at shutdown
