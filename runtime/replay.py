@@ -60,10 +60,13 @@ def replay(source, pipeline, out: str, force: bool = False, save_masks: bool = F
 
 
 def _nothing_processed(path, summary: Dict[str, Any], out: Path) -> str:
+    """The one message of a run that processed no frame: the first failures and the run's notes (what the summary
+    would have said), since no summary.json is written."""
     first = "; ".join(f"frame {f['index']}: {f['error']}" for f in summary["failures"][:3])
     kept = f"{out} left as it was" if out.exists() or out.is_symlink() else f"{out} not written"
+    notes = "".join(f"; note: {n}" for n in summary.get("notes", []))
     return (f"{path}: no frame could be processed ({summary['frames']} read, {summary['failed']} failed"
-            f"{': ' + first if first else ''}); {kept}")
+            f"{': ' + first if first else ''}){notes}; {kept}")
 
 
 class _CameraInfoFollower:

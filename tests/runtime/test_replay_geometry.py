@@ -128,12 +128,15 @@ def test_unaligned_depth_is_not_paired_with_colour(tmp_path, modes, capsys, ros,
     assert rc == 1 and "align_depth.enable:=true" in err and len(err.strip().splitlines()) == 1
 
 
-def test_colour_that_fails_to_decode_keeps_its_depth_out_of_the_unmatched_count(tmp_path, modes):
+def test_colour_that_fails_to_decode_keeps_its_depth_out_of_the_unmatched_count(tmp_path, modes, capsys):
     """F11: 16-bit colour was refused per frame, and its depth was counted as "paired with no colour frame
-    (... another clock ...)"."""
+    (... another clock ...)". No frame is processed, so nothing is written: the run's one message says it all,
+    the notes included."""
     frames, k_small, _ = modes
     mono = [type("F", (), {"rgb": (f.rgb[..., 0].astype(np.uint16) * 256), "depth": f.depth})() for f in frames[:SWITCH]]
     bag = write_realsense_bag(tmp_path / "bag", mono, k_small, colour_encoding="mono16")
+    capsys.readouterr()
     rc, s = run(bag, tmp_path / "out")
-    assert rc == 1 and s["failed"] == SWITCH and all("not colour" in f["error"] for f in s["failures"]), s
-    assert s["depth_unmatched"] == 0 and not any("another clock" in n for n in s["notes"]), s["notes"]
+    err = capsys.readouterr().err
+    assert rc == 1 and s is None and f"({SWITCH} read, {SWITCH} failed: frame 0:" in err and "not colour" in err, err
+    assert "another clock" not in err and "paired with no" not in err, err
