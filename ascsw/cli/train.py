@@ -47,11 +47,11 @@ def train_command(argv: Optional[List[str]]) -> int:
     size = parse_hw(args.input_size, "--input-size", MAX_NETWORK_SIDE)
     require_export_extra("training")
     from ascsw.models import default_options
-    from ascsw.training.loop import TrainOptions, train
+    from ascsw.training.loop import TrainOptions, default_state_path, train
 
     default_options(args.model)  # unknown names fail here, before any work
     check_writable(args.out, args.force, inputs=[args.data, args.init, args.backbone_weights])
-    check_writable(f"{args.out}.state.pt", force=True)  # the resumable state beside it, saved during training
+    check_writable(default_state_path(args.out), force=True)  # the resumable state, saved during training
     opts = TrainOptions(model=args.model, data=args.data, out=args.out, steps=args.steps, batch=args.batch,
                         lr=args.lr, size=size, seed=args.seed,
                         threads=args.threads, val_every=args.val_every, backbone_weights=args.backbone_weights,

@@ -60,6 +60,11 @@ def cable_loss(logits: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
     return ce + dice
 
 
+def default_state_path(out: str) -> str:
+    """Where a run's resumable state is kept unless TrainOptions.state says: beside its checkpoint."""
+    return f"{out}.state.pt"
+
+
 def load_state(path: Path) -> Dict:
     """A resumable state saved by :func:`save_state`, read without unpickling code (``weights_only``); a file that
     is empty, damaged or something else is one message naming it."""
@@ -112,7 +117,7 @@ def train(opts: TrainOptions, progress: bool = True) -> Dict[str, object]:
     cfg = model.config
     optim = torch.optim.Adam(model.parameters(), lr=opts.lr)
     sched = torch.optim.lr_scheduler.OneCycleLR(optim, max_lr=opts.lr, total_steps=opts.steps, pct_start=0.05)
-    state_path = Path(opts.state or f"{opts.out}.state.pt")
+    state_path = Path(opts.state or default_state_path(opts.out))
     step, elapsed, history = 0, 0.0, []
     rng = np.random.default_rng(opts.seed)
     if state_path.is_file():
