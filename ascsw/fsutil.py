@@ -29,7 +29,7 @@ import sys
 import tempfile
 import time
 from pathlib import Path
-from typing import Dict, Iterable, Iterator, List, Optional, Union
+from typing import Any, Dict, Iterable, Iterator, List, Optional, Union
 
 from ascsw.errors import AscswError
 
@@ -346,6 +346,15 @@ def atomic_file(dest: PathLike, force: bool = False, option: str = "--force",
         if tmp.exists():
             tmp.unlink()
         _release(tmp)
+
+
+def save_figure(fig: Any, dest: PathLike, dpi: int) -> str:
+    """A matplotlib figure written as a PNG the way :func:`atomic_file` writes (a run stopped mid-write leaves the
+    old picture, not half a new one). The caller has checked ``dest`` with :func:`check_writable` before the work
+    that made the figure."""
+    with atomic_file(dest, force=True) as tmp:
+        fig.savefig(tmp, format="png", dpi=dpi)
+    return str(dest)
 
 
 class OutputLock:

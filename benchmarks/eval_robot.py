@@ -55,7 +55,7 @@ def evaluate(bundle, data, workers, plot_stem, sw=None, sweep=False):
     from ascsw.frontier import grid
 
     opts = EvalOptions(data=str(data), bundles=[str(bundle)], sw_overrides=sw or {}, workers=workers, quiet=False,
-                       plot_stem=plot_stem, profile="host")
+                       plot_stem=plot_stem, force=True, profile="host")  # this benchmark's own record, rewritten
     if sweep:
         opts.sweep, opts.sweep_kernels = True, grid.SW_KERNELS
         opts.sweep_windows, opts.sweep_tolerances = grid.SW_WINDOWS, grid.SW_TOLERANCES

@@ -72,7 +72,10 @@ def evaluate_command(argv: Optional[List[str]]) -> int:
     from ascsw.fsutil import atomic_file, check_writable
 
     args = build_parser().parse_args(argv)
-    check_bounds(args, {"workers": workers_bound(), "recording_timeout": seconds_bound(), **opt.sw_bounds()})
+    sw = opt.sw_bounds()  # the sweep's values too, before a frame is read
+    check_bounds(args, {"workers": workers_bound(), "recording_timeout": seconds_bound(), **sw,
+                        "sweep_windows": sw["sw_window"], "sweep_tolerances": sw["sw_tolerance"],
+                        "sweep_match_distance": sw["sw_match_distance"]})
     if args.corpus:
         one_bundle = args.bundle[0] if len(args.bundle) == 1 else None
         obstacles = _objective(args).obstacles.to_dict() if args.obstacles == "on" else None
@@ -90,7 +93,7 @@ def evaluate_command(argv: Optional[List[str]]) -> int:
                        sweep_kernels=_kernels(args.sweep_kernels), sweep_windows=args.sweep_windows,
                        sweep_tolerances=args.sweep_tolerances, objective=objective, obstacles=args.obstacles == "on",
                        ray_address=args.ray, plot_stem=Path(args.out).with_suffix("") if args.out else None,
-                       quiet=args.quiet)
+                       force=args.force, quiet=args.quiet)
     report = run_evaluation(opts)
     text = json.dumps(report, indent=2) if args.format == "json" else markdown(report)
     if args.out:

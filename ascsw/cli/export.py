@@ -78,7 +78,23 @@ def _overrides(items: List[str]) -> dict:
             raise AscswError(f"--tol {item!r}: {value!r} is not a number") from None
         if not math.isfinite(out[key]):
             raise AscswError(f"--tol {item!r}: the tolerance must be a finite number")
+        if out[key] < 0:
+            # a negative maximum fails every artifact; a negative minimum is a typo for 0, which accepts anything
+            raise AscswError(f"--tol {item!r}: a tolerance is at least 0 (a minimum of 0 already accepts any value)")
     return out
+
+
+def say_overrides(overrides: dict) -> None:
+    """Each tolerance the command line changed, beside the project's, so a CI log shows a loosened check for what
+    it is."""
+    from ascsw.export.parity import DEFAULT_TOLERANCES
+
+    for key, value in overrides.items():
+        precision, measure = key.split(".", 1)
+        default = DEFAULT_TOLERANCES[precision][measure]
+        looser = value < default if measure.endswith("_min") else value > default
+        print(f"tolerance from --tol: {key} = {value:g} (the project's {default:g}; "
+              f"{'looser' if looser else 'stricter' if value != default else 'the same'})")
 
 
 def export_command(argv: Optional[List[str]]) -> int:
@@ -89,8 +105,9 @@ def export_command(argv: Optional[List[str]]) -> int:
     from ascsw.runtime.limits import MAX_NETWORK_SIDE
 
     input_size = parse_hw(args.input_size, "--input-size", MAX_NETWORK_SIDE) if args.input_size else None
+    overrides = _overrides(args.tol)
     if args.verify:
-        return verify_main(args.verify, _overrides(args.tol), args.expect_sha256)
+        return verify_main(args.verify, overrides, args.expect_sha256)
     if args.expect_sha256:
         raise AscswError("--expect-sha256 goes with --verify BUNDLE")
     require_export_extra("exporting (--verify of ONNX artifacts works without it)")
@@ -107,7 +124,9 @@ def export_command(argv: Optional[List[str]]) -> int:
         calib_frames=args.calib_frames, keep_fp32=args.keep_fp32, parity_data=args.parity_data,
         parity_frames=args.parity_frames, auto_fallback=not args.no_auto_fallback, int8_report=args.int8_report, archive=args.archive, force=args.force, quiet=args.quiet,
         command=" ".join(shlex.quote(a) for a in ["ascsw-export"] + list(sys.argv[1:] if argv is None else argv)))
-    opts.tolerance_overrides = _overrides(args.tol)
+    opts.tolerance_overrides = overrides
+    if not args.quiet:
+        say_overrides(overrides)
     manifest = build(opts)
     print(f"wrote {args.out} (profile {manifest.profile}, {manifest.extra['timings_s']['total']:.0f} s)")
     for a in manifest.artifacts:
@@ -129,6 +148,7 @@ def export_command(argv: Optional[List[str]]) -> int:
 def verify_main(path: str, overrides: dict, expect_sha256: Optional[str]) -> int:
     from ascsw.export.verify import expect_sha256_arg, verify
 
+    say_overrides(overrides)
     report = verify(path, tolerance_overrides=overrides, expect_sha256=expect_sha256_arg(expect_sha256))
     print(f"verify {path} (manifest sha256 {report.manifest_sha256}): reference {report.note}")
     for r in report.results:

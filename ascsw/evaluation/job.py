@@ -37,6 +37,7 @@ class EvalOptions:
     workers: int = 1
     ray_address: Optional[str] = None  # the sweep as Ray tasks on this cluster (the [cluster] extra)
     plot_stem: Optional[Path] = None  # sweep plots go to STEM_NAME_sweep.png, obstacle pictures beside them
+    force: bool = False  # replace plots an earlier run left at those names
     quiet: bool = False
     obstacles: bool = True  # obstacle metrics where the data allow (depth, intrinsics)
     objective: Optional[Any] = None  # an ascsw.evaluation.objective.Objective; None: the profile's
@@ -83,6 +84,7 @@ def run_evaluation(opts: EvalOptions) -> Dict[str, Any]:
     models = default_models(opts)
     if not models:
         raise AscswError("no model to evaluate: pass --bundle or --checkpoint")
+    sweep_stem = check_plot_paths(opts, [m.name for m in models])
     total = sum(len(s) for s in sequences)
     rows: List[Dict[str, Any]] = []
     effects, sweeps, raw_miou, choices, notes, pictures, sweep_execution = [], {}, {}, {}, [], [], {}
@@ -162,10 +164,8 @@ def run_evaluation(opts: EvalOptions) -> Dict[str, Any]:
                                                   sequences, sw_cfg, settings, logs)
     plots = []
     if opts.sweep:
-        stem = Path(opts.plot_stem) if opts.plot_stem else Path("eval-results") / "sw_sweep"
-        stem.parent.mkdir(parents=True, exist_ok=True)
         for name, sw_rows in sweeps.items():
-            p = sw_sweep.plot_sweep(sw_rows, raw_miou[name], f"{stem}_{name}_sweep.png", f"SW sweep, {name}")
+            p = sw_sweep.plot_sweep(sw_rows, raw_miou[name], sweep_plot_path(sweep_stem, name), f"SW sweep, {name}")
             plots.append(p or "matplotlib not installed: no plot (pip install 'ascsw[plot]')")
     return {"data": data, "sequences": len(sequences), "frames": total, "rows": rows, "sw_effect": effects,
             "sweep": sweeps, **({"sweep_execution": sweep_execution} if opts.ray_address else {}),
@@ -173,6 +173,34 @@ def run_evaluation(opts: EvalOptions) -> Dict[str, Any]:
             # what a labelled bag's pairing cost its labels (ascsw/data/labelled_bag.py), once the frames were read
             "label_notes": [f"{getattr(s, 'root', '')}: {n}" for s in sequences for n in getattr(s, "notes", [])],
             "plots": plots + pictures, "paper_mean_iou_is_most_likely": "mean_frame_cable_iou"}
+
+
+def sweep_plot_path(stem: Path, name: str) -> str:
+    return f"{stem}_{name}_sweep.png"
+
+
+def check_plot_paths(opts: EvalOptions, names: Sequence[str]) -> Path:
+    """Every picture this run will write, checked before any frame is scored: one an earlier run left (a report
+    of another format has the same stem) is replaced only with ``force``. Returns the sweep plots' stem: the
+    report's, else a fresh eval-results/sw_sweep-DATE, as ascsw-frontier names its default reports."""
+    import datetime
+
+    from ascsw.evaluation.robot_plots import PICTURES, picture_path
+    from ascsw.fsutil import check_writable
+
+    if not opts.plot_stem:
+        # a name of its own, so a second run in the same second does not meet the first's plots
+        date = Path("eval-results") / f"sw_sweep-{datetime.datetime.now().strftime('%Y%m%d-%H%M%S')}"
+        stem = next(s for s in (Path(date if k == 1 else f"{date}-{k}") for k in range(1, 1000))
+                    if not opts.sweep or not any(Path(sweep_plot_path(s, n)).exists() for n in names))
+    else:
+        stem = Path(opts.plot_stem)
+    paths = [sweep_plot_path(stem, n) for n in names] if opts.sweep else []
+    if opts.plot_stem and opts.obstacles and len(opts.sw_modes) == 2:
+        paths += [picture_path(stem, n, kind) for n in names for kind in PICTURES]
+    for path in paths:
+        check_writable(path, opts.force)
+    return stem
 
 
 def _summarise_notes(notes: List[str], sequences: int) -> List[str]:

@@ -9,8 +9,14 @@ from typing import Any, Dict, List, Optional, Sequence, Tuple
 import numpy as np
 
 from ascsw.evaluation.obstacles import ObstacleSettings, duration_histogram
+from ascsw.fsutil import save_figure
 
 NO_MATPLOTLIB = "matplotlib not installed: no plot (pip install 'ascsw[plot]')"
+PICTURES = ("recall_by_band", "phantom_persistence", "frames")  # one model's pictures, STEM_NAME_KIND.png
+
+
+def picture_path(stem: Path, name: str, kind: str) -> str:
+    return f"{stem}_{name}_{kind}.png"
 
 
 def _pyplot():
@@ -47,7 +53,7 @@ def plot_recall_by_band(rows: Sequence[Tuple[str, Dict[str, Any]]], path: str, t
     ax.set_title(title, fontsize=10)
     ax.legend(fontsize=8, loc="lower left")
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    save_figure(fig, path, dpi=110)
     plt.close(fig)
     return path
 
@@ -77,7 +83,7 @@ def plot_persistence(rows: Sequence[Tuple[str, Dict[str, Any]]], path: str, titl
     ax.set_title(title, fontsize=10)
     ax.legend(fontsize=8)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    save_figure(fig, path, dpi=110)
     plt.close(fig)
     return path
 
@@ -146,7 +152,7 @@ def plot_frames(examples: List[Dict[str, Any]], path: str, title: str) -> Option
     fig.suptitle(title + "\ngreen: cable detected; red: cable in view, missed; grey: cable not in view (beyond 5 m); "
                  "yellow: detections; magenta: phantom obstacle points", fontsize=8)
     fig.tight_layout()
-    fig.savefig(path, dpi=100)
+    save_figure(fig, path, dpi=100)
     plt.close(fig)
     return path
 
@@ -160,10 +166,10 @@ def eval_pictures(stem: Path, name: str, off: Dict[str, Any], on: Dict[str, Any]
 
     stem.parent.mkdir(parents=True, exist_ok=True)
     pairs = [("SW off", off["obstacles"]), ("SW on", on["obstacles"])]
-    out = [plot_recall_by_band(pairs, f"{stem}_{name}_recall_by_band.png",
+    out = [plot_recall_by_band(pairs, picture_path(stem, name, "recall_by_band"),
                                f"{name}: cable recall by distance band (tolerance {settings.tolerance_m:g} m)",
                                settings.near_label),
-           plot_persistence(pairs, f"{stem}_{name}_phantom_persistence.png", f"{name}: how long phantom obstacles last")]
+           plot_persistence(pairs, picture_path(stem, name, "phantom_persistence"), f"{name}: how long phantom obstacles last")]
     if out[0] is None:
         return [NO_MATPLOTLIB]
     if logs is None:
@@ -200,5 +206,5 @@ def eval_pictures(stem: Path, name: str, off: Dict[str, Any], on: Dict[str, Any]
                            f"{missed} cable(s) missed within {settings.near_m:g} m, {len(m.phantoms)} phantom points"))
         examples.append({"name": Path(str(getattr(seq, "root", s))).name, "frame": i, "panels": panels})
     if examples:
-        out.append(plot_frames(examples, f"{stem}_{name}_frames.png", f"{name}: frames with missed cables and phantoms"))
+        out.append(plot_frames(examples, picture_path(stem, name, "frames"), f"{name}: frames with missed cables and phantoms"))
     return [p for p in out if p]

@@ -9,6 +9,7 @@ import numpy as np
 
 from ascsw.errors import AscswError
 from ascsw.evaluation.scoring import score, unpack
+from ascsw.fsutil import save_figure
 
 SWEEP_KERNELS = ((1, 1), (1, 2), (2, 1), (2, 2))
 SWEEP_WINDOWS = (5, 15, 25, 35, 45, 55, 65)
@@ -156,7 +157,7 @@ def plot_sweep(rows: List[Dict[str, Any]], raw_miou: float, path: str, title: st
     axes[-1].legend(fontsize=8)
     fig.suptitle(title if best_distance is None else f"{title} (match distance {best_distance:g} px)")
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    save_figure(fig, path, dpi=110)
     plt.close(fig)
     return path
 

@@ -48,6 +48,10 @@ CASES = [
     ("eval", ["--data", "D", "--sw-kernel", "0", "1"], "--sw-kernel"),
     ("eval", ["--data", "D", "--sw-window", "0"], "--sw-window"),
     ("eval", ["--data", "D", "--sw-match-distance", "nan"], "--sw-match-distance"),
+    # the sweep's values had been checked by the filter only after every frame was read, and said "SW override"
+    ("eval", ["--data", "D", "--sweep", "--sweep-windows", "5", "0"], "--sweep-windows"),
+    ("eval", ["--data", "D", "--sweep", "--sweep-tolerances", "-1"], "--sweep-tolerances"),
+    ("eval", ["--data", "D", "--sweep", "--sweep-match-distance", "0"], "--sweep-match-distance"),
     ("run", ["--corpus", "C", "--bundle", "B", "-o", "O", "--sw-kernel", "0", "1"], "--sw-kernel"),
     ("run", ["--corpus", "C", "--bundle", "B", "-o", "O", "--workers", BIG], "--workers"),
     ("run", ["--corpus", "C", "--bundle", "B", "-o", "O", "--workers", "0"], "--workers"),

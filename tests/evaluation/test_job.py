@@ -141,6 +141,37 @@ def test_the_markdown_report_shows_iou_and_obstacles_side_by_side(tiny_bundle, d
         assert all((tmp_path / p.split("/")[-1]).is_file() for p in pictures)
 
 
+def test_pictures_of_an_earlier_run_are_replaced_only_with_force(tiny_bundle, data, patched, capsys, tmp_path):
+    # a report of another format has the same stem, so its pictures have the same names
+    left = tmp_path / "eval_ascnet_recall_by_band.png"
+    left.write_bytes(b"an earlier run's picture")
+    args = ["--bundle", str(tiny_bundle), "--data", str(data), "--sw-kernel", "1", "1", "--sw-window", "5",
+            "--sw-tolerance", "1", "-o", str(tmp_path / "eval.json"), "--format", "json", "-q"]
+    patched()
+    code, out = run_eval(capsys, *args)
+    assert code == 1 and f"{left} already exists; pass --force" in out.err and "Traceback" not in out.err
+    assert left.read_bytes() == b"an earlier run's picture" and not (tmp_path / "eval.json").exists()
+    code, out = run_eval(capsys, *args, "--force")
+    assert code == 0, out.err
+    report = json.loads((tmp_path / "eval.json").read_text())
+    if not any("matplotlib not installed" in p for p in report["plots"]):
+        assert left.read_bytes().startswith(b"\x89PNG") and str(left) in report["plots"]
+
+
+def test_sweeps_without_an_output_get_plot_names_of_their_own(tiny_bundle, data, patched, capsys, tmp_path,
+                                                              monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    plots = []
+    for _ in range(2):  # perhaps within one second: the same date in the name
+        patched()
+        code, out = run_eval(capsys, *sweep_args(tiny_bundle, data))
+        assert code == 0, out.err
+        plots += json.loads(out.out)["plots"]
+    if not any("matplotlib not installed" in p for p in plots):
+        assert len(set(plots)) == 2 and all((tmp_path / p).is_file() for p in plots)
+        assert all(p.startswith("eval-results/sw_sweep-") for p in plots)
+
+
 def test_sw_effects_per_obstacle_metric_with_intervals(tiny_bundle, data, patched, capsys):
     patched()
     # a 5-frame vote that keeps only what was seen in 4 of the last 5: the shadows (on 1-6 frames) go first

@@ -41,6 +41,7 @@ def test_tx1_gives_opset_13_fp16_and_torchscript(session_checkpoint, tmp_path, c
     (["--calib-method", "kl"], "--calib-method kl is not one of minmax, entropy, percentile"),
     (["--input-size", "100x100"], "multiples of 16"),
     (["--tol", "int8.speed=3"], "--tol 'int8.speed=3'"),
+    (["--tol", "int8.mask_iou_min=-0.5"], "a tolerance is at least 0"),
 ])
 def test_bad_options_fail_before_work_and_leave_nothing(session_checkpoint, tmp_path, args, message, capsys):
     out = tmp_path / "never"

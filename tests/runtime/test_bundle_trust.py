@@ -154,7 +154,10 @@ def test_verify_cannot_be_talked_out_of_failing(tiny_bundle, tmp_path, capsys):
     assert "model.onnx (fp32): logits_max_abs" in out.err and "looser than" in out.out
     # a command-line --tol is the only way to change a tolerance, and it is shown for what it is
     assert export_cli.main(["--verify", str(tiny_bundle), "--tol", "fp32.mask_agreement_min=1.01"]) == 1
-    assert "mask_agreement" in capsys.readouterr().err
+    out = capsys.readouterr()
+    assert "mask_agreement" in out.err and "fp32.mask_agreement_min = 1.01 (the project's 0.999; stricter)" in out.out
+    assert export_cli.main(["--verify", str(tiny_bundle), "--tol", "fp32.logits_max_abs=1"]) == 0
+    assert "fp32.logits_max_abs = 1 (the project's 0.01; looser)" in capsys.readouterr().out
     empty = copy(tiny_bundle, tmp_path, "empty")
     edit_manifest(empty, lambda m: m.update(artifacts=[]))
     assert export_cli.main(["--verify", str(empty)]) == 1
