@@ -5,10 +5,14 @@ from typing import Optional, Tuple
 
 from ascsw.errors import AscswError
 
+# the rendered oblique camera's focal length is 0.6 x the frame's width: a frame narrower than this gives a camera no
+# lens makes (a focal length of a pixel or two, refused by the depth projector as a broken camera_info)
+MIN_RENDERED_SIDE = 16
 
-def parse_hw(text: str, option: str, max_side: Optional[int] = None) -> Tuple[int, int]:
-    """Parse ``HxW`` (or a single number for a square) into (height, width); sides up to ``max_side`` (default:
-    a camera frame's limit) and at most the image pixel cap (ascsw.runtime.limits)."""
+
+def parse_hw(text: str, option: str, max_side: Optional[int] = None, min_side: int = 1) -> Tuple[int, int]:
+    """Parse ``HxW`` (or a single number for a square) into (height, width); sides from ``min_side`` up to
+    ``max_side`` (default: a camera frame's limit) and at most the image pixel cap (ascsw.runtime.limits)."""
     from ascsw.runtime.limits import MAX_IMAGE_PIXELS, MAX_IMAGE_SIDE
 
     parts = text.lower().replace("*", "x").split("x")
@@ -23,4 +27,6 @@ def parse_hw(text: str, option: str, max_side: Optional[int] = None) -> Tuple[in
     side = max_side or MAX_IMAGE_SIDE
     if max(dims) > side or dims[0] * dims[1] > MAX_IMAGE_PIXELS:
         raise AscswError(f"{option} {text!r} is too large: sides up to {side} and at most {MAX_IMAGE_PIXELS} pixels")
+    if min(dims) < min_side:
+        raise AscswError(f"{option} {text!r} is too small: sides of at least {min_side} pixels")
     return dims

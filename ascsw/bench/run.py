@@ -21,6 +21,21 @@ def _row(model: str, sw: bool, resolution: str, precision: str, provider: str, d
             "fps": fps(latency), **extra}
 
 
+def eval_mean_ious(eval_json: str) -> Dict[tuple, float]:
+    """(model, sw) -> Table I's Mean IoU from an ascsw-eval JSON report; the CLI reads it before measuring too, so
+    a file of another shape fails at once rather than after the measurement."""
+    from ascsw.runtime.documents import read_json
+
+    mean_iou = {}
+    try:
+        for e in read_json(eval_json, fix="give the JSON that ascsw-eval --format json writes").get("rows", []):
+            mean_iou[(e["model"], bool(e["sw"]))] = float(e.get("mean_frame_cable_iou", e["miou"]))
+    except (ValueError, KeyError, TypeError, AttributeError) as exc:
+        raise AscswError(f"--eval-json {eval_json} is not an ascsw-eval JSON report ({exc}); "
+                         "make one with ascsw-eval --format json -o FILE") from None
+    return mean_iou
+
+
 def run_bench(profile_name: str, bundle_dir: Optional[str], precisions: Optional[Sequence[str]], sw_modes: Sequence[bool],
               frame_hw=(480, 640), threads: Optional[int] = None, duration_s: Optional[float] = None,
               quiet: bool = False, eval_json: Optional[str] = None, backends: Optional[Sequence[str]] = None) -> Dict[str, Any]:
@@ -108,17 +123,7 @@ def run_bench(profile_name: str, bundle_dir: Optional[str], precisions: Optional
                              profile.device_name, "paper", lat, citation=r["source"]))
     # Table I's "Mean IoU" is most likely the mean per-frame cable IoU (see ascsw.evaluation), so that is what
     # our rows carry there; the 2-class mIoU stays in the evaluation file
-    mean_iou = {}
-    if eval_json:
-        try:
-            from ascsw.runtime.documents import read_json
-
-            rows_in = read_json(eval_json).get("rows", [])
-            for e in rows_in:
-                mean_iou[(e["model"], bool(e["sw"]))] = float(e.get("mean_frame_cable_iou", e["miou"]))
-        except (ValueError, KeyError, TypeError, AttributeError, OSError) as exc:
-            raise AscswError(f"--eval-json {eval_json} is not an ascsw-eval JSON report ({exc}); "
-                             "make one with ascsw-eval --format json -o FILE") from None
+    mean_iou = eval_mean_ious(eval_json) if eval_json else {}
     onnx_entry = bundle.files.get("model.onnx")
     return {
         "profile": profile.name, "on_target": on_target, "frame_resolution": f"{frame_hw[0]}x{frame_hw[1]}",

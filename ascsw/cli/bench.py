@@ -12,7 +12,7 @@ from typing import List, Optional
 
 from ascsw.cli import _options as opt
 from ascsw.cli._common import check_bounds, report_stem, run_cli, seconds_bound, threads_bound
-from ascsw.runtime.sizes import parse_hw
+from ascsw.runtime.sizes import MIN_RENDERED_SIDE, parse_hw
 
 MAX_DURATION_S = 3600.0  # per configuration; the protocol's default is a few seconds
 
@@ -55,7 +55,7 @@ def benchmark_command(argv: Optional[List[str]]) -> int:
                   f"ONNX opset <= {p.software.max_onnx_opset}")
         return 0
     load_profile(args.profile)  # a mistyped profile fails before any work
-    hw = parse_hw(args.frame_size, "--frame-size")
+    hw = parse_hw(args.frame_size, "--frame-size", min_side=MIN_RENDERED_SIDE)  # its frames are rendered
     sw_modes = sorted(opt.sw_modes(args), reverse=True)  # with SW first, as the paper's table
     stem = report_stem(args.out, "bench-results", args.profile, (".md", ".json", ".csv"))
     outputs = {"md": stem.with_suffix(".md"), "json": stem.with_suffix(".json"), "csv": stem.with_suffix(".csv"),
@@ -63,10 +63,11 @@ def benchmark_command(argv: Optional[List[str]]) -> int:
     for path in outputs.values():
         check_writable(path, args.force, inputs=[args.bundle, args.eval_json])
     if args.eval_json:  # a malformed (or hostile: 100,000 levels deep) file fails here, before the measurement
-        from ascsw.runtime.documents import check_input_file, read_json
+        from ascsw.bench.run import eval_mean_ious
+        from ascsw.runtime.documents import check_input_file
 
         check_input_file(args.eval_json, "--eval-json")
-        read_json(args.eval_json, fix="give the JSON that ascsw-eval --format json writes")
+        eval_mean_ious(args.eval_json)
     if args.backend and "openvino" in args.backend:
         from ascsw.runtime.sessions import openvino_available
 

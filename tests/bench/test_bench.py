@@ -280,6 +280,21 @@ def test_cached_default_export_is_stale_once_the_bundled_checkpoint_changes(tiny
     assert _current(b) is False
 
 
+@pytest.mark.parametrize("document", ['[1, 2]', '{"rows": 5}', '{"rows": [{"model": "ascnet"}]}'])
+def test_an_eval_json_of_another_shape_fails_before_the_measurement(tiny_bundle, tmp_path, capsys, monkeypatch,
+                                                                    document):
+    from ascsw.bench import measure
+
+    ev = tmp_path / "eval.json"
+    ev.write_text(document)
+    monkeypatch.setattr(measure, "measure", lambda *a, **k: pytest.fail("measured before the check"))
+    assert bench_cli.main(["--bundle", str(tiny_bundle), "--eval-json", str(ev), "--duration", "0.1",
+                           "-o", str(tmp_path / "r.md"), "-q"]) == 1
+    err = capsys.readouterr().err
+    assert f"--eval-json {ev} is not an ascsw-eval JSON report" in err and "Traceback" not in err
+    assert not list(tmp_path.glob("r.*"))
+
+
 def test_table_i_carries_the_per_frame_cable_iou_for_our_rows(tmp_path):
     from ascsw.bench import report
 

@@ -29,6 +29,8 @@ CASES = [
     ("bench", ["--duration", "0"], "--duration"),
     ("bench", ["--duration", "1e9"], "--duration"),
     ("bench", ["--frame-size", "100000x100000"], "--frame-size"),
+    # rendered at 1x1, the camera's focal length was under a pixel: the projector's message named --intrinsics
+    ("bench", ["--frame-size", "1x1"], "--frame-size '1x1' is too small"),
     ("run", ["IN", "--bundle", "B", "-o", "O", "--threads", BIG], "--threads"),
     ("run", ["IN", "--bundle", "B", "-o", "O", "--threads", "0"], "--threads"),
     ("run", ["IN", "--bundle", "B", "-o", "O", "--voxel", "nan"], "--voxel"),
@@ -65,6 +67,7 @@ CASES = [
     ("frontier", ["--input-size", "65536x65536"], "--input-size"),
     ("data", ["oblique", "-o", "O", "--workers", BIG], "--workers"),
     ("data", ["oblique", "-o", "O", "--frame-size", "50000x50000"], "--frame-size"),
+    ("data", ["oblique", "-o", "O", "--frame-size", "8x8"], "--frame-size '8x8' is too small"),
     ("data", ["oblique", "-o", "O", "--frames", "100000000"], "--frames"),
     ("data", ["topdown", "-o", "O", "--frame-size", "1000000"], "--frame-size"),
     ("data", ["topdown", "-o", "O", "--hard-negatives", "nan"], "--hard-negatives"),
