@@ -82,6 +82,11 @@ def evaluate_command(argv: Optional[List[str]]) -> int:
         return corpus_main("eval", args, opt.corpus_sw(one_bundle, args, paper=args.paper_sw), obstacles)
     if args.ray and not args.sweep:
         raise AscswError("--ray goes with --corpus SPEC ... or --sweep")
+    sweep_only = [o for o, v in (("--sweep-kernels", args.sweep_kernels), ("--sweep-windows", args.sweep_windows),
+                                 ("--sweep-tolerances", args.sweep_tolerances),
+                                 ("--sweep-match-distance", args.sweep_match_distance)) if v]
+    if sweep_only and not args.sweep:  # they had been ignored without a word
+        raise AscswError(f"{', '.join(sweep_only)} shape the SW sweep: add --sweep, or drop them")
     if args.out:
         check_writable(args.out, args.force, inputs=[args.data, *args.bundle, *args.checkpoint])
     _check_sweep_size(args)

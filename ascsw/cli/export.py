@@ -97,16 +97,33 @@ def say_overrides(overrides: dict) -> None:
               f"{'looser' if looser else 'stricter' if value != default else 'the same'})")
 
 
+VERIFY_OPTIONS = {"verify", "tol", "expect_sha256", "quiet"}  # what --verify reads; the rest are the export's
+
+
+def _refuse_export_options(parser: argparse.ArgumentParser, args: argparse.Namespace) -> None:
+    """--verify checks a bundle as it is: an export option beside it (-o, --formats, a checkpoint) would be silently
+    ignored, and a CI job that meant to export and check would only check."""
+    from ascsw.errors import AscswError
+
+    given = [a.option_strings[-1] if a.option_strings else a.dest.upper() for a in parser._actions
+             if a.dest not in VERIFY_OPTIONS and a.dest != "help" and getattr(args, a.dest, None) != a.default]
+    if given:
+        raise AscswError(f"--verify checks an existing bundle; {', '.join(given)} belong to exporting: "
+                         "drop them, or export first and then run --verify on the bundle")
+
+
 def export_command(argv: Optional[List[str]]) -> int:
     from ascsw.errors import AscswError
 
-    args = build_parser().parse_args(argv)
+    parser = build_parser()
+    args = parser.parse_args(argv)
     check_bounds(args, EXPORT_BOUNDS)
     from ascsw.runtime.limits import MAX_NETWORK_SIDE
 
     input_size = parse_hw(args.input_size, "--input-size", MAX_NETWORK_SIDE) if args.input_size else None
     overrides = _overrides(args.tol)
     if args.verify:
+        _refuse_export_options(parser, args)
         return verify_main(args.verify, overrides, args.expect_sha256)
     if args.expect_sha256:
         raise AscswError("--expect-sha256 goes with --verify BUNDLE")

@@ -80,6 +80,7 @@ def run_evaluation(opts: EvalOptions) -> Dict[str, Any]:
     objective = opts.objective or Objective.from_profile(load_profile(opts.profile))
     settings = objective.obstacles
     data = opts.data or str(default_oblique(quiet=opts.quiet))
+    _refuse_topics_for_folders(data, opts)
     sequences = load_sequences(data, opts.mask_topic, opts.colour_topic)
     models = default_models(opts)
     if not models:
@@ -173,6 +174,18 @@ def run_evaluation(opts: EvalOptions) -> Dict[str, Any]:
             # what a labelled bag's pairing cost its labels (ascsw/data/labelled_bag.py), once the frames were read
             "label_notes": [f"{getattr(s, 'root', '')}: {n}" for s in sequences for n in getattr(s, "notes", [])],
             "plots": plots + pictures, "paper_mean_iou_is_most_likely": "mean_frame_cable_iou"}
+
+
+def _refuse_topics_for_folders(data: str, opts: EvalOptions) -> None:
+    """A folder's labels are its mask/ images: a topic given for it would be silently ignored. (A corpus may mix
+    bags and folders, so this is for one --data only.)"""
+    from ascsw.runtime.io.sources import input_kind
+
+    given = [o for o, v in (("--label-topic", opts.mask_topic), ("--colour-topic", opts.colour_topic)) if v]
+    if given and Path(data).is_dir() and input_kind(Path(data)) != "bag":
+        raise AscswError(f"{' and '.join(given)} name{'' if len(given) > 1 else 's'} a bag's topic"
+                         f"{'s' if len(given) > 1 else ''}, but {data} is a folder of labelled sequences: drop "
+                         f"{'them' if len(given) > 1 else 'it'}, or give the bag")
 
 
 def sweep_plot_path(stem: Path, name: str) -> str:

@@ -233,6 +233,11 @@ class BagSource(Source):
         if given:
             if given not in self.topics:
                 raise AscswError(f"{self.path}: {flag} {given} is not in the bag; topics: {listing}")
+            wanted = ("CameraInfo",) if what == "camera_info" else ("Image", "CompressedImage")
+            msgtype = self.topics[given]
+            if msgtype and msgtype.rsplit("/", 1)[-1] not in wanted:  # else every frame would fail to decode
+                raise AscswError(f"{self.path}: {flag} {given} carries {msgtype}, not sensor_msgs/"
+                                 f"{' or '.join(wanted)}; topics: {listing}")
             return given
         found = next((t for t in defaults if t in self.topics), None)
         if found is None and required:

@@ -18,3 +18,9 @@ def test_a_grid_within_the_bound_goes_on_to_the_data(tmp_path, capsys):
                         "--sweep-windows", "5", "15", "--sweep-tolerances", "1", "2"])
     err = capsys.readouterr().err
     assert rc == 1 and "SW settings" not in err  # refused further on, for the missing data and bundle
+
+
+def test_sweep_options_without_the_sweep_are_refused_not_ignored(tmp_path, capsys):
+    rc = eval_cli.main(["--data", str(tmp_path / "D"), "--sweep-windows", "5", "15", "--sweep-kernels", "1", "1"])
+    err = capsys.readouterr().err
+    assert rc == 1 and "--sweep-kernels, --sweep-windows shape the SW sweep: add --sweep" in err, err

@@ -158,6 +158,14 @@ def test_pictures_of_an_earlier_run_are_replaced_only_with_force(tiny_bundle, da
         assert left.read_bytes().startswith(b"\x89PNG") and str(left) in report["plots"]
 
 
+def test_bag_topics_for_a_folder_of_sequences_are_refused_not_ignored(tiny_bundle, data, capsys):
+    code, out = run_eval(capsys, "--bundle", str(tiny_bundle), "--data", str(data), "--label-topic", "/labels", "-q")
+    assert code == 1 and f"--label-topic names a bag's topic, but {data} is a folder" in out.err, out.err
+    code, out = run_eval(capsys, "--bundle", str(tiny_bundle), "--data", str(data), "--label-topic", "/labels",
+                         "--colour-topic", "/rgb", "-q")
+    assert code == 1 and "--label-topic and --colour-topic name a bag's topics" in out.err, out.err
+
+
 def test_sweeps_without_an_output_get_plot_names_of_their_own(tiny_bundle, data, patched, capsys, tmp_path,
                                                               monkeypatch):
     monkeypatch.chdir(tmp_path)

@@ -134,3 +134,16 @@ def test_the_bundled_checkpoints_folder_is_an_input_even_by_name(session_checkpo
     rc, _, err = run(([spec] if spec else []) + ["-o", str(package), "--force", "-q"], capsys)
     assert rc == 1 and "holds or lies inside the input" in err and "ascnet.safetensors" in err
     assert (package / "ascnet.safetensors").read_bytes() == session_checkpoint.read_bytes()
+
+
+@pytest.mark.parametrize("extra, named", [
+    (["-o", "OUT", "--formats", "onnx"], "--out, --formats belong to exporting"),
+    (["--precision", "int8"], "--precision belong to exporting"),
+    (["ascnet"], "CHECKPOINT belong to exporting"),
+])
+def test_verify_refuses_the_exports_options_instead_of_ignoring_them(tmp_path, capsys, extra, named):
+    # a CI job that meant to export and check would only have checked
+    rc, _, err = run(["--verify", str(tmp_path / "bundle")] + [str(tmp_path / a) if a == "OUT" else a for a in extra],
+                     capsys)
+    assert rc == 1 and named in err and "Traceback" not in err, err
+    assert not (tmp_path / "OUT").exists()

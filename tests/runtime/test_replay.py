@@ -109,6 +109,16 @@ def test_missing_topic_lists_the_topics(tmp_path, tiny_bundle, frames, capsys):
                          "--colour-topic", "/cam/rgb"]) == 1
     err = capsys.readouterr().err
     assert "/cam/rgb is not in the bag" in err and "/camera/camera/color/image_raw" in err
+    # a topic of another type is refused at once: every frame had failed to decode, one by one
+    info, colour = "/camera/camera/aligned_depth_to_color/camera_info", "/camera/camera/color/image_raw"
+    for option, topic, words in (("--colour-topic", info, "carries sensor_msgs/msg/CameraInfo, not sensor_msgs/Image "
+                                  "or CompressedImage"),
+                                 ("--info-topic", colour, "carries sensor_msgs/msg/Image, not sensor_msgs/CameraInfo")):
+        assert run_cli.main([str(bag), "--bundle", str(tiny_bundle), "-o", str(tmp_path / "o"), "-q",
+                             option, topic]) == 1
+        err = capsys.readouterr().err
+        assert f"{option} {topic} {words}" in err and "Traceback" not in err, err
+    assert not (tmp_path / "o").exists()
 
 
 def test_compressed_colour_and_image_folder_inputs(tmp_path, tiny_bundle, frames, capsys):
