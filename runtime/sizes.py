@@ -5,8 +5,8 @@ from typing import Optional, Tuple
 
 from ascsw.errors import AscswError
 
-# the rendered oblique camera's focal length is 0.6 x the frame's width: a frame narrower than this gives a camera no
-# lens makes (a focal length of a pixel or two, refused by the depth projector as a broken camera_info)
+# the rendered oblique camera's focal length is 0.6 x the frame's width: under a pixel below 2 px, which the depth
+# projector refuses as a broken camera_info (its message then named --intrinsics); 16 px is a floor well above that
 MIN_RENDERED_SIDE = 16
 
 

@@ -169,7 +169,8 @@ def eval_pictures(stem: Path, name: str, off: Dict[str, Any], on: Dict[str, Any]
     out = [plot_recall_by_band(pairs, picture_path(stem, name, "recall_by_band"),
                                f"{name}: cable recall by distance band (tolerance {settings.tolerance_m:g} m)",
                                settings.near_label),
-           plot_persistence(pairs, picture_path(stem, name, "phantom_persistence"), f"{name}: how long phantom obstacles last")]
+           plot_persistence(pairs, picture_path(stem, name, "phantom_persistence"),
+                            f"{name}: how long phantom obstacles last")]
     if out[0] is None:
         return [NO_MATPLOTLIB]
     if logs is None:
@@ -206,5 +207,6 @@ def eval_pictures(stem: Path, name: str, off: Dict[str, Any], on: Dict[str, Any]
                            f"{missed} cable(s) missed within {settings.near_m:g} m, {len(m.phantoms)} phantom points"))
         examples.append({"name": Path(str(getattr(seq, "root", s))).name, "frame": i, "panels": panels})
     if examples:
-        out.append(plot_frames(examples, picture_path(stem, name, "frames"), f"{name}: frames with missed cables and phantoms"))
+        out.append(plot_frames(examples, picture_path(stem, name, "frames"),
+                               f"{name}: frames with missed cables and phantoms"))
     return [p for p in out if p]
