@@ -348,12 +348,13 @@ def atomic_file(dest: PathLike, force: bool = False, option: str = "--force",
         _release(tmp)
 
 
-def save_figure(fig: Any, dest: PathLike, dpi: int) -> str:
-    """A matplotlib figure written as a PNG the way :func:`atomic_file` writes (a run stopped mid-write leaves the
-    old picture, not half a new one). The caller has checked ``dest`` with :func:`check_writable` before the work
-    that made the figure."""
-    with atomic_file(dest, force=True) as tmp:
-        fig.savefig(tmp, format="png", dpi=dpi)
+def save_figure(fig: Any, dest: PathLike, dpi: int, force: bool = False) -> str:
+    """A matplotlib figure written the way :func:`atomic_file` writes (a run stopped mid-write leaves the old
+    picture, not half a new one), in the format ``dest``'s suffix names. Check ``dest`` with :func:`check_writable`
+    before the work that makes the figure; without ``force`` a picture that appeared since (a run beside this one)
+    is still not replaced."""
+    with atomic_file(dest, force=force) as tmp:
+        fig.savefig(tmp, format=Path(dest).suffix.lstrip(".").lower() or "png", dpi=dpi)
     return str(dest)
 
 

@@ -317,3 +317,22 @@ def test_an_output_named_by_relation_or_too_long_to_stage_is_refused_first(tmp_p
     with fsutil.atomic_file(long, force=True) as tmp:
         tmp.write_text("ok")
     assert (tmp_path / long).read_text() == "ok"
+
+
+def test_a_figure_is_saved_in_its_suffixs_format_and_replaced_only_with_force(tmp_path):
+    matplotlib = pytest.importorskip("matplotlib")
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots()
+    ax.plot([0, 1], [1, 0])
+    svg, png = tmp_path / "a.svg", tmp_path / "a.png"
+    assert fsutil.save_figure(fig, svg, dpi=50) == str(svg) and b"<svg" in svg.read_bytes()[:400]
+    fsutil.save_figure(fig, png, dpi=50)
+    assert png.read_bytes().startswith(b"\x89PNG")
+    # a picture that appeared since the run's check (a run beside this one) is kept without force
+    with pytest.raises(AscswError, match="already exists"):
+        fsutil.save_figure(fig, png, dpi=50)
+    fsutil.save_figure(fig, png, dpi=60, force=True)
+    plt.close(fig)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a.png", "a.svg"]  # no temporary file left

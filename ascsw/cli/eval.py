@@ -76,15 +76,20 @@ def evaluate_command(argv: Optional[List[str]]) -> int:
     check_bounds(args, {"workers": workers_bound(), "recording_timeout": seconds_bound(), **sw,
                         "sweep_windows": sw["sw_window"], "sweep_tolerances": sw["sw_tolerance"],
                         "sweep_match_distance": sw["sw_match_distance"]})
+    sweep_only = [o for o, v in (("--sweep-kernels", args.sweep_kernels), ("--sweep-windows", args.sweep_windows),
+                                 ("--sweep-tolerances", args.sweep_tolerances),
+                                 ("--sweep-match-distance", args.sweep_match_distance)) if v]
+    given = (["--sweep"] if args.sweep else []) + sweep_only
+    if args.corpus and given:  # a corpus is scored at one SW setting; they had been ignored
+        raise AscswError(f"{', '.join(given)} {'does' if len(given) == 1 else 'do'} not go with --corpus (each "
+                         "recording is scored with the SW options given): sweep one recording with --data, or drop "
+                         f"{'it' if len(given) == 1 else 'them'}")
     if args.corpus:
         one_bundle = args.bundle[0] if len(args.bundle) == 1 else None
         obstacles = _objective(args).obstacles.to_dict() if args.obstacles == "on" else None
         return corpus_main("eval", args, opt.corpus_sw(one_bundle, args, paper=args.paper_sw), obstacles)
     if args.ray and not args.sweep:
         raise AscswError("--ray goes with --corpus SPEC ... or --sweep")
-    sweep_only = [o for o, v in (("--sweep-kernels", args.sweep_kernels), ("--sweep-windows", args.sweep_windows),
-                                 ("--sweep-tolerances", args.sweep_tolerances),
-                                 ("--sweep-match-distance", args.sweep_match_distance)) if v]
     if sweep_only and not args.sweep:  # they had been ignored without a word
         raise AscswError(f"{', '.join(sweep_only)} shape the SW sweep: add --sweep, or drop them")
     if args.out:

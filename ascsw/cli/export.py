@@ -78,22 +78,22 @@ def _overrides(items: List[str]) -> dict:
             raise AscswError(f"--tol {item!r}: {value!r} is not a number") from None
         if not math.isfinite(out[key]):
             raise AscswError(f"--tol {item!r}: the tolerance must be a finite number")
-        if out[key] < 0:
-            # a negative maximum fails every artifact; a negative minimum is a typo for 0, which accepts anything
-            raise AscswError(f"--tol {item!r}: a tolerance is at least 0 (a minimum of 0 already accepts any value)")
+        if out[key] < 0:  # a negative minimum is a typo for 0, which accepts anything; a maximum below 0 is no bound
+            why = "a minimum of 0 already accepts any value" if measure.endswith("_min") else "a maximum is a bound >= 0"
+            raise AscswError(f"--tol {item!r}: a tolerance is at least 0 ({why})")
     return out
 
 
 def say_overrides(overrides: dict) -> None:
     """Each tolerance the command line changed, beside the project's, so a CI log shows a loosened check for what
-    it is."""
+    it is (with -q too)."""
     from ascsw.export.parity import DEFAULT_TOLERANCES
 
     for key, value in overrides.items():
         precision, measure = key.split(".", 1)
         default = DEFAULT_TOLERANCES[precision][measure]
         looser = value < default if measure.endswith("_min") else value > default
-        print(f"tolerance from --tol: {key} = {value:g} (the project's {default:g}; "
+        print(f"tolerance from --tol: {key} = {value!r} (the project's {default!r}; "
               f"{'looser' if looser else 'stricter' if value != default else 'the same'})")
 
 
@@ -105,11 +105,15 @@ def _refuse_export_options(parser: argparse.ArgumentParser, args: argparse.Names
     ignored, and a CI job that meant to export and check would only check."""
     from ascsw.errors import AscswError
 
-    given = [a.option_strings[-1] if a.option_strings else a.dest.upper() for a in parser._actions
-             if a.dest not in VERIFY_OPTIONS and a.dest != "help" and getattr(args, a.dest, None) != a.default]
+    given = {}  # dest -> the option's name, once per dest (an alias shares its dest)
+    for a in parser._actions:
+        if a.dest not in VERIFY_OPTIONS | {"help"} and getattr(args, a.dest, None) != a.default:
+            given.setdefault(a.dest, a.option_strings[-1] if a.option_strings else a.dest.upper())
     if given:
-        raise AscswError(f"--verify checks an existing bundle; {', '.join(given)} belong to exporting: "
-                         "drop them, or export first and then run --verify on the bundle")
+        one = len(given) == 1
+        raise AscswError(f"--verify checks an existing bundle; {', '.join(given.values())} "
+                         f"{'belongs' if one else 'belong'} to exporting: drop {'it' if one else 'them'}, or export "
+                         "first and then run --verify on the bundle")
 
 
 def export_command(argv: Optional[List[str]]) -> int:
@@ -142,8 +146,7 @@ def export_command(argv: Optional[List[str]]) -> int:
         parity_frames=args.parity_frames, auto_fallback=not args.no_auto_fallback, int8_report=args.int8_report, archive=args.archive, force=args.force, quiet=args.quiet,
         command=" ".join(shlex.quote(a) for a in ["ascsw-export"] + list(sys.argv[1:] if argv is None else argv)))
     opts.tolerance_overrides = overrides
-    if not args.quiet:
-        say_overrides(overrides)
+    say_overrides(overrides)
     manifest = build(opts)
     print(f"wrote {args.out} (profile {manifest.profile}, {manifest.extra['timings_s']['total']:.0f} s)")
     for a in manifest.artifacts:

@@ -79,8 +79,8 @@ def run_evaluation(opts: EvalOptions) -> Dict[str, Any]:
 
     objective = opts.objective or Objective.from_profile(load_profile(opts.profile))
     settings = objective.obstacles
+    _refuse_topics_for_folders(opts.data, opts)  # before the default data are rendered
     data = opts.data or str(default_oblique(quiet=opts.quiet))
-    _refuse_topics_for_folders(data, opts)
     sequences = load_sequences(data, opts.mask_topic, opts.colour_topic)
     models = default_models(opts)
     if not models:
@@ -162,11 +162,12 @@ def run_evaluation(opts: EvalOptions) -> Dict[str, Any]:
             from ascsw.evaluation import robot_plots
 
             pictures += robot_plots.eval_pictures(Path(opts.plot_stem), m.name, own[0], own[1], masks, truths,
-                                                  sequences, sw_cfg, settings, logs)
+                                                  sequences, sw_cfg, settings, logs, force=opts.force)
     plots = []
     if opts.sweep:
         for name, sw_rows in sweeps.items():
-            p = sw_sweep.plot_sweep(sw_rows, raw_miou[name], sweep_plot_path(sweep_stem, name), f"SW sweep, {name}")
+            p = sw_sweep.plot_sweep(sw_rows, raw_miou[name], sweep_plot_path(sweep_stem, name), f"SW sweep, {name}",
+                                    force=opts.force)
             plots.append(p or "matplotlib not installed: no plot (pip install 'ascsw[plot]')")
     return {"data": data, "sequences": len(sequences), "frames": total, "rows": rows, "sw_effect": effects,
             "sweep": sweeps, **({"sweep_execution": sweep_execution} if opts.ray_address else {}),
@@ -176,16 +177,18 @@ def run_evaluation(opts: EvalOptions) -> Dict[str, Any]:
             "plots": plots + pictures, "paper_mean_iou_is_most_likely": "mean_frame_cable_iou"}
 
 
-def _refuse_topics_for_folders(data: str, opts: EvalOptions) -> None:
+def _refuse_topics_for_folders(data: Optional[str], opts: EvalOptions) -> None:
     """A folder's labels are its mask/ images: a topic given for it would be silently ignored. (A corpus may mix
-    bags and folders, so this is for one --data only.)"""
+    bags and folders, so this is for one --data only.) No data: the default test sequences, folders too."""
     from ascsw.runtime.io.sources import input_kind
 
     given = [o for o, v in (("--label-topic", opts.mask_topic), ("--colour-topic", opts.colour_topic)) if v]
-    if given and Path(data).is_dir() and input_kind(Path(data)) != "bag":
+    folder = data is None or (Path(data).is_dir() and input_kind(Path(data)) != "bag")
+    if given and folder:
+        what = "the default test sequences are folders" if data is None else f"{data} is a folder of labelled sequences"
         raise AscswError(f"{' and '.join(given)} name{'' if len(given) > 1 else 's'} a bag's topic"
-                         f"{'s' if len(given) > 1 else ''}, but {data} is a folder of labelled sequences: drop "
-                         f"{'them' if len(given) > 1 else 'it'}, or give the bag")
+                         f"{'s' if len(given) > 1 else ''}, but {what}: drop "
+                         f"{'them' if len(given) > 1 else 'it'}, or give the bag with --data")
 
 
 def sweep_plot_path(stem: Path, name: str) -> str:

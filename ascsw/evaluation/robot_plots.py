@@ -31,7 +31,7 @@ def _pyplot():
 
 
 def plot_recall_by_band(rows: Sequence[Tuple[str, Dict[str, Any]]], path: str, title: str,
-                        near_label: str = "within 2 m") -> Optional[str]:
+                        near_label: str = "within 2 m", force: bool = False) -> Optional[str]:
     """Grouped bars: pooled recall per distance band (and within near_m), one bar per (label, obstacle scores)."""
     plt = _pyplot()
     if plt is None:
@@ -53,12 +53,13 @@ def plot_recall_by_band(rows: Sequence[Tuple[str, Dict[str, Any]]], path: str, t
     ax.set_title(title, fontsize=10)
     ax.legend(fontsize=8, loc="lower left")
     fig.tight_layout()
-    save_figure(fig, path, dpi=110)
+    save_figure(fig, path, dpi=110, force=force)
     plt.close(fig)
     return path
 
 
-def plot_persistence(rows: Sequence[Tuple[str, Dict[str, Any]]], path: str, title: str) -> Optional[str]:
+def plot_persistence(rows: Sequence[Tuple[str, Dict[str, Any]]], path: str, title: str,
+                     force: bool = False) -> Optional[str]:
     """Phantom events per duration bin (frames), one bar per (label, obstacle scores); log count axis."""
     plt = _pyplot()
     if plt is None:
@@ -83,7 +84,7 @@ def plot_persistence(rows: Sequence[Tuple[str, Dict[str, Any]]], path: str, titl
     ax.set_title(title, fontsize=10)
     ax.legend(fontsize=8)
     fig.tight_layout()
-    save_figure(fig, path, dpi=110)
+    save_figure(fig, path, dpi=110, force=force)
     plt.close(fig)
     return path
 
@@ -139,7 +140,7 @@ def overlay(rgb: np.ndarray, cables: Dict[int, np.ndarray], match, kept: np.ndar
     return img
 
 
-def plot_frames(examples: List[Dict[str, Any]], path: str, title: str) -> Optional[str]:
+def plot_frames(examples: List[Dict[str, Any]], path: str, title: str, force: bool = False) -> Optional[str]:
     plt = _pyplot()
     if plt is None:
         return None
@@ -152,14 +153,14 @@ def plot_frames(examples: List[Dict[str, Any]], path: str, title: str) -> Option
     fig.suptitle(title + "\ngreen: cable detected; red: cable in view, missed; grey: cable not in view (beyond 5 m); "
                  "yellow: detections; magenta: phantom obstacle points", fontsize=8)
     fig.tight_layout()
-    save_figure(fig, path, dpi=100)
+    save_figure(fig, path, dpi=100, force=force)
     plt.close(fig)
     return path
 
 
 def eval_pictures(stem: Path, name: str, off: Dict[str, Any], on: Dict[str, Any], masks, truths, sequences,
                   sw_cfg: Dict[str, Any], settings: ObstacleSettings,
-                  logs: Optional[Dict[str, list]] = None) -> List[str]:
+                  logs: Optional[Dict[str, list]] = None, force: bool = False) -> List[str]:
     """The three pictures for one model's rows with and without SW; returns their paths (or why not)."""
     from ascsw.evaluation.ground_truth import instance_masks
     from ascsw.evaluation.obstacle_scoring import count_with_obstacles
@@ -168,9 +169,9 @@ def eval_pictures(stem: Path, name: str, off: Dict[str, Any], on: Dict[str, Any]
     pairs = [("SW off", off["obstacles"]), ("SW on", on["obstacles"])]
     out = [plot_recall_by_band(pairs, picture_path(stem, name, "recall_by_band"),
                                f"{name}: cable recall by distance band (tolerance {settings.tolerance_m:g} m)",
-                               settings.near_label),
+                               settings.near_label, force=force),
            plot_persistence(pairs, picture_path(stem, name, "phantom_persistence"),
-                            f"{name}: how long phantom obstacles last")]
+                            f"{name}: how long phantom obstacles last", force=force)]
     if out[0] is None:
         return [NO_MATPLOTLIB]
     if logs is None:
@@ -208,5 +209,5 @@ def eval_pictures(stem: Path, name: str, off: Dict[str, Any], on: Dict[str, Any]
         examples.append({"name": Path(str(getattr(seq, "root", s))).name, "frame": i, "panels": panels})
     if examples:
         out.append(plot_frames(examples, picture_path(stem, name, "frames"),
-                               f"{name}: frames with missed cables and phantoms"))
+                               f"{name}: frames with missed cables and phantoms", force=force))
     return [p for p in out if p]

@@ -125,7 +125,8 @@ def sweep(masks, kernels: Sequence[tuple] = SWEEP_KERNELS, windows: Sequence[int
             for sw, r in zip(points, results)]
 
 
-def plot_sweep(rows: List[Dict[str, Any]], raw_miou: float, path: str, title: str) -> Optional[str]:
+def plot_sweep(rows: List[Dict[str, Any]], raw_miou: float, path: str, title: str,
+               force: bool = False) -> Optional[str]:
     """The paper's Figure "para": mIoU against window size, one line per tolerance, one panel per kernel."""
     try:
         import matplotlib
@@ -157,7 +158,7 @@ def plot_sweep(rows: List[Dict[str, Any]], raw_miou: float, path: str, title: st
     axes[-1].legend(fontsize=8)
     fig.suptitle(title if best_distance is None else f"{title} (match distance {best_distance:g} px)")
     fig.tight_layout()
-    save_figure(fig, path, dpi=110)
+    save_figure(fig, path, dpi=110, force=force)
     plt.close(fig)
     return path
 

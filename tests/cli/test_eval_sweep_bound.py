@@ -24,3 +24,9 @@ def test_sweep_options_without_the_sweep_are_refused_not_ignored(tmp_path, capsy
     rc = eval_cli.main(["--data", str(tmp_path / "D"), "--sweep-windows", "5", "15", "--sweep-kernels", "1", "1"])
     err = capsys.readouterr().err
     assert rc == 1 and "--sweep-kernels, --sweep-windows shape the SW sweep: add --sweep" in err, err
+    # a corpus is scored at one SW setting: the sweep had been ignored there
+    rc = eval_cli.main(["--corpus", str(tmp_path / "C"), "--bundle", str(tmp_path / "B"), "-o", str(tmp_path / "O"),
+                        "--sweep", "--sweep-windows", "5"])
+    err = capsys.readouterr().err
+    assert rc == 1 and "--sweep, --sweep-windows do not go with --corpus" in err, err
+    assert not (tmp_path / "O").exists()

@@ -164,6 +164,9 @@ def test_bag_topics_for_a_folder_of_sequences_are_refused_not_ignored(tiny_bundl
     code, out = run_eval(capsys, "--bundle", str(tiny_bundle), "--data", str(data), "--label-topic", "/labels",
                          "--colour-topic", "/rgb", "-q")
     assert code == 1 and "--label-topic and --colour-topic name a bag's topics" in out.err, out.err
+    # without --data: refused before the default test sequences are rendered
+    code, out = run_eval(capsys, "--bundle", str(tiny_bundle), "--label-topic", "/labels", "-q")
+    assert code == 1 and "but the default test sequences are folders" in out.err, out.err
 
 
 def test_sweeps_without_an_output_get_plot_names_of_their_own(tiny_bundle, data, patched, capsys, tmp_path,

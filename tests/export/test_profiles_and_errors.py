@@ -41,7 +41,8 @@ def test_tx1_gives_opset_13_fp16_and_torchscript(session_checkpoint, tmp_path, c
     (["--calib-method", "kl"], "--calib-method kl is not one of minmax, entropy, percentile"),
     (["--input-size", "100x100"], "multiples of 16"),
     (["--tol", "int8.speed=3"], "--tol 'int8.speed=3'"),
-    (["--tol", "int8.mask_iou_min=-0.5"], "a tolerance is at least 0"),
+    (["--tol", "int8.mask_iou_min=-0.5"], "a tolerance is at least 0 (a minimum of 0 already accepts any value)"),
+    (["--tol", "int8.cable_iou_drop_max=-0.5"], "a tolerance is at least 0 (a maximum is a bound >= 0)"),
 ])
 def test_bad_options_fail_before_work_and_leave_nothing(session_checkpoint, tmp_path, args, message, capsys):
     out = tmp_path / "never"
@@ -138,8 +139,8 @@ def test_the_bundled_checkpoints_folder_is_an_input_even_by_name(session_checkpo
 
 @pytest.mark.parametrize("extra, named", [
     (["-o", "OUT", "--formats", "onnx"], "--out, --formats belong to exporting"),
-    (["--precision", "int8"], "--precision belong to exporting"),
-    (["ascnet"], "CHECKPOINT belong to exporting"),
+    (["--precision", "int8"], "--precision belongs to exporting: drop it"),
+    (["ascnet"], "CHECKPOINT belongs to exporting"),
 ])
 def test_verify_refuses_the_exports_options_instead_of_ignoring_them(tmp_path, capsys, extra, named):
     # a CI job that meant to export and check would only have checked

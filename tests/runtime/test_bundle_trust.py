@@ -157,7 +157,7 @@ def test_verify_cannot_be_talked_out_of_failing(tiny_bundle, tmp_path, capsys):
     out = capsys.readouterr()
     assert "mask_agreement" in out.err and "fp32.mask_agreement_min = 1.01 (the project's 0.999; stricter)" in out.out
     assert export_cli.main(["--verify", str(tiny_bundle), "--tol", "fp32.logits_max_abs=1"]) == 0
-    assert "fp32.logits_max_abs = 1 (the project's 0.01; looser)" in capsys.readouterr().out
+    assert "fp32.logits_max_abs = 1.0 (the project's 0.01; looser)" in capsys.readouterr().out
     empty = copy(tiny_bundle, tmp_path, "empty")
     edit_manifest(empty, lambda m: m.update(artifacts=[]))
     assert export_cli.main(["--verify", str(empty)]) == 1
