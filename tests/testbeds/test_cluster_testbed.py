@@ -161,6 +161,19 @@ def test_a_corpus_across_hosts_gives_the_local_figures_and_a_lost_host_costs_onl
     assert {s["bytes"] for h in ("w1", "w2") for s in shipped[h]} == {ex["bundle_bytes"]} == {size}
 
 
+def ours(log: str) -> list:
+    """The driver's lines less the GCS's node notices that Ray's driver prints itself, "(raylet) The node with node
+    id ... has been marked dead ..." and its tab-indented continuation: a thread ray.init starts in every driver
+    (ray/_private/worker.py, listen_error_messages), which log_to_driver=False does not stop. One came in CI when
+    w2's old node, killed in the corpus test, was declared dead while this driver ran."""
+    kept, in_notice = [], False
+    for line in log.splitlines():
+        in_notice = "(raylet)" in line or (in_notice and line.startswith("\t"))
+        if line.strip() and not in_notice:
+            kept.append(line)
+    return kept
+
+
 def test_the_head_lost_stops_the_driver_with_one_message_and_a_rerun_resumes(
         bed, corpus, lively_bundle, local_report, tmp_path):
     bed.revive()  # every host back: w2, killed in the corpus test, joins again
@@ -171,7 +184,7 @@ def test_the_head_lost_stops_the_driver_with_one_message_and_a_rerun_resumes(
     assert wait_for(proc, lambda: stored() >= 1), "the corpus finished before the head could be killed"
     bed.kill_host("head")
     assert proc.wait(120) == 1
-    lines = [x for x in (tmp_path / "driver.log").read_text().splitlines() if x.strip()]
+    lines = ours((tmp_path / "driver.log").read_text())
     assert len(lines) == 1 and "lost the cluster's head" in lines[0], lines
     kept = stored()
     assert 1 <= kept < RECORDINGS and f"{kept} of {RECORDINGS} recordings are stored" in lines[0]
