@@ -348,6 +348,13 @@ def atomic_file(dest: PathLike, force: bool = False, option: str = "--force",
         _release(tmp)
 
 
+def dated_stem(folder: PathLike, name: str) -> Path:
+    """FOLDER/NAME-DATE: where a command's reports go when no -o names them."""
+    import datetime
+
+    return Path(folder) / f"{name}-{datetime.datetime.now().strftime('%Y%m%d-%H%M%S')}"
+
+
 def save_figure(fig: Any, dest: PathLike, dpi: int, force: bool = False) -> str:
     """A matplotlib figure written the way :func:`atomic_file` writes (a run stopped mid-write leaves the old
     picture, not half a new one), in the format ``dest``'s suffix names. Check ``dest`` with :func:`check_writable`

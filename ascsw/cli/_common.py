@@ -106,9 +106,9 @@ def require_export_extra(what: str) -> None:
 
 def report_stem(out: Optional[str], default_dir: str, name: str, suffixes: Sequence[str]) -> Path:
     """The stem reports are written under: -o without its suffix, else DEFAULT_DIR/NAME-DATE."""
-    import datetime
+    from ascsw.fsutil import dated_stem
 
     if out:
         stem = Path(out)
         return stem.with_suffix("") if stem.suffix in suffixes else stem
-    return Path(default_dir) / f"{name}-{datetime.datetime.now().strftime('%Y%m%d-%H%M%S')}"
+    return dated_stem(default_dir, name)

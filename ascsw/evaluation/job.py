@@ -199,14 +199,12 @@ def check_plot_paths(opts: EvalOptions, names: Sequence[str]) -> Path:
     """Every picture this run will write, checked before any frame is scored: one an earlier run left (a report
     of another format has the same stem) is replaced only with ``force``. Returns the sweep plots' stem: the
     report's, else a fresh eval-results/sw_sweep-DATE, as ascsw-frontier names its default reports."""
-    import datetime
-
     from ascsw.evaluation.robot_plots import PICTURES, picture_path
-    from ascsw.fsutil import check_writable
+    from ascsw.fsutil import check_writable, dated_stem
 
     if not opts.plot_stem:
         # a name of its own, so a second run in the same second does not meet the first's plots
-        date = Path("eval-results") / f"sw_sweep-{datetime.datetime.now().strftime('%Y%m%d-%H%M%S')}"
+        date = dated_stem("eval-results", "sw_sweep")
         stem = next(s for s in (Path(date if k == 1 else f"{date}-{k}") for k in range(1, 1000))
                     if not opts.sweep or not any(Path(sweep_plot_path(s, n)).exists() for n in names))
     else:
