@@ -16,9 +16,9 @@ frames (rotating order), each call profiled:
 Nodes are matched by name: those in every model are the network; the rest are each model's own input and output
 work (the bare model's are its layout reorders of the float input and the logits). Per-call wall time is
 reported beside it, its ratio to the bare call the same as ``bench_overhead``'s, but noisier per ms on slow CPUs.
-Run: python -m benchmarks.bench_folded_graph [BUNDLE]; writes benchmarks/results/folded_graph.{json,md,png}.
+Run: python -m benchmarks.bench_folded_graph [BUNDLE] [--out NAME]; writes benchmarks/results/folded_graph.{json,md,png}
+(or NAME.*).
 """
-import sys
 import time
 from collections import defaultdict
 from pathlib import Path
@@ -146,9 +146,17 @@ def plot(payload, path):
 
 
 def main():
+    import argparse
+
     from ascsw.data.oblique import render_sequence
 
-    bundle = Path(sys.argv[1]) if len(sys.argv) > 1 else default_bundle()
+    ap = argparse.ArgumentParser()
+    ap.add_argument("bundle", nargs="?", default=None)
+    ap.add_argument("--out", default="folded_graph",
+                    help="results name under benchmarks/results/ (default: folded_graph; e.g. NAME_CPU for a record "
+                         "of another CPU class beside it)")
+    args = ap.parse_args()
+    bundle = Path(args.bundle) if args.bundle else default_bundle()
     rgbs = [f.rgb for f in render_sequence(42, 0, frames=sized(6, 2))]
     rounds = sized(4, 1)
     runs = []
@@ -163,7 +171,7 @@ def main():
                              f"{run['masks_differing_runtime_vs_previous']} calls")
     payload = {"machine": machine(), "bundle": str(bundle), "threads": THREADS, "frames": len(rgbs),
                "rounds": rounds, "runs": runs}
-    plot(payload, results_dir() / "folded_graph.png")
+    plot(payload, results_dir() / f"{args.out}.png")
     m = payload["machine"]
     lines = [f"# The folded pre- and post-processing inside OpenVINO's compiled model, {m['cpu']} ({m['cores']} cores,"
              f" shared), {m['date']}\n",
@@ -189,7 +197,7 @@ def main():
         r, p = run["variants"]["runtime"], run["variants"]["previous"]
         lines.append(f"\nThe runtime's own nodes against the bare model's: {r['own_minus_bare_own_ms']:+.3f} ms a call "
                      f"(the previous fold: {p['own_minus_bare_own_ms']:+.3f} ms).")
-    save("folded_graph", payload, "\n".join(lines) + "\n")
+    save(args.out, payload, "\n".join(lines) + "\n")
 
 
 if __name__ == "__main__":

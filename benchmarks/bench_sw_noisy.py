@@ -158,6 +158,9 @@ def main():
     ap.add_argument("--before-label", default="before")
     ap.add_argument("--before-up-to", type=int, default=1000,
                     help="components per frame up to which the earlier filter runs (a quadratic one: 1000)")
+    ap.add_argument("--out", default="sw_noisy",
+                    help="results name under benchmarks/results/ (default: sw_noisy; e.g. NAME_CPU for a record of "
+                         "another CPU class beside it)")
     args = ap.parse_args()
     bundle = args.bundle
     before = load_before(args.before) if args.before else None
@@ -238,8 +241,8 @@ def main():
             old = f"{r['before_ms']['p50']:.3f} / {r['before_ms']['p99']:.3f}" if "before_ms" in r else "not run"
             lines.append(f"| {name} | {r['filter_ms']['p50']:.3f} / {r['filter_ms']['p99']:.3f} | "
                          f"{r['full_scan_ms']['p50']:.3f} / {r['full_scan_ms']['p99']:.3f} | {old} |")
-    save("sw_noisy", payload, "\n".join(lines) + "\n")
-    plot(payload, results_dir() / "sw_noisy.png")
+    save(args.out, payload, "\n".join(lines) + "\n")
+    plot(payload, results_dir() / f"{args.out}.png")
 
 
 if __name__ == "__main__":
