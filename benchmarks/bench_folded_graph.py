@@ -25,6 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ascsw.bench.device import host_label
 from benchmarks.common import default_bundle, machine, results_dir, save, sized, stats
 
 THREADS = 2
@@ -173,8 +174,8 @@ def main():
                "rounds": rounds, "runs": runs}
     plot(payload, results_dir() / f"{args.out}.png")
     m = payload["machine"]
-    lines = [f"# The folded pre- and post-processing inside OpenVINO's compiled model, {m['cpu']} ({m['cores']} cores,"
-             f" shared), {m['date']}\n",
+    lines = [f"# The folded pre- and post-processing inside OpenVINO's compiled model, {host_label(m)}, {m['cores']} cores,"
+             f" shared, {m['date']}\n",
              f"Bundle {Path(bundle).name}; {len(rgbs)} frames of the synthetic sequence (seed 42) x {rounds} rounds, "
              f"{THREADS} threads; the three models called in turn (rotating), every call profiled by OpenVINO "
              "(`PERF_COUNT`); node times are medians per node. Nodes in all three models are the network; the others "

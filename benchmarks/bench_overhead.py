@@ -31,6 +31,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ascsw.bench.device import host_label
 from benchmarks.common import compiled_paths, default_bundle, machine, results_dir, save, sized, stats
 
 VARIANTS = ("bare", "score", "process")
@@ -410,8 +411,8 @@ def main():
     payload = {"machine": m, "shared_machine": True, "bundle": str(bundle), "frames": "640x480 synthetic oblique "
                "(render_sequence(42, 0), 60 frames, cycled), depth projected", "iterations": args.iterations,
                "threads": args.threads, "runs": runs, "benchmark_app": app, "code": args.code_label or "this checkout"}
-    lines = [f"# Pipeline overhead over the bare backend call, {m['cpu']} ({m['cores']} cores, shared with other "
-             f"jobs), {m['date']}\n",
+    lines = [f"# Pipeline overhead over the bare backend call, {host_label(m)}, {m['cores']} cores, shared with other "
+             f"jobs, {m['date']}\n",
              f"Bundle {bundle.name if network is None else 'the stand-in (below)'}; 640x480 frames; {args.threads} "
              f"threads; {args.iterations} interleaved iterations "
              "(bare call, Segmenter.score, Pipeline.process and, with the fast-sw extra, Pipeline.process without its "

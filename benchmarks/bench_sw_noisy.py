@@ -19,6 +19,7 @@ import time
 
 import numpy as np
 
+from ascsw.bench.device import host_label
 from benchmarks.common import machine, results_dir, save, sized, stats
 
 H, W = 480, 640
@@ -206,7 +207,7 @@ def main():
     payload = {"machine": m, "shared_machine": True, "dense_pairs": sw.DENSE_PAIRS, "neighbours": sw.NEIGHBOURS,
                "max_matched": sw.MAX_MATCHED, "compiled": run_pair.compiled,
                "settings": paper, "noisy": rows, "model_masks": model}
-    lines = [f"# SW on noisy masks, {m['cpu']} ({m['cores']} cores, shared with other jobs), {m['date']}\n",
+    lines = [f"# SW on noisy masks, {host_label(m)}, {m['cores']} cores, shared with other jobs, {m['date']}\n",
              "640x480 masks of N isolated pixels drawn afresh every frame (nothing persists: every component "
              "competes for the previous frame's centroids), the paper's setting (kernel 1x1, window 55, "
              "tolerance 10, match distance 5% of the diagonal = 40 px). The filter run exactly as the spec says "

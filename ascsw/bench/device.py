@@ -6,7 +6,7 @@ import platform
 import shutil
 import subprocess
 from pathlib import Path
-from typing import Any, Dict, Optional
+from typing import Any, Dict, Optional, Set
 
 from ascsw.profiles.profile import Profile
 
@@ -34,6 +34,57 @@ def cpu_model() -> str:
     return platform.processor() or platform.machine()
 
 
+# The instruction sets int8 and bf16 inference speed turn on, as /proc/cpuinfo spells them and as vendors name them.
+# Without VNNI (AVX-512 or AVX-VNNI) onnxruntime's and OpenVINO's int8 kernels fall back to VPMADDUBSW, slower and
+# saturating; AMX is what Sapphire Rapids adds. ARM: the dot-product and int8 matrix extensions (Jetson's Cortex-A78AE
+# has asimddp).
+INSTRUCTION_SETS = (("avx2", "AVX2"), ("avx512f", "AVX-512"), ("avx512_vnni", "AVX-512 VNNI"), ("avx_vnni", "AVX-VNNI"),
+                    ("avx512_bf16", "AVX-512 BF16"), ("amx_int8", "AMX"), ("asimddp", "NEON dot product"),
+                    ("i8mm", "I8MM"))
+
+
+def cpu_flags() -> Set[str]:
+    """The first processor's feature flags (x86 ``flags``, ARM ``Features``)."""
+    for line in _read("/proc/cpuinfo").splitlines():
+        key = line.split(":", 1)[0].strip().lower()
+        if key in ("flags", "features") and ":" in line:
+            return set(line.split(":", 1)[1].split())
+    return set()
+
+
+def cpu_isa() -> str:
+    """The int8-relevant instruction sets this CPU has, e.g. ``AVX2, no VNNI`` or ``AVX2, AVX-512, AVX-512 VNNI, AMX``:
+    two CPUs with the same model name (a cloud's "AMD EPYC", "Intel Xeon Processor") can differ here, and int8
+    latency and parity differ with them. Empty where /proc/cpuinfo gives no flags."""
+    flags = cpu_flags()
+    have = [name for flag, name in INSTRUCTION_SETS if flag in flags]
+    if "avx2" in flags and not flags & {"avx512_vnni", "avx_vnni"}:
+        have.append("no VNNI")
+    return ", ".join(have)
+
+
+def cpu_id() -> str:
+    """x86 family and model numbers (``family 25 model 1``), which tell CPU generations apart where the model name
+    does not; empty elsewhere."""
+    fields: Dict[str, str] = {}
+    for line in _read("/proc/cpuinfo").splitlines():
+        key, _, value = line.partition(":")
+        key = key.strip().lower()
+        if not key and fields:
+            break  # the first processor's block only
+        if key in ("cpu family", "model") and key not in fields:
+            fields[key] = value.strip()
+    if "cpu family" not in fields or not fields.get("model", "").isdigit():
+        return ""
+    return f"family {fields['cpu family']} model {fields['model']}"
+
+
+def host_label(host: Dict[str, Any]) -> str:
+    """The CPU as reports name it: model name, then family/model and instruction sets where known."""
+    detail = "; ".join(v for v in (host.get("cpu_id"), host.get("isa")) if v)
+    return f"{host['cpu']} ({detail})" if detail else str(host["cpu"])
+
+
 def memory_gb() -> Optional[float]:
     for line in _read("/proc/meminfo").splitlines():
         if line.startswith("MemTotal:"):
@@ -42,8 +93,8 @@ def memory_gb() -> Optional[float]:
 
 
 def host_info() -> Dict[str, Any]:
-    return {"cpu": cpu_model(), "cores": os.cpu_count(), "memory_gb": memory_gb(), "machine": platform.machine(),
-            "platform": platform.platform(), "python": platform.python_version()}
+    return {"cpu": cpu_model(), "cpu_id": cpu_id(), "isa": cpu_isa(), "cores": os.cpu_count(), "memory_gb": memory_gb(),
+            "machine": platform.machine(), "platform": platform.platform(), "python": platform.python_version()}
 
 
 def jetson_state() -> Dict[str, Any]:

@@ -5,6 +5,7 @@ import csv
 import io
 from typing import Any, Dict, List, Sequence
 
+from ascsw.bench.device import host_label
 from ascsw.runtime.pipeline import STAGES
 
 BACKBONE = "MobileNetV2"
@@ -75,7 +76,7 @@ def markdown(report: Dict[str, Any]) -> str:
     prov = report["provenance"]
     est = report.get("estimator", {})
     parts = [f"# ascsw-bench: profile {report['profile']}\n",
-             f"Date {prov['date']}; host {prov['host']['cpu']} ({prov['host']['cores']} cores), {prov['threads']} "
+             f"Date {prov['date']}; host {host_label(prov['host'])}, {prov['host']['cores']} cores, {prov['threads']} "
              f"inference threads; onnxruntime {prov['versions']['onnxruntime']}; bundle {prov['bundle']} "
              f"(sha256 of model.onnx {prov['bundle_sha256'][:12]}...). Camera frames {report['frame_resolution']}, "
              f"network input {report.get('network_input', '?')}.\n"]

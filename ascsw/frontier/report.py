@@ -6,6 +6,8 @@ import io
 import json
 from typing import Any, Dict, List, Optional
 
+from ascsw.bench.device import host_label
+
 
 def _sw(sw: Optional[Dict[str, Any]]) -> str:
     from ascsw.evaluation.scoring import votes
@@ -57,7 +59,7 @@ def markdown(report: Dict[str, Any]) -> str:
     host = report["host"]
     lines = [f"# ascsw-frontier: profile {report['profile']} ({report['device']})\n",
              f"Date {report['date']}; checkpoint {report['checkpoint']['name']} (sha256 "
-             f"{report['checkpoint']['sha256'][:12]}...); host {host['cpu']} ({host['cores']} cores, "
+             f"{report['checkpoint']['sha256'][:12]}...); host {host_label(host)} ({host['cores']} cores, "
              f"{report['threads']} inference threads{_measured_where(report)}). Command: `{report['command']}`\n",
              f"Validation (chooses SW and the recommendation): {d['validation']['path']}, {d['validation']['sequences']} "
              f"sequences, {d['validation']['frames']} frames. Test (reported only): {d['test']['path']}, "
