@@ -34,10 +34,11 @@ def cpu_model() -> str:
     return platform.processor() or platform.machine()
 
 
-# The instruction sets int8 and bf16 inference speed turn on, as /proc/cpuinfo spells them and as vendors name them.
-# Without VNNI (AVX-512 or AVX-VNNI) onnxruntime's and OpenVINO's int8 kernels fall back to VPMADDUBSW, slower and
-# saturating; AMX is what Sapphire Rapids adds. ARM: the dot-product and int8 matrix extensions (Jetson's Cortex-A78AE
-# has asimddp).
+# The instruction sets that int8 and bf16 inference speed depend on, as /proc/cpuinfo spells them and as vendors
+# name them. Without VNNI (AVX-512 or AVX-VNNI) the int8 kernels of onnxruntime and oneDNN (under OpenVINO) multiply
+# with VPMADDUBSW, slower and with 16-bit sums that can saturate (onnxruntime's quantization guide, oneDNN's "Nuances
+# of int8 computations"); AMX is what Sapphire Rapids adds. ARM: the dot-product and int8 matrix extensions (the Orin's
+# Cortex-A78AE has the dot product, the TX1's Cortex-A57 neither).
 INSTRUCTION_SETS = (("avx2", "AVX2"), ("avx512f", "AVX-512"), ("avx512_vnni", "AVX-512 VNNI"), ("avx_vnni", "AVX-VNNI"),
                     ("avx512_bf16", "AVX-512 BF16"), ("amx_int8", "AMX"), ("asimddp", "NEON dot product"),
                     ("i8mm", "I8MM"))

@@ -59,8 +59,8 @@ def markdown(report: Dict[str, Any]) -> str:
     host = report["host"]
     lines = [f"# ascsw-frontier: profile {report['profile']} ({report['device']})\n",
              f"Date {report['date']}; checkpoint {report['checkpoint']['name']} (sha256 "
-             f"{report['checkpoint']['sha256'][:12]}...); host {host_label(host)} ({host['cores']} cores, "
-             f"{report['threads']} inference threads{_measured_where(report)}). Command: `{report['command']}`\n",
+             f"{report['checkpoint']['sha256'][:12]}...); host {host_label(host)}, {host['cores']} cores, "
+             f"{report['threads']} inference threads{_measured_where(report)}. Command: `{report['command']}`\n",
              f"Validation (chooses SW and the recommendation): {d['validation']['path']}, {d['validation']['sequences']} "
              f"sequences, {d['validation']['frames']} frames. Test (reported only): {d['test']['path']}, "
              f"{d['test']['sequences']} sequences, {d['test']['frames']} frames. Camera {report['camera'][0]}x"

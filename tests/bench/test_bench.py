@@ -219,6 +219,8 @@ def test_bench_orin_nano_off_device_writes_labelled_table_ii(tiny_bundle, tmp_pa
     md = out.read_text()
     assert "Table II" in md and "| estimated |" in md and "| measured |" in md and "| paper |" in md
     report = json.loads(out.with_suffix(".json").read_text())
+    # the host named with its family and int8 instruction sets, which the model name alone can hide
+    assert f"host {device.host_label(report['provenance']['host'])}," in md and "isa" in report["provenance"]["host"]
     sources = {r["source"] for r in report["rows"]}
     assert sources == {"measured", "estimated", "paper"}
     for r in report["rows"]:
