@@ -44,13 +44,24 @@ INSTRUCTION_SETS = (("avx2", "AVX2"), ("avx512f", "AVX-512"), ("avx512_vnni", "A
                     ("i8mm", "I8MM"))
 
 
-def cpu_flags() -> Set[str]:
-    """The first processor's feature flags (x86 ``flags``, ARM ``Features``)."""
+def _first_processor() -> Dict[str, str]:
+    """The fields of /proc/cpuinfo's first processor block, keys in lower case (x86 writes ``flags``, ARM
+    ``Features``)."""
+    fields: Dict[str, str] = {}
     for line in _read("/proc/cpuinfo").splitlines():
-        key = line.split(":", 1)[0].strip().lower()
-        if key in ("flags", "features") and ":" in line:
-            return set(line.split(":", 1)[1].split())
-    return set()
+        key, colon, value = line.partition(":")
+        key = key.strip().lower()
+        if not key and fields:
+            break  # the blank line that ends the block
+        if colon and key not in fields:
+            fields[key] = value.strip()
+    return fields
+
+
+def cpu_flags() -> Set[str]:
+    """The first processor's feature flags."""
+    fields = _first_processor()
+    return set((fields.get("flags") or fields.get("features") or "").split())
 
 
 def cpu_isa() -> str:
@@ -67,14 +78,7 @@ def cpu_isa() -> str:
 def cpu_id() -> str:
     """x86 family and model numbers (``family 25 model 1``), which tell CPU generations apart where the model name
     does not; empty elsewhere."""
-    fields: Dict[str, str] = {}
-    for line in _read("/proc/cpuinfo").splitlines():
-        key, _, value = line.partition(":")
-        key = key.strip().lower()
-        if not key and fields:
-            break  # the first processor's block only
-        if key in ("cpu family", "model") and key not in fields:
-            fields[key] = value.strip()
+    fields = _first_processor()
     if "cpu family" not in fields or not fields.get("model", "").isdigit():
         return ""
     return f"family {fields['cpu family']} model {fields['model']}"
