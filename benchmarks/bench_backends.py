@@ -9,7 +9,6 @@ Writes benchmarks/results/backends.md and .json.
 """
 import datetime
 import json
-import sys
 
 import numpy as np
 
@@ -17,14 +16,15 @@ from ascsw.bench.device import host_info
 from ascsw.bench.measure import measure_pipelines, synthetic_frames
 from ascsw.runtime import DepthProjector, Pipeline
 from ascsw.runtime.agreement import iou
-from benchmarks.common import default_bundle, results_dir, sized
+from benchmarks.common import arguments, bundle_of, command, results_dir, sized
 
 CONFIGS = [("onnxruntime", "fp32", "auto"), ("onnxruntime", "int8", "auto"), ("openvino", "fp32", "f32"),
            ("openvino", "fp32", "bf16"), ("openvino", "int8", "auto")]
 
 
 def main():
-    bundles = sys.argv[1:] or [str(default_bundle())]
+    given = arguments(__doc__, bundle="*").parse_args().bundle
+    bundles = [str(bundle_of(b)) for b in given] if given else [str(bundle_of(None))]
     frames, k = synthetic_frames(sized(24, 3), 640, 480)
     protocol = sized({"warmup_s": 1.0, "duration_s": 4.0, "min_iterations": 60},
                      {"warmup_s": 0.0, "duration_s": 0.0, "min_iterations": 2})
@@ -70,4 +70,4 @@ def main():
 
 
 if __name__ == "__main__":
-    main()
+    command(main)

@@ -11,13 +11,11 @@ frame's mask, kept pixels and points are checked identical between the three. Me
 ratios of the medians.
 Run: python -m benchmarks.bench_compiled_stages [BUNDLE]; writes benchmarks/results/compiled_stages.{json,md,png}.
 """
-import sys
 import time
-from pathlib import Path
 
 import numpy as np
 
-from benchmarks.common import compiled_paths, default_bundle, machine, results_dir, save, sized, stats
+from benchmarks.common import arguments, bundle_of, command, compiled_paths, machine, results_dir, save, sized, stats
 
 FLUSH_BYTES = 64 << 20
 
@@ -56,7 +54,7 @@ def paths(bundle, k):
 def main():
     from ascsw.data.oblique import render_sequence
 
-    bundle = Path(sys.argv[1]) if len(sys.argv) > 1 else default_bundle()
+    bundle = bundle_of(arguments(__doc__, bundle="?").parse_args().bundle)
     seq = render_sequence(42, 0, frames=sized(60, 3))
     frames, k = list(seq), seq.info["intrinsics"]
     masks = masks_of(bundle, frames)
@@ -146,4 +144,4 @@ def plot(payload, times, path):
 
 
 if __name__ == "__main__":
-    main()
+    command(main)

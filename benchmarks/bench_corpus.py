@@ -9,12 +9,11 @@ import datetime
 import json
 import os
 import shutil
-import sys
 import tempfile
 from pathlib import Path
 
 from ascsw.bench.device import host_info
-from benchmarks.common import default_bundle, results_dir, sized
+from benchmarks.common import arguments, command, default_bundle, results_dir, sized
 
 
 def main():
@@ -23,11 +22,15 @@ def main():
     from ascsw.data.io import write_oblique
     from ascsw.runtime.bundle import Bundle
 
-    n, frames = (int(sys.argv[1]), int(sys.argv[2])) if len(sys.argv) > 2 else sized((8, 40), (2, 3))
+    ap = arguments(__doc__)
+    ap.add_argument("sequences", nargs="?", type=int, default=sized(8, 2))
+    ap.add_argument("frames", nargs="?", type=int, default=sized(40, 3), help="frames in each sequence")
+    args = ap.parse_args()
+    n, frames = args.sequences, args.frames
+    bundle = default_bundle()  # before the corpus is written: a wrong $ASCSW_BENCH_BUNDLE ends it at once
     out_dir = results_dir()
     work = Path(tempfile.mkdtemp())
     write_oblique(work / "corpus", n, frames, seed=61, workers=os.cpu_count() or 1)
-    bundle = default_bundle()
     sha = Bundle(bundle).manifest_sha256
     rows = []
     for label, workers, address in (("local, 1 process", 1, None), ("local, 2 processes", 2, None),
@@ -65,4 +68,4 @@ def main():
 
 
 if __name__ == "__main__":
-    main()
+    command(main)

@@ -26,7 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from ascsw.bench.device import host_label
-from benchmarks.common import default_bundle, machine, results_dir, save, sized, stats
+from benchmarks.common import arguments, bundle_of, command, machine, results_dir, save, sized, stats
 
 THREADS = 2
 VARIANTS = ("bare", "runtime", "previous")
@@ -147,17 +147,15 @@ def plot(payload, path):
 
 
 def main():
-    import argparse
 
     from ascsw.data.oblique import render_sequence
 
-    ap = argparse.ArgumentParser()
-    ap.add_argument("bundle", nargs="?", default=None)
+    ap = arguments(__doc__, bundle="?")
     ap.add_argument("--out", default="folded_graph",
                     help="results name under benchmarks/results/ (default: folded_graph; e.g. NAME_CPU for a record "
                          "of another CPU class beside it)")
     args = ap.parse_args()
-    bundle = Path(args.bundle) if args.bundle else default_bundle()
+    bundle = bundle_of(args.bundle)
     rgbs = [f.rgb for f in render_sequence(42, 0, frames=sized(6, 2))]
     rounds = sized(4, 1)
     runs = []
@@ -202,4 +200,4 @@ def main():
 
 
 if __name__ == "__main__":
-    main()
+    command(main)

@@ -1,24 +1,22 @@
 """PyTorch eager vs onnxruntime fp32 vs int8 on this CPU, interleaved in one process, 2 threads.
 
-Run: python -m benchmarks.bench_inference [BUNDLE]   (default: out/bundle from scripts/demo.sh)
+Run: python -m benchmarks.bench_inference [BUNDLE]   (default: the default export)
 Writes benchmarks/results/inference.{json,md}. The int8 quality figures come from the bundle's parity report.
 """
-import sys
 import time
-from pathlib import Path
 
 import torch
 
 from ascsw import checkpoint
 from ascsw.runtime.bundle import Bundle
 from ascsw.runtime.sessions import create_session
-from benchmarks.common import machine, save, sized, stats
+from benchmarks.common import arguments, bundle_of, command, machine, save, sized, stats
 
 THREADS, ROUNDS = 2, sized(300, 3)
 
 
 def main():
-    bundle = Path(sys.argv[1] if len(sys.argv) > 1 else "out/bundle")
+    bundle = bundle_of(arguments(__doc__, bundle="?").parse_args().bundle)
     manifest = Bundle(bundle).manifest.to_dict()  # read through the contract (checked), used as data below
     torch.set_num_threads(THREADS)
     model = checkpoint.load(manifest["source_checkpoint"]["path"])
@@ -61,4 +59,4 @@ def main():
 
 
 if __name__ == "__main__":
-    main()
+    command(main)

@@ -7,13 +7,12 @@ both alike; the result is the ratio of medians, with p99s. Run: python -m benchm
 (default: the default export); writes benchmarks/results/input_limits.{json,md}.
 """
 import json
-import sys
 import time
 
 import cv2
 import numpy as np
 
-from benchmarks.common import default_bundle, machine, save, sized, stats
+from benchmarks.common import arguments, bundle_of, command, machine, save, sized, stats
 
 ROUNDS = sized(200, 3)
 LONG_RECORDING = sized(20000, 300)  # frames in the long recording's sequence.json
@@ -41,12 +40,12 @@ def sequence_json(frames: int) -> str:
                                                                      "cy": 240.0}, "frames": records}, indent=1)
 
 
-def main(argv):
+def main():
     from ascsw.runtime.documents import load_json
     from ascsw.runtime.io.images import decode_encoded
 
-    bundle = argv[0] if argv else str(default_bundle())
-    manifest = open(f"{bundle}/manifest.json", "rb").read()
+    bundle = bundle_of(arguments(__doc__, bundle="?").parse_args().bundle)
+    manifest = (bundle / "manifest.json").read_bytes()
     docs = {"manifest.json ({:.0f} kB)".format(len(manifest) / 1e3): manifest,
             "sequence.json, 150 frames": sequence_json(150).encode(),
             f"sequence.json, {LONG_RECORDING:,} frames": sequence_json(LONG_RECORDING).encode()}
@@ -80,4 +79,4 @@ def main(argv):
 
 
 if __name__ == "__main__":
-    main(sys.argv[1:])
+    command(main)

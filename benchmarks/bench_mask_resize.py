@@ -6,13 +6,12 @@ per frame from the same logits, their pixel agreement and IoU (judged by the par
 export/parity.py, fp32: agreement >= 0.999), each one's cable IoU against the ground truth, and the time of
 each. Run: python -m benchmarks.bench_mask_resize BUNDLE; writes benchmarks/results/mask_resize.{json,md}.
 """
-import sys
 import time
 
 import cv2
 import numpy as np
 
-from benchmarks.common import machine, save, sized, stats
+from benchmarks.common import arguments, checked_bundle, command, machine, save, sized, stats
 
 
 def main():
@@ -22,7 +21,9 @@ def main():
     from ascsw.runtime.agreement import iou
     from ascsw.runtime.preprocess import cable_score, mask_from_score
 
-    bundle = sys.argv[1]
+    ap = arguments(__doc__)
+    ap.add_argument("bundle", metavar="BUNDLE", help="an ascsw-export folder whose network input is smaller than 640x480")
+    bundle = str(checked_bundle(ap.parse_args().bundle, default=""))
     seg = Segmenter(bundle, precision="fp32", backend="onnxruntime", threads=2)
     h, w = seg.metadata.input_size
     agree, ious, t_bil, t_near, bil_all, near_all, gts = [], [], [], [], [], [], []
@@ -69,4 +70,4 @@ def main():
 
 
 if __name__ == "__main__":
-    main()
+    command(main)

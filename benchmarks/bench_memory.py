@@ -2,12 +2,11 @@
 
 Run: python -m benchmarks.bench_memory [BUNDLE] [FRAMES]; writes benchmarks/results/memory.{json,md}.
 """
-import sys
 
 from ascsw.data.oblique import render_sequence
 from ascsw.runtime import DepthProjector, Pipeline, SlidingWindowFilter
 from ascsw.runtime.segmenter import Segmenter
-from benchmarks.common import machine, save, sized
+from benchmarks.common import arguments, bundle_of, command, machine, save, sized
 
 WARMUP = sized(1000, 0)  # frames before the resident size is expected to settle
 
@@ -20,8 +19,10 @@ def rss_mb():
 
 
 def main():
-    bundle = sys.argv[1] if len(sys.argv) > 1 else "out/bundle"
-    n = int(sys.argv[2]) if len(sys.argv) > 2 else sized(20000, 10)
+    ap = arguments(__doc__, bundle="?")
+    ap.add_argument("frames", nargs="?", type=int, default=sized(20000, 10), help="frames to run (default 20,000)")
+    args = ap.parse_args()
+    bundle, n = str(bundle_of(args.bundle)), args.frames
     seq = render_sequence(5, 0, frames=sized(40, 3))
     frames, k = list(seq), seq.info["intrinsics"]
     seg = Segmenter(bundle, precision="int8", threads=2)  # backend "auto": OpenVINO on a CPU where installed
@@ -44,4 +45,4 @@ def main():
 
 
 if __name__ == "__main__":
-    main()
+    command(main)

@@ -20,7 +20,6 @@ lighter_network.py: the same architecture, input size, preprocessing and SW; a q
 weights, masks covering what the bundle's cover): for CPUs on which the bundle's own network is so slow that the
 milliseconds around it vanish in the noise. Writes overhead_lighter.{json,md,png}.
 """
-import argparse
 import re
 import shutil
 import subprocess
@@ -32,7 +31,7 @@ from pathlib import Path
 import numpy as np
 
 from ascsw.bench.device import host_label
-from benchmarks.common import compiled_paths, default_bundle, machine, results_dir, save, sized, stats
+from benchmarks.common import arguments, bundle_of, command, compiled_paths, machine, results_dir, save, sized, stats
 
 VARIANTS = ("bare", "score", "process")
 THREADS = 2
@@ -341,8 +340,7 @@ def plot(payload, path):
 
 
 def main():
-    ap = argparse.ArgumentParser()
-    ap.add_argument("bundle", nargs="?", default=None)
+    ap = arguments(__doc__, bundle="?")
     ap.add_argument("--iterations", type=int, default=sized(150, 3))
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--precisions", nargs="+", default=["int8", "fp32"])
@@ -366,7 +364,7 @@ def main():
     from ascsw.runtime import DepthProjector, Pipeline
     from ascsw.runtime.sessions import openvino_available
 
-    bundle = Path(args.bundle) if args.bundle else default_bundle()
+    bundle = bundle_of(args.bundle)
     seq = render_sequence(42, 0, frames=sized(60, 3))
     frames, k = list(seq), seq.info["intrinsics"]
     out = args.out or ("overhead_lighter" if args.lighter_network else "overhead")
@@ -518,4 +516,4 @@ def main():
 
 
 if __name__ == "__main__":
-    main()
+    command(main)

@@ -6,7 +6,6 @@ the non-network stages: SW as a direct contour-per-frame transcription of the pa
 Run: python -m benchmarks.bench_runtime_stages [BUNDLE]; writes benchmarks/results/runtime_stages.{json,md}.
 """
 import math
-import sys
 import time
 from collections import Counter, deque
 
@@ -16,7 +15,7 @@ import numpy as np
 from ascsw.data.oblique import render_sequence
 from ascsw.runtime import DepthProjector, Pipeline, SlidingWindowFilter
 from ascsw.runtime.segmenter import Segmenter
-from benchmarks.common import machine, save, sized, stats
+from benchmarks.common import arguments, bundle_of, command, machine, save, sized, stats
 
 
 class PaperSW:
@@ -62,7 +61,7 @@ def naive_projection(mask, depth, fx, fy, cx, cy, voxel=0.02):
 
 
 def main():
-    bundle = sys.argv[1] if len(sys.argv) > 1 else "out/bundle"
+    bundle = str(bundle_of(arguments(__doc__, bundle="?").parse_args().bundle))
     seq = render_sequence(42, 0, frames=sized(60, 3))
     frames, k = list(seq), seq.info["intrinsics"]
     segs = {p: Segmenter(bundle, precision=p, threads=2, backend="onnxruntime") for p in ("fp32", "int8")}
@@ -115,4 +114,4 @@ def main():
 
 
 if __name__ == "__main__":
-    main()
+    command(main)

@@ -20,7 +20,7 @@ import time
 import numpy as np
 
 from ascsw.bench.device import host_label
-from benchmarks.common import machine, results_dir, save, sized, stats
+from benchmarks.common import arguments, checked_bundle, command, machine, results_dir, save, sized, stats
 
 H, W = 480, 640
 
@@ -148,13 +148,12 @@ def plot(payload, path):
 
 
 def main():
-    import argparse
-
     from ascsw.runtime import filter as sw
     from ascsw.runtime.contract import PAPER_SW
 
-    ap = argparse.ArgumentParser()
-    ap.add_argument("bundle", nargs="?", default=None)
+    ap = arguments(__doc__)
+    ap.add_argument("bundle", nargs="?", default=None, metavar="BUNDLE",
+                    help="an ascsw-export folder whose own masks to time as well (default: none)")
     ap.add_argument("--before", default=None, help="an earlier runtime/filter.py to time beside this one")
     ap.add_argument("--before-label", default="before")
     ap.add_argument("--before-up-to", type=int, default=1000,
@@ -163,7 +162,7 @@ def main():
                     help="results name under benchmarks/results/ (default: sw_noisy; e.g. NAME_CPU for a record of "
                          "another CPU class beside it)")
     args = ap.parse_args()
-    bundle = args.bundle
+    bundle = str(checked_bundle(args.bundle, default="")) if args.bundle else None
     before = load_before(args.before) if args.before else None
     paper = PAPER_SW.filter_options()
     rows = []
@@ -247,4 +246,4 @@ def main():
 
 
 if __name__ == "__main__":
-    main()
+    command(main)

@@ -17,7 +17,7 @@ from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
-from benchmarks.common import sized
+from benchmarks.common import arguments, bundle_of, command, machine, save, sized
 
 FRAMES = sized(600, 6)
 
@@ -95,17 +95,20 @@ def run_mode(bundle, mode):
 
 
 def main():
-    if len(sys.argv) > 2 and sys.argv[1] == "--mode":
-        print(json.dumps(run_mode(sys.argv[3], sys.argv[2])))
+    ap = arguments(__doc__, bundle="?")
+    ap.add_argument("--mode", choices=("latency", "latency_spin", "two_sessions"),
+                    help="run one mode on BUNDLE and print its figures as JSON (how the script runs each mode in a "
+                         "process of its own)")
+    args = ap.parse_args()
+    bundle = str(bundle_of(args.bundle))
+    if args.mode:
+        print(json.dumps(run_mode(bundle, args.mode)))
         return
-    from benchmarks.common import machine, save
-
-    bundle = sys.argv[1] if len(sys.argv) > 1 else "out/bundle"
     prof = profile_ops(bundle)
     modes = {m: [] for m in ("latency", "latency_spin", "two_sessions")}
     for _ in range(sized(2, 1)):  # alternate the modes twice: the machine's load drifts
         for m in modes:
-            out = subprocess.run([sys.executable, "-m", "benchmarks.bench_threading", "--mode", m, bundle],
+            out = subprocess.run([sys.executable, "-m", "benchmarks.bench_threading", bundle, "--mode", m],
                                  check=True, capture_output=True, text=True).stdout
             modes[m].append(json.loads(out.strip().splitlines()[-1]))
     payload = {"machine": machine(), "frames_per_run": FRAMES, "int8_profile": prof, "modes": modes}
@@ -125,4 +128,4 @@ def main():
 
 
 if __name__ == "__main__":
-    main()
+    command(main)

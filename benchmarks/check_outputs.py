@@ -110,4 +110,9 @@ def main(argv=None):
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    from ascsw.errors import AscswError
+
+    try:
+        sys.exit(main())
+    except AscswError as exc:  # a folder that is not a bundle: one line, not a traceback
+        sys.exit(f"error: {exc}")

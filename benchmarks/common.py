@@ -1,13 +1,18 @@
 """Shared helpers for the benchmark scripts: machine description, stats, result files, and the two switches a test
 run sets (``ASCSW_BENCH_QUICK=1``: a smoke run, ``ASCSW_BENCH_RESULTS=DIR``: where its results go)."""
+import argparse
 import contextlib
 import datetime
 import json
 import os
 import platform
+import sys
 from pathlib import Path
+from typing import Any, Callable, Optional
 
 import numpy as np
+
+from ascsw.errors import AscswError
 
 RESULTS = Path(__file__).resolve().parent / "results"  # the recorded results, inputs to some scripts
 
@@ -45,10 +50,60 @@ def default_bundle() -> Path:
     """The bundle a script measures when none is given: ``$ASCSW_BENCH_BUNDLE`` (benchmarks/run_all.sh --bundle),
     else the default export (made on first use)."""
     if os.environ.get("ASCSW_BENCH_BUNDLE"):
-        return Path(os.environ["ASCSW_BENCH_BUNDLE"])
+        return checked_bundle(os.environ["ASCSW_BENCH_BUNDLE"], "ASCSW_BENCH_BUNDLE", "unset it")
     from ascsw.bundles import default_bundle as default_export
 
     return default_export(quiet=True)
+
+
+def checked_bundle(given: str, named: str = "BUNDLE", default: str = "leave it out") -> Path:
+    """``given`` as a bundle folder, refused at once when it is not one: a typo ends the script in one line before
+    its work (some render frames or export models for minutes before they open the bundle). ``default``: how the
+    user gets the default export instead ("" where the script needs a bundle named)."""
+    path = Path(given)
+    if not (path / "manifest.json").is_file():
+        raise AscswError(f"{named} {given} is not a bundle (no manifest.json in it): give an ascsw-export folder"
+                         + (f", or {default} for the default export" if default else ""))
+    return path
+
+
+def bundle_of(given: Optional[str]) -> Path:
+    """The bundle a script was given (checked), else :func:`default_bundle`."""
+    return checked_bundle(given) if given else default_bundle()
+
+
+def load_record(path: Path, named: str) -> Any:
+    """A recorded JSON result given as option ``named``, or one line saying why it cannot be read."""
+    try:
+        return json.loads(Path(path).read_text())
+    except (OSError, UnicodeDecodeError, ValueError) as exc:
+        raise AscswError(f"{named} {path}: not a readable JSON record ({exc.__class__.__name__}: {exc}); give a "
+                         "result a benchmark wrote") from None
+
+
+def arguments(doc: Optional[str], bundle: str = "") -> argparse.ArgumentParser:
+    """A script's argument parser: ``--help`` prints the script's docstring ``doc`` (what it measures, how to run
+    it, what it writes) and exits before any work. ``bundle="?"`` adds an optional BUNDLE positional (``"*"``:
+    any number of them), the default export when left out (:func:`bundle_of`)."""
+    ap = argparse.ArgumentParser(description=doc, formatter_class=argparse.RawDescriptionHelpFormatter)
+    if bundle:
+        ap.add_argument("bundle", nargs=bundle, default=None if bundle == "?" else [], metavar="BUNDLE",
+                        help="an ascsw-export folder (default: $ASCSW_BENCH_BUNDLE, else the default export, made on "
+                             "first use)")
+    return ap
+
+
+def command(main: Callable[[], Any]) -> None:
+    """Run a script's ``main`` as its command: what it returns is the exit status, and a user error (``AscswError``:
+    a folder that is not a bundle, a missing extra) is one line on stderr and status 1, not a traceback."""
+    from ascsw.errors import AscswError
+
+    try:
+        status = main()
+    except AscswError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        sys.exit(1)
+    sys.exit(status or 0)
 
 
 def machine():

@@ -18,7 +18,7 @@ from pathlib import Path
 from ascsw.bench import estimate
 from ascsw.frontier.recommend import PREVIOUS_RULE, RULE, previous_rule, recommend, upper_edge
 from ascsw.profiles import load_profile
-from benchmarks.common import RESULTS, quick, results_dir
+from benchmarks.common import RESULTS, command, load_record, quick, results_dir
 
 
 def ascnet_nodes(size):
@@ -34,11 +34,11 @@ def main(argv=None):
     p.add_argument("--recorded", type=Path, default=RESULTS / "frontier_orin-nano.json")
     p.add_argument("--with", dest="run", type=Path, help="a later frontier JSON whose rows carry sequence counts")
     args = p.parse_args(argv)
-    recorded = json.loads(args.recorded.read_text())
+    recorded = load_record(args.recorded, "--recorded")
     est = estimate.calibrated(load_profile(recorded["profile"]))
     counts = {}
     if args.run:
-        run = json.loads(args.run.read_text())
+        run = load_record(args.run, "--with")
         counts = {r["label"]: r["validation"].get("sequence_counts") for r in run["rows"]}
     graphs, rows = {}, []
     measured = recorded["rows"]
@@ -99,4 +99,4 @@ def main(argv=None):
 
 
 if __name__ == "__main__":
-    main()
+    command(main)

@@ -16,7 +16,7 @@ import numpy as np
 
 from ascsw.bench import estimate
 from ascsw.profiles import load_profile
-from benchmarks.common import quick, results_dir, shipped, sized
+from benchmarks.common import arguments, quick, results_dir, shipped, sized
 
 TARGETS = {"depthwise": {"points": 8, "sources": 2, "median": 15.0, "max": 35.0}, "dense": {"median": 10.0}}
 
@@ -113,6 +113,7 @@ def plot(rows, path):
 
 
 def main():
+    arguments(__doc__).parse_args()  # it takes none: --help says what it does
     profile = load_profile("orin-nano")
     # quick: the held-out tables of every third point (each leave-one-out fit takes a while)
     cal = estimate.Calibration(profile, estimate.published()["points"][::3] if quick() else None)

@@ -11,7 +11,7 @@ import json
 
 from ascsw.bench import estimate
 from ascsw.profiles import load_profile
-from benchmarks.common import results_dir
+from benchmarks.common import arguments, results_dir
 
 EFFICIENTVIT_SEG = ("github mit-han-lab/efficientvit applications/efficientvit_seg/README.md, EfficientViT B series "
                     "tables, 'Jetson Orin (bs1)': 'measured on NVIDIA Jetson AGX Orin with TensorRT, fp16. Data "
@@ -37,6 +37,7 @@ UNSEEN = [
 
 
 def main():
+    arguments(__doc__).parse_args()  # it takes none: --help says what it does
     profile = load_profile("orin-nano")
     est = estimate.calibrated(profile)
     graphs = estimate.reference_graphs()

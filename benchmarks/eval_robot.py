@@ -18,7 +18,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from benchmarks.common import RESULTS, machine
+from benchmarks.common import RESULTS, checked_bundle, command, machine
 
 SWEEP_KEYS = ("near_recall", "recall_by_band", "voxel_precision", "voxel_recall", "phantom_cells_per_frame",
               "phantom_obstacles_per_frame", "phantom_frame_rate", "phantom_frame_rate_near", "phantom_events")
@@ -117,7 +117,7 @@ def run(args):
     from ascsw.fsutil import atomic_file
     from ascsw.profiles import load_profile
 
-    bundle = Path(args.bundle) if args.bundle else default_bundle()
+    bundle = checked_bundle(args.bundle, "--bundle") if args.bundle else default_bundle()
     val, test = default_oblique(seed=VALIDATION_SEED), default_oblique()
     objective = Objective.from_profile(load_profile("host"))
     with tempfile.TemporaryDirectory() as scratch:  # the validation run's pictures are not kept
@@ -211,4 +211,4 @@ def main():
 
 
 if __name__ == "__main__":
-    main()
+    command(main)

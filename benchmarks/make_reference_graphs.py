@@ -8,7 +8,6 @@ parameters and FLOPs (2 x MACs of convolutions, linear layers and matmuls) are c
 figures first. Run: python -m benchmarks.make_reference_graphs [NAME ...]
 """
 import json
-import sys
 import tempfile
 from pathlib import Path
 
@@ -18,7 +17,7 @@ from ascsw.export.fuse import fold_batchnorm
 from ascsw.export.graph_cost import node_costs
 from ascsw.export.onnx_export import export_onnx, reduce_mean_to_global_pool, simplify
 from ascsw.models import create_model
-from benchmarks.common import shipped, sized
+from benchmarks.common import arguments, command, shipped, sized
 from benchmarks.reference_models import REFERENCES
 
 OUT = Path(__file__).resolve().parents[1] / "ascsw" / "bench" / "reference_graphs.json"
@@ -85,7 +84,14 @@ def check_published(name: str, ref, costs=None) -> dict:
 
 
 def main(argv=None):
-    only = set(argv if argv is not None else sys.argv[1:]) or sized(set(), {"ascnet", "mobilenetv3_small"})
+    ap = arguments(__doc__)
+    ap.add_argument("names", nargs="*", metavar="NAME", help="remake only these models' graphs, keeping the others "
+                                                             "(default: all)")
+    only = set(ap.parse_args(argv).names)
+    known = ("deeplabv3plus_mobilenetv2", "ascnet", *REFERENCES)
+    if only - set(known):  # not argparse's choices: with nargs="*" it refuses the empty default (CPython gh-53834)
+        ap.error(f"no model {', '.join(sorted(only - set(known)))}; one of {', '.join(known)}")
+    only = only or sized(set(), {"ascnet", "mobilenetv3_small"})
     graphs = json.loads(OUT.read_text()) if only and OUT.is_file() else {}
     for name in ("deeplabv3plus_mobilenetv2", "ascnet"):
         if only and name not in only:
@@ -111,4 +117,4 @@ def main(argv=None):
 
 
 if __name__ == "__main__":
-    main()
+    command(main)

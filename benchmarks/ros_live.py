@@ -29,7 +29,8 @@ from typing import Any, Dict, List
 
 import numpy as np
 
-from benchmarks.common import results_dir, sized
+from ascsw.errors import AscswError
+from benchmarks.common import checked_bundle, command, results_dir, sized
 
 RATES = ("15", "30", "60", "peak")
 
@@ -221,8 +222,12 @@ def main(argv=None) -> int:
     p.add_argument("--threads", type=int, help="inference threads (default: the backend's)")
     p.add_argument("-o", "--out", default=None, help="results stem (default: ros_live in the results folder)")
     args = p.parse_args(argv)
-
-    import rospy
+    checked_bundle(args.bundle, "--bundle", default="")
+    try:
+        import rospy
+    except ImportError:
+        raise AscswError("ros_live needs ROS 1's rospy: run it with .venv-ros/bin/python (made by "
+                         "`bash scripts/ros_env.sh`, which installs ROS 1 from Debian's packages)") from None
 
     from ascsw.testbeds.ros1 import Ros1Graph
 
@@ -260,4 +265,4 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    command(main)

@@ -174,12 +174,14 @@ def snapshot() -> Dict[str, str]:
     return out
 
 
+def quick_env(b: Bench) -> Dict[str, str]:
+    return {**os.environ, "ASCSW_BENCH_QUICK": "1", "ASCSW_BENCH_RESULTS": str(b.results),
+            "ASCSW_BENCH_BUNDLE": str(b.bundle), "ASCSW_CACHE": str(b.work / "cache"), "MPLBACKEND": "Agg"}
+
+
 def run_script(name: str, args: List[str], b: Bench, python: str, extra_env=None) -> subprocess.CompletedProcess:
-    env = {**os.environ, "ASCSW_BENCH_QUICK": "1", "ASCSW_BENCH_RESULTS": str(b.results),
-           "ASCSW_BENCH_BUNDLE": str(b.bundle), "ASCSW_CACHE": str(b.work / "cache"), "MPLBACKEND": "Agg",
-           **(extra_env or {})}
-    return subprocess.run([python, "-m", f"benchmarks.{name}", *args], cwd=REPO, env=env, capture_output=True,
-                          text=True, timeout=600)
+    return subprocess.run([python, "-m", f"benchmarks.{name}", *args], cwd=REPO, env={**quick_env(b), **(extra_env or {})},
+                          capture_output=True, text=True, timeout=600)
 
 
 def assert_well_formed(path: Path) -> None:
@@ -218,6 +220,42 @@ def test_run_all_runs_every_script_but_the_tools():
 @pytest.mark.parametrize("name", modules())
 def test_every_module_imports(name):
     importlib.import_module(f"benchmarks.{name}")
+
+
+@pytest.mark.parametrize("name", scripts())
+def test_every_script_answers_help_before_any_work(name, tmp_path):
+    """``--help`` says how to run a script and exits 0 without working: most of them had taken it for a bundle's
+    path (a traceback), and make_reference_graphs for a model's name (it rewrote its file)."""
+    b = Bench(tmp_path / "no-bundle", tmp_path / "no-checkpoint", tmp_path / "results", tmp_path)
+    done = subprocess.run([sys.executable, "-m", f"benchmarks.{name}", "--help"], cwd=REPO, env=quick_env(b),
+                          capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0 and done.stdout.startswith("usage:"), (done.stdout + done.stderr)[-TAIL:]
+    written = sorted(p.name for p in b.results.iterdir()) if b.results.exists() else []
+    assert not written, f"{name} --help wrote {written}"
+
+
+def not_a_bundle_arguments() -> List[str]:
+    """The scripts RUNS gives a bundle's path, or that take it from ``$ASCSW_BENCH_BUNDLE`` alone (bench_corpus);
+    reestimate_bench's arguments are made from the bundle, and its own test checks it refuses the wrong one."""
+    probe = Bench(Path("/nonexistent/bundle"), Path("/nonexistent/checkpoint"), Path("/nonexistent/results"),
+                  Path("/nonexistent"))
+    return sorted(n for n in RUNS if n == "bench_corpus" or (n != "reestimate_bench" and any(
+        str(probe.bundle) in arg for arg in RUNS[n].commands(probe)[0])))
+
+
+@pytest.mark.parametrize("name", not_a_bundle_arguments())
+def test_a_bundle_that_is_not_one_ends_a_script_in_one_line(name, tmp_path):
+    """A mistyped bundle path ends the script at once with one line naming it, exit status 1, no traceback, and
+    no result written (eval_robot rendered its data sets for minutes before opening the bundle). Run with this
+    interpreter for every script: ros_live checks its bundle before it needs ROS 1."""
+    b = Bench(tmp_path / "not-a-bundle", tmp_path / "no-checkpoint", tmp_path / "results", tmp_path)
+    b.bundle.mkdir()  # a folder, but no manifest.json in it
+    done = subprocess.run([sys.executable, "-m", f"benchmarks.{name}", *RUNS[name].commands(b)[0]], cwd=REPO,
+                          env=quick_env(b), capture_output=True, text=True, timeout=300)
+    lines = done.stderr.strip().splitlines()
+    assert done.returncode == 1 and len(lines) == 1 and str(b.bundle) in lines[0], (done.stdout + done.stderr)[-TAIL:]
+    written = sorted(p.name for p in b.results.iterdir()) if b.results.exists() else []
+    assert not written, f"{name} wrote {written} for a bundle that is not one"
 
 
 @pytest.mark.parametrize("name", [pytest.param(n, marks=RUNS[n].marks) for n in sorted(RUNS)])
