@@ -23,8 +23,8 @@ def main():
     from ascsw.runtime.bundle import Bundle
 
     ap = arguments(__doc__)
-    ap.add_argument("sequences", nargs="?", type=int, default=sized(8, 2))
-    ap.add_argument("frames", nargs="?", type=int, default=sized(40, 3), help="frames in each sequence")
+    ap.add_argument("sequences", nargs="?", type=int, default=sized(8, 2), help="synthetic sequences (default 8)")
+    ap.add_argument("frames", nargs="?", type=int, default=sized(40, 3), help="frames in each (default 40)")
     args = ap.parse_args()
     n, frames = args.sequences, args.frames
     bundle = default_bundle()  # before the corpus is written: a wrong $ASCSW_BENCH_BUNDLE ends it at once

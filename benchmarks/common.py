@@ -96,8 +96,6 @@ def arguments(doc: Optional[str], bundle: str = "") -> argparse.ArgumentParser:
 def command(main: Callable[[], Any]) -> None:
     """Run a script's ``main`` as its command: what it returns is the exit status, and a user error (``AscswError``:
     a folder that is not a bundle, a missing extra) is one line on stderr and status 1, not a traceback."""
-    from ascsw.errors import AscswError
-
     try:
         status = main()
     except AscswError as exc:
