@@ -116,12 +116,17 @@ def _read_safetensors(path: Path) -> Tuple[Dict[str, Any], Dict[str, str]]:
 
 def _read_torch(path: Path) -> Any:
     import pickle
+    import warnings
     import zipfile
 
     import torch
 
     try:
-        return torch.load(str(path), map_location="cpu", weights_only=True)
+        # an open file, not the path: torch.load hands a path named *.safetensors to safetensors, which fails on a
+        # pickle renamed so with a traceback. Its warning about a raw pickle's protocol precedes our own message.
+        with open(path, "rb") as f, warnings.catch_warnings():
+            warnings.simplefilter("ignore", UserWarning)
+            return torch.load(f, map_location="cpu", weights_only=True)
     except pickle.UnpicklingError as exc:
         first = str(exc).strip().splitlines()
         detail = next((line for line in first if "GLOBAL" in line or "Unsupported" in line), first[0] if first else "")

@@ -83,5 +83,5 @@ def runner_for(artifact: ArtifactEntry, files, threads: int = 2, backend: str = 
                              "(pip install torch==2.13.0, then pip install 'ascsw[export]')")
         from ascsw.export.torch_artifacts import load
 
-        return TorchRunner(*load(artifact.format, model))
+        return TorchRunner(*load(artifact.format, model, name))
     raise AscswError(f"no runner for format {artifact.format}")

@@ -5,15 +5,32 @@ side of that change have a file that loads with the same output.
 """
 from __future__ import annotations
 
+import contextlib
 import io
 import json
+import pickle
+import re
 import warnings
+import zipfile
 from pathlib import Path
-from typing import Any, Dict, Tuple
+from typing import Any, Dict, Iterator, Tuple
+from unittest import mock
 
 import torch
 
+from ascsw.errors import AscswError
+
 META_FILE = "ascsw.json"
+# What torch.export.save writes for a plain nn.Module like ours: raw tensor bytes with their configs, the graph as
+# JSON, the example inputs, the extra files and the archive's version marks. torch.export.load would also unpickle
+# with plain pickle (weights and constants marked use_pickle, opaque objects, a legacy whole state dict) and load
+# AOTInductor's shared libraries (torch/export/pt2_archive/_package.py, torch 2.13): code that runs on loading. An
+# archive with any other entry is refused before torch opens it.
+PT2_ENTRIES = re.compile(r"[^/]+/(data/weights/(weight_\d+|model_weights_config\.json)"
+                         r"|data/constants/(tensor_\d+|model_constants_config\.json)|models/model\.json"
+                         r"|data/sample_inputs/model\.pt|extra/[^/]+|archive_format|archive_version|byteorder"
+                         r"|\.data/version|\.data/serialization_id)")
+PT2_CONFIGS = re.compile(r"[^/]+/data/(weights|constants)/model_(weights|constants)_config\.json")
 
 
 def save_torchscript(model, path: Path, input_size: Tuple[int, int], meta: Dict[str, Any]) -> Dict[str, Any]:
@@ -36,13 +53,61 @@ def save_torch_export(model, path: Path, input_size: Tuple[int, int], meta: Dict
     return {"exporter": "torch.export.export"}
 
 
-def load(fmt: str, data: bytes) -> Tuple[Any, Dict[str, Any]]:
-    """(module, metadata) of a TorchScript or torch.export artifact from its bytes (already hash-checked)."""
+def check_pt2_archive(data: bytes, name: str) -> None:
+    """Refuse a .pt2 whose loading would run code (see PT2_ENTRIES): a bundle whose manifest was rewritten with the
+    file passes the hash check, and ``ascsw-export --verify`` must not be what runs it."""
+    from ascsw.runtime.documents import MAX_METADATA_BYTES, load_json
+
+    fix = "re-export the bundle with ascsw-export"
+    try:
+        archive = zipfile.ZipFile(io.BytesIO(data))
+        entries = archive.namelist()
+        for entry in entries:
+            if not PT2_ENTRIES.fullmatch(entry):
+                raise AscswError(f"{name}: refused: it holds {entry!r}, which an ascsw export never writes and "
+                                 f"torch.export.load could unpickle or load as code; {fix}")
+            if PT2_CONFIGS.fullmatch(entry):
+                config = load_json(archive.read(entry), f"{name}: {entry}", MAX_METADATA_BYTES, fix)
+                payloads = config.get("config") if isinstance(config, dict) else None
+                if not isinstance(payloads, dict) or not all(isinstance(p, dict) for p in payloads.values()):
+                    raise AscswError(f"{name}: {entry} is not a torch.export payload config; {fix}")
+                pickled = sorted(k for k, p in payloads.items() if p.get("use_pickle") is not False)
+                if pickled:
+                    raise AscswError(f"{name}: refused: {entry} has {pickled[0]} stored as a pickle, which would run "
+                                     f"code when loaded (an ascsw export stores raw tensors); {fix}")
+    except (zipfile.BadZipFile, OSError, EOFError) as exc:  # a truncated or damaged archive
+        raise AscswError(f"{name}: not a readable torch.export archive ({exc}); {fix}") from None
+
+
+@contextlib.contextmanager
+def _weights_only_unpickling() -> Iterator[None]:
+    """torch.load made weights-only while torch.export.load runs: it reads the example inputs with
+    ``weights_only=True`` and, should that fail, again with ``weights_only=False``
+    (torch/_export/serde/serialize.py, deserialize_torch_artifact), which a crafted file would use to run code."""
+    real = torch.load
+
+    def weights_only_load(*args: Any, **kwargs: Any) -> Any:
+        kwargs["weights_only"] = True
+        return real(*args, **kwargs)
+
+    with mock.patch.object(torch, "load", weights_only_load):
+        yield
+
+
+def load(fmt: str, data: bytes, name: str = "the artifact") -> Tuple[Any, Dict[str, Any]]:
+    """(module, metadata) of a TorchScript or torch.export artifact from its bytes (already hash-checked).
+    TorchScript's loader has its own unpickler, which builds only TorchScript types and tensors."""
     extra = {META_FILE: ""}
     if fmt == "torchscript":
         module = torch.jit.load(io.BytesIO(data), map_location="cpu", _extra_files=extra)
     else:
-        module = torch.export.load(io.BytesIO(data), extra_files=extra).module()
+        check_pt2_archive(data, name)
+        try:
+            with _weights_only_unpickling():
+                module = torch.export.load(io.BytesIO(data), extra_files=extra).module()
+        except pickle.UnpicklingError as exc:
+            raise AscswError(f"{name}: refused: its example inputs hold Python objects that would run code when "
+                             f"unpickled ({str(exc).splitlines()[0]}); re-export the bundle with ascsw-export") from None
     from ascsw.runtime.documents import MAX_METADATA_BYTES, load_json
 
     return module, load_json(extra[META_FILE], f"the {fmt} artifact's embedded metadata", MAX_METADATA_BYTES,
@@ -50,8 +115,8 @@ def load(fmt: str, data: bytes) -> Tuple[Any, Dict[str, Any]]:
 
 
 def load_torchscript(path: Path):
-    return load("torchscript", Path(path).read_bytes())
+    return load("torchscript", Path(path).read_bytes(), str(path))
 
 
 def load_torch_export(path: Path):
-    return load("torch_export", Path(path).read_bytes())
+    return load("torch_export", Path(path).read_bytes(), str(path))

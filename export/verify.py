@@ -33,6 +33,57 @@ class VerifyReport:
     manifest_sha256: str = ""
 
 
+# What the runtime takes from an artifact's own copy of the metadata, and a reader of manifest.json from the manifest's
+# (docs/bundle-format.md: the same record): the two must agree, or the bundle was edited after its export.
+RUNTIME_FIELDS = ("architecture", "options", "layout", "input_name", "output_name", "input_size", "mean", "std",
+                  "colour_order", "resize", "classes", "output", "cable_channel", "threshold", "sw")
+
+
+def embedded_metadata(bundle, artifact) -> Dict[str, Any]:
+    """The metadata an artifact carries: an ONNX file's metadata_props, a TorchScript or torch.export archive's
+    extra/ascsw.json (read as a zip: no torch needed, nothing unpickled)."""
+    import io
+    import zipfile
+
+    from ascsw.runtime.contract import ModelMetadata
+    from ascsw.runtime.documents import MAX_METADATA_BYTES, load_json
+    from ascsw.runtime.segmenter import read_onnx_metadata
+
+    name = f"{bundle.path}/{artifact.file}"
+    data, _ = bundle.read_artifact(artifact)
+    if artifact.format == "onnx":
+        return read_onnx_metadata(data, name).to_dict()
+    try:
+        archive = zipfile.ZipFile(io.BytesIO(data))
+        entry = next((n for n in archive.namelist() if n.endswith("extra/ascsw.json")), None)
+        raw = archive.read(entry) if entry else None
+    except (zipfile.BadZipFile, OSError, EOFError) as exc:
+        raise AscswError(f"{name}: not a readable {artifact.format} archive ({exc}); re-export the bundle") from None
+    if raw is None:
+        raise AscswError(f"{name} carries no ascsw metadata (extra/ascsw.json); re-export the bundle")
+    meta = load_json(raw, f"{name}: its ascsw metadata", MAX_METADATA_BYTES, "re-export the bundle")
+    return ModelMetadata.from_dict(meta, f"{name} (embedded metadata)").to_dict()
+
+
+def metadata_disagreements(bundle) -> List[str]:
+    """One line per artifact whose own metadata differs from the manifest's in what the runtime uses."""
+    want = bundle.manifest.metadata.to_dict()
+    out = []
+    for artifact in bundle.manifest.artifacts:
+        try:
+            got = embedded_metadata(bundle, artifact)
+        except AscswError as exc:
+            out.append(str(exc))
+            continue
+        differ = [f for f in RUNTIME_FIELDS if got.get(f) != want.get(f)]
+        if differ:
+            f = differ[0]
+            out.append(f"{artifact.file}: its embedded metadata has {f} {got.get(f)!r} but manifest.json has "
+                       f"{want.get(f)!r}" + (f" (and {len(differ) - 1} more field(s) differ)" if len(differ) > 1 else "")
+                       + ": the manifest was edited after the export; re-export the bundle")
+    return out
+
+
 def _recompute_reference(manifest, x: np.ndarray) -> Tuple[Optional[np.ndarray], str]:
     from ascsw.export.runners import torch_available
 
@@ -65,6 +116,10 @@ def verify(bundle_dir: str, threads: int = 2, tolerance_overrides: Optional[Dict
     problems = bundle.check_all()
     if problems:
         return VerifyReport(False, problems, [], "hash check failed", manifest_sha256=bundle.manifest_sha256)
+    problems = metadata_disagreements(bundle)
+    if problems:
+        return VerifyReport(False, problems, [], "the manifest's metadata is not its artifacts'",
+                            manifest_sha256=bundle.manifest_sha256)
     if not manifest.artifacts:
         return VerifyReport(False, [f"{bundle.path}: the manifest lists no artifact: nothing to verify"], [],
                             "nothing checked", manifest_sha256=bundle.manifest_sha256)

@@ -30,7 +30,7 @@ from pathlib import PurePosixPath, PureWindowsPath
 from typing import Any, Dict, FrozenSet, List, Optional, Sequence, Tuple
 
 from ascsw.errors import AscswError
-from ascsw.runtime.limits import MAX_BUNDLE_FILES
+from ascsw.runtime.limits import MAX_BUNDLE_FILES, MAX_NETWORK_SIDE
 
 FORMAT = "ascsw-bundle"
 FORMAT_VERSION = (2, 0)
@@ -218,8 +218,10 @@ def check_preprocessing(d: Dict[str, Any], where: str) -> Dict[str, Any]:
     and checkpoint configs so that both refuse the same mistakes."""
     size = _get(d, "input_size", where)
     if not isinstance(size, (list, tuple)) or len(size) != 2 or not all(
-            isinstance(x, int) and not isinstance(x, bool) and x > 0 and x % ENCODER_STRIDE == 0 for x in size):
-        raise _fail(where, "input_size", f"[height, width], positive multiples of {ENCODER_STRIDE}", size)
+            isinstance(x, int) and not isinstance(x, bool) and 0 < x <= MAX_NETWORK_SIDE and x % ENCODER_STRIDE == 0
+            for x in size):
+        raise _fail(where, "input_size", f"[height, width], positive multiples of {ENCODER_STRIDE} up to "
+                    f"{MAX_NETWORK_SIDE} (what --input-size takes)", size)
     classes = _get(d, "classes", where)
     if not isinstance(classes, (list, tuple)) or not classes or not all(isinstance(c, str) for c in classes):
         raise _fail(where, "classes", "a non-empty list of class names", classes)

@@ -8,11 +8,17 @@ from ascsw.errors import AscswError
 # the rendered oblique camera's focal length is 0.6 x the frame's width: under a pixel below 2 px, which the depth
 # projector refuses as a broken camera_info (its message then named --intrinsics); 16 px is a floor well above that
 MIN_RENDERED_SIDE = 16
+# the synthetic renderer peaks at about 0.9 GB a megapixel (7.4 GB at 3840x2160, 2.0 GB at 1920x1080, measured on
+# a 2-core Zen 3 machine on 2026-12-17): a 4K UHD frame is the most a rendered frame may have; the 33.5 Mpx image cap
+# would have asked for 30 GB and been killed for memory
+MAX_RENDERED_PIXELS = 3840 * 2160
 
 
-def parse_hw(text: str, option: str, max_side: Optional[int] = None, min_side: int = 1) -> Tuple[int, int]:
+def parse_hw(text: str, option: str, max_side: Optional[int] = None, min_side: int = 1,
+             max_pixels: Optional[int] = None) -> Tuple[int, int]:
     """Parse ``HxW`` (or a single number for a square) into (height, width); sides from ``min_side`` up to
-    ``max_side`` (default: a camera frame's limit) and at most the image pixel cap (ascsw.runtime.limits)."""
+    ``max_side`` (default: a camera frame's limit) and at most ``max_pixels`` (default: the image pixel cap,
+    ascsw.runtime.limits)."""
     from ascsw.runtime.limits import MAX_IMAGE_PIXELS, MAX_IMAGE_SIDE
 
     parts = text.lower().replace("*", "x").split("x")
@@ -24,9 +30,11 @@ def parse_hw(text: str, option: str, max_side: Optional[int] = None, min_side: i
         dims = dims * 2
     if len(dims) != 2 or min(dims) <= 0:
         raise AscswError(f"{option} {text!r} is not a size; write HEIGHTxWIDTH, e.g. 224x224")
-    side = max_side or MAX_IMAGE_SIDE
-    if max(dims) > side or dims[0] * dims[1] > MAX_IMAGE_PIXELS:
-        raise AscswError(f"{option} {text!r} is too large: sides up to {side} and at most {MAX_IMAGE_PIXELS} pixels")
+    side, pixels = max_side or MAX_IMAGE_SIDE, max_pixels or MAX_IMAGE_PIXELS
+    if max(dims) > side or dims[0] * dims[1] > pixels:
+        raise AscswError(f"{option} {text!r} is too large: sides up to {side} and at most {pixels:,} pixels"
+                         + (", 3840x2160 (rendering takes about 0.9 GB of memory a megapixel)"
+                            if pixels == MAX_RENDERED_PIXELS else ""))
     if min(dims) < min_side:
         raise AscswError(f"{option} {text!r} is too small: sides of at least {min_side} pixels")
     return dims

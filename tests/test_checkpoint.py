@@ -63,20 +63,23 @@ class _Exploit:
         return (exec, (f"open({str(self.sentinel)!r}, 'w').write('pwned')",))
 
 
-@pytest.mark.parametrize("protocol", ["zip", "legacy"])
-def test_code_carrying_checkpoint_is_refused_and_never_runs(tmp_path, protocol, capsys):
+@pytest.mark.parametrize("protocol, name", [("zip", "evil.pt"), ("legacy", "evil.pt"), ("legacy-4", "evil.pt"),
+                                            # torch.load hands a path so named to safetensors, which had failed with
+                                            # a traceback: the file is now read as what it is
+                                            ("zip", "evil.safetensors"), ("legacy", "evil.safetensors")])
+def test_code_carrying_checkpoint_is_refused_and_never_runs(tmp_path, protocol, name, capsys):
     sentinel = tmp_path / "ran"
-    path = tmp_path / "evil.pt"
+    path = tmp_path / name
     payload = {"state_dict": {"w": torch.zeros(1)}, "hook": _Exploit(sentinel)}
     if protocol == "zip":
         torch.save(payload, path)
     else:
-        path.write_bytes(pickle.dumps(payload, protocol=2))
+        path.write_bytes(pickle.dumps(payload, protocol=4 if protocol == "legacy-4" else 2))
     with pytest.raises(AscswError, match="refused"):
         checkpoint.load(path, architecture="ascnet")
     assert info_cli.main([str(path), "--arch", "ascnet"]) == 1
     err = capsys.readouterr().err
-    assert "refused" in err and "Traceback" not in err
+    assert "refused" in err and "Traceback" not in err and len(err.strip().splitlines()) == 1, err
     assert not sentinel.exists()
 
 

@@ -5,6 +5,8 @@ it, which is exactly what the paper's Table IV ablates.
 """
 from __future__ import annotations
 
+from typing import Any
+
 import torch
 import torch.nn.functional as F
 from torch import nn
@@ -44,6 +46,18 @@ class DeepLabV3PlusDecoder(nn.Module):
         return self.classifier(self.fuse(torch.cat([low, high], dim=1)))
 
 
+MAX_WIDTH_MULT, MAX_HEAD_CHANNELS, MAX_STRIP_LENGTH = 4.0, 2048, 255
+
+
+def _check_bounded(option: str, value: Any, low: float, high: float, integer: bool = True) -> None:
+    """``value`` an integer (or, not ``integer``, a number above ``low``) from ``low`` to ``high``."""
+    kinds = (int,) if integer else (int, float)
+    if isinstance(value, bool) or not isinstance(value, kinds) or not low <= value <= high or (
+            not integer and value == low):
+        wanted = f"an integer in [{low}, {high}]" if integer else f"a number in ({low}, {high}]"
+        raise ValueError(f"{option} must be {wanted}, got {value!r}")
+
+
 class SegmentationModel(nn.Module):
     """Encoder -> head -> (CA) -> decoder -> logits at the input's size (bilinear x4)."""
 
@@ -52,6 +66,11 @@ class SegmentationModel(nn.Module):
         super().__init__()
         if num_classes not in (1, 2):
             raise ValueError(f"num_classes must be 1 (sigmoid) or 2 (background, cable), got {num_classes}")
+        # bounds on what sizes the weights: a checkpoint's config comes from a file (width_mult 1000 asked for 6 GB
+        # in one layer); the paper's network is width 1, 256 head channels, strips of 21
+        _check_bounded("width_mult", width_mult, 0, MAX_WIDTH_MULT, integer=False)
+        _check_bounded("head_channels", head_channels, 1, MAX_HEAD_CHANNELS)
+        _check_bounded("strip_length", strip_length, 0, MAX_STRIP_LENGTH)  # 0: no strips
         self.backbone = MobileNetV2Encoder(width_mult, output_stride)
         self.head = build_head(head, self.backbone.high_level_channels, head_channels, output_stride, strip_length)
         self.ca = ChannelAttention(head_channels) if ca else nn.Identity()

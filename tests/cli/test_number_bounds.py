@@ -31,6 +31,9 @@ CASES = [
     ("bench", ["--frame-size", "100000x100000"], "--frame-size"),
     # rendered at 1x1, the camera's focal length was under a pixel: the projector's message named --intrinsics
     ("bench", ["--frame-size", "1x1"], "--frame-size '1x1' is too small"),
+    # inside the image cap, but rendering at 8192x4096 needs ~30 GB: the bench was killed for memory
+    ("bench", ["--frame-size", "8192x4096"], "at most 8,294,400 pixels, 3840x2160"),
+    ("data", ["oblique", "-o", "O", "--frame-size", "8192x4096"], "at most 8,294,400 pixels, 3840x2160"),
     ("run", ["IN", "--bundle", "B", "-o", "O", "--threads", BIG], "--threads"),
     ("run", ["IN", "--bundle", "B", "-o", "O", "--threads", "0"], "--threads"),
     ("run", ["IN", "--bundle", "B", "-o", "O", "--voxel", "nan"], "--voxel"),

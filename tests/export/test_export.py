@@ -114,7 +114,7 @@ def test_verify_catches_a_changed_weight_even_with_the_hash_updated(tiny_bundle,
     (lambda meta: meta.update(std=[0.3, 0.3, 0.3]), "preprocess_max_abs"),
     (lambda meta: meta.update(colour_order="bgr"), "preprocess_max_abs"),
 ])
-def test_verify_catches_wrong_preprocessing_metadata(tiny_bundle, tmp_path, change, measure, capsys):
+def test_verify_catches_wrong_preprocessing_metadata(tiny_bundle, tmp_path, change, measure, capsys, monkeypatch):
     b = copy_bundle(tiny_bundle, tmp_path)
     m = onnx.load(str(b / "model.int8.onnx"))
     prop = next(p for p in m.metadata_props if p.key == "ascsw")
@@ -124,7 +124,27 @@ def test_verify_catches_wrong_preprocessing_metadata(tiny_bundle, tmp_path, chan
     onnx.save(m, str(b / "model.int8.onnx"))
     rehash(b, "model.int8.onnx")
     assert export_cli.main(["--verify", str(b)]) == 1
+    assert "model.int8.onnx: its embedded metadata has" in capsys.readouterr().err  # not the manifest's
+    # and were the manifest (and every other artifact) edited to match, parity catches it on its own
+    monkeypatch.setattr("ascsw.export.verify.metadata_disagreements", lambda bundle: [])
+    assert export_cli.main(["--verify", str(b)]) == 1
     assert f"model.int8.onnx (int8): {measure}" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("field, value", [("input_size", [480, 640]), ("threshold", 0.9),
+                                          ("sw", {"kernel": [3, 3], "window": 9, "tolerance": 2, "match_distance": 5.0})])
+def test_verify_refuses_a_manifest_whose_metadata_is_not_its_artifacts(tiny_bundle, tmp_path, field, value, capsys):
+    """The runtime reads each artifact's own metadata, a reader of manifest.json (and the corpus jobs' SW) the
+    manifest's: an edit of one passed every hash and parity check before."""
+    b = copy_bundle(tiny_bundle, tmp_path)
+    m = json.loads((b / "manifest.json").read_text())
+    assert m["metadata"][field] != value
+    m["metadata"][field] = value
+    (b / "manifest.json").write_text(json.dumps(m))
+    assert export_cli.main(["--verify", str(b)]) == 1
+    err = capsys.readouterr().err
+    assert f"model.onnx: its embedded metadata has {field}" in err and "re-export the bundle" in err, err
+    assert "Traceback" not in err
 
 
 def test_verify_refuses_missing_and_tampered_files(tiny_bundle, tmp_path):

@@ -73,3 +73,12 @@ def test_unknown_model_and_option_are_user_errors():
         create_model("ascnt")
     with pytest.raises(AscswError, match="output_stride"):
         create_model("ascnet", output_stride=32)
+
+
+@pytest.mark.parametrize("option, value", [("width_mult", 1000), ("width_mult", 0), ("head_channels", 1 << 20),
+                                           ("head_channels", True), ("strip_length", 2.5), ("strip_length", -1)])
+def test_options_that_size_the_weights_are_bounded(option, value):
+    """A checkpoint's config is read from a file: width_mult 1000 had asked for 6 GB in one layer, then a
+    traceback; refused before any layer is made."""
+    with pytest.raises(AscswError, match=f"{option} must be"):
+        create_model("ascnet", **{option: value})

@@ -52,6 +52,7 @@ def test_the_written_manifest_round_trips(manifest):
     (lambda m: m.pop("metadata"), "`metadata` is missing"),
     (lambda m: m["metadata"].update(input_size=[0, 224]), "`input_size` must be [height, width], positive multiples of 16"),
     (lambda m: m["metadata"].update(input_size=[100, 100]), "multiples of 16"),
+    (lambda m: m["metadata"].update(input_size=[65536, 65536]), "multiples of 16 up to 4096"),
     (lambda m: m["metadata"].update(cable_channel=2), "`cable_channel` must be a channel index below 2"),
     (lambda m: m["metadata"].update(mean=[0.5, 0.5]), "`mean` must be 3 finite numbers"),
     (lambda m: m["metadata"].update(std=[0.2, 0.0, 0.2]), "`std` must be 3 finite numbers > 0"),

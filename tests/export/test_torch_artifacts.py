@@ -1,0 +1,103 @@
+"""A .pt2 artifact is refused before torch.export.load could run code from it (export/torch_artifacts.py).
+
+A bundle's hashes say only that the files are the ones its manifest lists; a manifest rewritten with the file
+passes them, so loading must not be where a crafted file runs. Each crafted archive is first shown to run its
+payload when torch.export.load opens it unguarded, so that the refusal is of a real attack."""
+import io
+import json
+import zipfile
+from pathlib import Path
+
+import pytest
+
+torch = pytest.importorskip("torch")
+
+from ascsw.errors import AscswError  # noqa: E402
+from ascsw.export.torch_artifacts import load  # noqa: E402
+
+
+class Touch:
+    """A pickle whose loading creates ``path``: a harmless stand-in for any code."""
+
+    def __init__(self, path: Path):
+        self.path = path
+
+    def __reduce__(self):
+        return (Path.touch, (self.path,))
+
+
+def rewritten(archive: bytes, change, scratch: Path) -> bytes:
+    """The archive with ``change(records)`` applied to its {name under the root: bytes}, written by torch's own
+    archive writer (its reader needs that writer's alignment) through ``scratch``."""
+    old = zipfile.ZipFile(io.BytesIO(archive))
+    root = old.namelist()[0].split("/")[0]
+    records = {n[len(root) + 1:]: old.read(n) for n in old.namelist()}
+    change(records)
+    writer = torch._C.PyTorchFileWriter(str(scratch))
+    for name, data in records.items():
+        writer.write_record(name, data, len(data))
+    writer.write_end_of_file()
+    del writer
+    return scratch.read_bytes()
+
+
+def pickled_weight(marker: Path):
+    def change(records):
+        config = json.loads(records["data/weights/model_weights_config.json"])
+        meta = next(iter(config["config"].values()))
+        meta["use_pickle"] = True
+        buf = io.BytesIO()
+        torch.save(Touch(marker), buf)
+        records["data/weights/" + meta["path_name"]] = buf.getvalue()
+        records["data/weights/model_weights_config.json"] = json.dumps(config).encode()
+    return change
+
+
+def pickled_example_inputs(marker: Path):
+    def change(records):
+        buf = io.BytesIO()
+        torch.save(Touch(marker), buf)
+        records["data/sample_inputs/model.pt"] = buf.getvalue()
+    return change
+
+
+def runs_when_opened_unguarded(data: bytes, marker: Path) -> bool:
+    try:
+        torch.export.load(io.BytesIO(data))
+    except Exception:
+        pass  # the payload runs before the archive fails to make a program
+    ran = marker.exists()
+    marker.unlink(missing_ok=True)
+    return ran
+
+
+@pytest.mark.parametrize("craft, says", [(pickled_weight, "stored as a pickle"),
+                                         (pickled_example_inputs, "example inputs hold Python objects")])
+def test_a_pt2_that_would_unpickle_code_is_refused_and_the_code_never_runs(tiny_bundle, tmp_path, craft, says):
+    marker = tmp_path / "ran"
+    data = rewritten((tiny_bundle / "model.pt2").read_bytes(), craft(marker), tmp_path / "model.pt2")
+    assert runs_when_opened_unguarded(data, marker), "the crafted archive is not an attack: the test proves nothing"
+    with pytest.raises(AscswError, match=says):
+        load("torch_export", data, "model.pt2")
+    assert not marker.exists()
+
+
+def test_a_pt2_with_entries_an_export_never_writes_is_refused(tiny_bundle, tmp_path):
+    data = rewritten((tiny_bundle / "model.pt2").read_bytes(),
+                     lambda records: records.update({"data/aotinductor/model/model.so": b"\x7fELF"}),
+                     tmp_path / "model.pt2")
+    with pytest.raises(AscswError, match="data/aotinductor/model/model.so"):
+        load("torch_export", data, "model.pt2")
+
+
+def test_the_rewriter_keeps_an_untouched_archive_loadable(tiny_bundle, tmp_path):
+    """The crafted archives differ from the export's only in what each test changes."""
+    data = rewritten((tiny_bundle / "model.pt2").read_bytes(), lambda records: None, tmp_path / "model.pt2")
+    module, meta = load("torch_export", data)
+    assert meta["architecture"] == "ascnet"
+    assert module(torch.zeros(1, 3, 224, 224)).shape[1] >= 1
+
+
+def test_a_damaged_pt2_is_one_message(tiny_bundle):
+    with pytest.raises(AscswError, match="not a readable torch.export archive"):
+        load("torch_export", (tiny_bundle / "model.pt2").read_bytes()[:1000], "model.pt2")
