@@ -61,14 +61,16 @@ def _load_done(results_dir: Path, key: str) -> Dict[str, Dict[str, Any]]:
 CORPUS_MARKS = ("recordings", "report.json", "report.md", "bags", ".ascsw-run.lock")
 
 
-def check_corpus_output(out: Path, recordings: Sequence[Path], bundle: Optional[str], option: str = "-o") -> None:
-    """OUT may be new, empty or an earlier corpus output; never a file, an input or the bundle."""
+def check_corpus_output(out: Path, recordings: Sequence[Path], bundle: Optional[str], option: str = "-o",
+                        specs: Sequence[str] = ()) -> None:
+    """OUT may be new, empty or an earlier corpus output; never a file, an input or the bundle, nor inside a folder
+    the corpus was given as (its next run would meet the results there as a recording it cannot read)."""
     from ascsw.fsutil import check_not_input
 
     if out.exists() and not out.is_dir():
         raise AscswError(f"{option} {out} is a file; a corpus writes a folder (recordings/, report.json, ...): "
                          "choose a new or empty folder")
-    check_not_input(out, list(recordings) + [bundle], option)
+    check_not_input(out, list(recordings) + [s for s in specs if Path(s).is_dir()] + [bundle], option)
     if out.is_dir():
         entries = [e.name for e in out.iterdir()]
         if entries and not any(e in CORPUS_MARKS for e in entries):
@@ -83,7 +85,7 @@ def run_corpus(specs: Sequence[str], job: Job, out: str, workers: int = 1, ray_a
 
     recordings, skipped = find_recordings(specs)
     out_dir = Path(out)
-    check_corpus_output(out_dir, recordings, job.bundle_path)
+    check_corpus_output(out_dir, recordings, job.bundle_path, specs=specs)
     with hold_output_lock(out_dir, "-o"):
         return _run_locked(recordings, skipped, job, out_dir, workers, ray_address, quiet, timeout_s)
 

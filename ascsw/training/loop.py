@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 import time
 from pathlib import Path
 from typing import Dict, List, Optional
@@ -142,31 +143,40 @@ def train(opts: TrainOptions, progress: bool = True) -> Dict[str, object]:
     masks = [read_mask(m) for _, m in train_pairs]
     val_iou = history[-1]["val_iou"] if history else float("nan")
     t_start = time.time() - elapsed
-    with progress_bar(opts.steps, f"train {opts.model}", disable=not progress) as bar:
-        bar.update(step)
-        while step < opts.steps:
-            model.train()
-            idx = rng.integers(0, len(images), opts.batch)
-            batch = [augment(rng, images[i], masks[i], opts.size, opts.zoom_out) for i in idx]
-            x = torch.from_numpy(np.stack([normalise(b[0], cfg.mean, cfg.std) for b in batch]))
-            y = torch.from_numpy(np.stack([b[1] for b in batch]))
-            loss = cable_loss(model(x), y)
-            loss_value = loss.item()
-            optim.zero_grad(set_to_none=True)
-            loss.backward()
-            optim.step()
-            sched.step()
-            step += 1
-            if step % opts.val_every == 0 or step == opts.steps:
-                val_iou = validate(model, val, cfg, opts.size)
-                history.append({"step": step, "loss": loss_value, "val_iou": val_iou})
-            bar.set_postfix_str(f"loss {loss_value:.3f} val IoU {val_iou:.3f}")
-            bar.update(1)
-            if step % opts.save_every == 0 and step < opts.steps:
-                save_state(state_path, {"model_name": opts.model, "steps": opts.steps, "step": step,
-                                        "elapsed": time.time() - t_start, "history": json.dumps(history),
-                                        "model": model.state_dict(), "optim": optim.state_dict(),
-                                        "sched": sched.state_dict()})
+    saved = step or None  # the step the state file holds (a resumed run's, until the next save)
+    try:
+        with progress_bar(opts.steps, f"train {opts.model}", disable=not progress) as bar:
+            bar.update(step)
+            while step < opts.steps:
+                model.train()
+                idx = rng.integers(0, len(images), opts.batch)
+                batch = [augment(rng, images[i], masks[i], opts.size, opts.zoom_out) for i in idx]
+                x = torch.from_numpy(np.stack([normalise(b[0], cfg.mean, cfg.std) for b in batch]))
+                y = torch.from_numpy(np.stack([b[1] for b in batch]))
+                loss = cable_loss(model(x), y)
+                loss_value = loss.item()
+                optim.zero_grad(set_to_none=True)
+                loss.backward()
+                optim.step()
+                sched.step()
+                step += 1
+                if step % opts.val_every == 0 or step == opts.steps:
+                    val_iou = validate(model, val, cfg, opts.size)
+                    history.append({"step": step, "loss": loss_value, "val_iou": val_iou})
+                shown = "-" if math.isnan(val_iou) else f"{val_iou:.3f}"  # not "nan" before the first validation
+                bar.set_postfix_str(f"loss {loss_value:.3f} val IoU {shown}")
+                bar.update(1)
+                if step % opts.save_every == 0 and step < opts.steps:
+                    save_state(state_path, {"model_name": opts.model, "steps": opts.steps, "step": step,
+                                            "elapsed": time.time() - t_start, "history": json.dumps(history),
+                                            "model": model.state_dict(), "optim": optim.state_dict(),
+                                            "sched": sched.state_dict()})
+                    saved = step
+    except BaseException as stop:  # an interrupt or SIGTERM: say what is kept (ascsw.cli._common reports it)
+        if saved is not None and state_path.is_file():
+            stop.kept = (f"the state at step {saved} of {opts.steps} is kept in {state_path}: the same command "
+                         "resumes from it (delete it to start afresh)")
+        raise
     provenance = {
         "data": str(opts.data), "data_info": data_info, "seed": opts.seed, "steps": opts.steps,
         "batch": opts.batch, "lr": opts.lr, "optimizer": "Adam + one-cycle", "input_size": list(opts.size),

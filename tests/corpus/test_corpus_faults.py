@@ -46,6 +46,17 @@ def test_corpus_output_that_is_a_file_an_input_or_the_bundle_is_refused(corpus, 
     assert (sorted(str(p) for p in corpus.rglob("*")), sorted(str(p) for p in tiny_bundle.rglob("*"))) == before
 
 
+@pytest.mark.parametrize("tool", ["eval", "run"])
+def test_corpus_output_inside_the_folder_given_as_the_corpus_is_refused(corpus, tiny_bundle, tool, capsys):
+    """It had been accepted: reports and bags written into the input, listed by its next run as a recording that
+    could not be read."""
+    before = sorted(str(p) for p in corpus.rglob("*"))
+    rc, text = cli(tool, ["--corpus", str(corpus), "--bundle", str(tiny_bundle), "-o", str(corpus / "results"), "-q",
+                          "--backend", "onnxruntime"], capsys)
+    assert rc == 1 and "would destroy it" in text.err and len(text.err.strip().splitlines()) == 1, text.err
+    assert sorted(str(p) for p in corpus.rglob("*")) == before
+
+
 def test_corpus_output_that_is_an_unrelated_folder_is_refused(corpus, tiny_bundle, tmp_path, capsys):
     mine = tmp_path / "documents"
     mine.mkdir()

@@ -29,10 +29,13 @@ def test_train_writes_a_checkpoint_with_provenance_and_resumes(tiny_data, tmp_pa
         raise KeyboardInterrupt
 
     monkeypatch.setattr(loop, "validate", interrupted)  # the run dies at step 4, after saving state at step 2
-    with pytest.raises(KeyboardInterrupt):
+    with pytest.raises(KeyboardInterrupt) as stop:
         train(opts, progress=False)
     state = out.with_name(out.name + ".state.pt")
     assert not out.exists() and torch.load(str(state), weights_only=True)["step"] == 2
+    # what the CLI prints after "interrupted;" (it had said "nothing was written" beside the kept state)
+    assert stop.value.kept == (f"the state at step 2 of 4 is kept in {state}: the same command resumes from it "
+                               "(delete it to start afresh)")
     monkeypatch.setattr(loop, "validate", real_validate)
     prov = train(opts, progress=False)
     assert prov["steps"] == 4 and [h["step"] for h in prov["history"]] == [4]
