@@ -86,8 +86,22 @@ def run_corpus(specs: Sequence[str], job: Job, out: str, workers: int = 1, ray_a
     recordings, skipped = find_recordings(specs)
     out_dir = Path(out)
     check_corpus_output(out_dir, recordings, job.bundle_path, specs=specs)
-    with hold_output_lock(out_dir, "-o"):
-        return _run_locked(recordings, skipped, job, out_dir, workers, ray_address, quiet, timeout_s)
+    made = not out_dir.exists()
+    try:
+        with hold_output_lock(out_dir, "-o"):
+            return _run_locked(recordings, skipped, job, out_dir, workers, ray_address, quiet, timeout_s)
+    except BaseException:
+        if made:  # a run that failed before storing anything (no cluster there, a bundle that fails its hashes)
+            _remove_if_empty(out_dir / "recordings", out_dir)  # leaves no empty folder; results are never removed
+        raise
+
+
+def _remove_if_empty(*folders: Path) -> None:
+    for folder in folders:
+        try:
+            folder.rmdir()
+        except OSError:  # not empty (or already gone): kept
+            return
 
 
 def _run_locked(recordings, skipped, job: Job, out_dir: Path, workers: int, ray_address: Optional[str], quiet: bool,

@@ -110,6 +110,7 @@ def test_bad_ray_address_and_empty_corpus_are_one_message(corpus, tiny_bundle, t
     rc, out = run_eval(["--corpus", f"{corpus}/seq_*", "--bundle", str(tiny_bundle), "-o", str(tmp_path / "o"),
                         "--ray", f"127.0.0.1:{port}", "-q"], capsys)
     assert rc == 1 and "cannot reach a Ray cluster there" in out.err and time.time() - t0 < 30
+    assert not (tmp_path / "o").exists()  # the failed run made -o and its recordings/, and had left them
     rc, out = run_eval(["--corpus", str(tmp_path / "nothing*"), "--bundle", str(tiny_bundle), "-o", str(tmp_path / "o"),
                         "-q"], capsys)
     assert rc == 1 and "holds no recording" in out.err
