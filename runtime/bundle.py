@@ -12,6 +12,7 @@ from __future__ import annotations
 import hashlib
 import os
 import posixpath
+import re
 import stat
 from pathlib import Path
 from typing import Dict, List, Optional, Union
@@ -31,6 +32,10 @@ class Bundle:
     """A folder made by ascsw-export. ``manifest`` is the validated :class:`Manifest`."""
 
     def __init__(self, path: Union[Path, str], expect_sha256: Optional[str] = None):
+        if expect_sha256 is not None and not re.fullmatch(r"[0-9a-f]{64}", expect_sha256.strip().lower()):
+            # a mistyped pin would be reported as a rewritten bundle
+            raise AscswError(f"the expected manifest sha256 (--expect-sha256) {expect_sha256!r} is not 64 hex digits; get it with "
+                             f"`sha256sum {Path(path) / MANIFEST}`")
         self.path = Path(path)
         if not self.path.is_dir():
             raise AscswError(f"bundle {self.path} is not a folder; make one with `ascsw-export -o {self.path}`")

@@ -80,13 +80,13 @@ def check_bounds(args: Any, bounds: Dict[str, Bound]) -> None:
 def threads_bound() -> Bound:
     from ascsw.runtime.limits import cores, max_threads
 
-    return Bound(1, max_threads, why=f"at most 4 per core; this machine has {cores()}")
+    return Bound(1, max_threads, why=f"at most 4 per core, and never fewer than 16; this machine has {cores()} cores")
 
 
 def workers_bound() -> Bound:
     from ascsw.runtime.limits import cores, max_workers
 
-    return Bound(1, max_workers, why=f"processes, at most 2 per core; this machine has {cores()}")
+    return Bound(1, max_workers, why=f"processes, at most 2 per core, and never fewer than 8; this machine has {cores()} cores")
 
 
 def seconds_bound(high: Optional[float] = None) -> Bound:

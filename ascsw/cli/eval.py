@@ -38,7 +38,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--sweep-match-distance", type=float, nargs="+", metavar="PX",
                    help="also sweep the SW match distance over these values, in pixels (default: the filter's "
                         "0.05 x mask diagonal only)")
-    p.add_argument("--sweep-kernels", type=int, nargs="+", metavar="RxC", help="only these kernels in the sweep, as "
+    p.add_argument("--sweep-kernels", type=int, nargs="+", metavar="N", help="only these kernels in the sweep, as "
                    "ROWS COLS pairs (e.g. 1 1 2 1; default the paper's four; where given, the erosion alone, a robot "
                    "objective's candidate, is tried on these only, else on wider erosions too)")
     p.add_argument("--sweep-windows", type=int, nargs="+", metavar="N", help="only these windows (default 5 ... 65)")

@@ -12,7 +12,11 @@ def main(argv: Optional[List[str]] = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     if not argv or argv[0] not in COMMANDS:
         print(f"usage: ascsw {{{','.join(COMMANDS)}}} ...   (each is also ascsw-NAME)", file=sys.stderr)
-        return 0 if argv and argv[0] in ("-h", "--help") else 2
+        if argv and argv[0] in ("-h", "--help"):
+            return 0
+        if argv:
+            print(f"ascsw: error: no command {argv[0]!r}; one of {', '.join(COMMANDS)}", file=sys.stderr)
+        return 2
     return importlib.import_module(f"ascsw.cli.{argv[0]}").main(argv[1:])
 
 

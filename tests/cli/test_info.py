@@ -26,3 +26,5 @@ def test_bad_resolution_and_umbrella_command(capsys):
     assert "HEIGHTxWIDTH" in capsys.readouterr().err
     assert umbrella.main(["info", "--list"]) == 0
     assert "ascnet_spaspp" in capsys.readouterr().out
+    assert umbrella.main(["inf"]) == 2  # a typo had printed only the usage line
+    assert "no command 'inf'; one of info, data" in capsys.readouterr().err

@@ -134,6 +134,9 @@ def test_a_pinned_manifest_catches_a_rewritten_one(tiny_bundle, tmp_path, capsys
     assert export_cli.main(["--verify", str(tiny_bundle), "--expect-sha256", pin]) == 0
     assert export_cli.main(["--verify", str(tiny_bundle), "--expect-sha256", "abc"]) == 1
     assert "is not a sha256" in capsys.readouterr().err
+    # the runtime's own pin too (ascsw-run --expect-sha256): a typo is named as one, not as a rewritten bundle
+    with pytest.raises(AscswError, match="'deadbeef' is not 64 hex digits"):
+        Pipeline.from_bundle(tiny_bundle, expect_sha256="deadbeef")
 
 
 def test_verify_cannot_be_talked_out_of_failing(tiny_bundle, tmp_path, capsys):
