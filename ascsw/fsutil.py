@@ -202,6 +202,10 @@ def _check_target(dest: Path, force: bool, option: str, inputs: Iterable[Optiona
     try:
         parent.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
+        blocking = next((p for p in [parent, *parent.parents] if p.exists() and not p.is_dir()), None)
+        if blocking is not None:  # mkdir says only "File exists"
+            raise AscswError(f"cannot create the output folder {parent}: {blocking} is a file, not a folder; "
+                             "choose another output path") from None
         raise AscswError(f"cannot create the output folder {parent}: {exc.strerror}") from None
     if not os.access(parent, os.W_OK):
         why = "a read-only file system" if _read_only(parent) else "permission denied"

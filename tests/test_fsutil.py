@@ -336,3 +336,11 @@ def test_a_figure_is_saved_in_its_suffixs_format_and_replaced_only_with_force(tm
     fsutil.save_figure(fig, png, dpi=60, force=True)
     plt.close(fig)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["a.png", "a.svg"]  # no temporary file left
+
+
+def test_an_output_under_a_file_names_that_file(tmp_path):
+    """mkdir's own reason is only "File exists", which does not say which path is in the way."""
+    (tmp_path / "notes").write_text("mine")
+    with pytest.raises(AscswError, match=f"{tmp_path / 'notes'} is a file, not a folder"):
+        fsutil.check_writable(tmp_path / "notes" / "run" / "out.md")
+    assert (tmp_path / "notes").read_text() == "mine"
