@@ -38,3 +38,17 @@ def parse_hw(text: str, option: str, max_side: Optional[int] = None, min_side: i
     if min(dims) < min_side:
         raise AscswError(f"{option} {text!r} is too small: sides of at least {min_side} pixels")
     return dims
+
+
+def parse_network_size(text: str, option: str = "--input-size") -> Tuple[int, int]:
+    """A network input size: sides up to MAX_NETWORK_SIDE, multiples of the encoder's output stride (what a
+    checkpoint's and a bundle's metadata must hold: a checkpoint trained at another size could not be loaded)."""
+    from ascsw.runtime.contract import ENCODER_STRIDE
+    from ascsw.runtime.limits import MAX_NETWORK_SIDE
+
+    h, w = parse_hw(text, option, MAX_NETWORK_SIDE)
+    if h % ENCODER_STRIDE or w % ENCODER_STRIDE:
+        nearest = [round(side / ENCODER_STRIDE) * ENCODER_STRIDE or ENCODER_STRIDE for side in (h, w)]
+        raise AscswError(f"{option} {text}: both sides must be multiples of {ENCODER_STRIDE} (the encoder's output "
+                         f"stride); the nearest are {nearest[0]}x{nearest[1]}")
+    return h, w

@@ -15,7 +15,7 @@ from typing import List, Optional
 from ascsw.cli import _options as opt
 from ascsw.cli._common import Bound, check_bounds, require_export_extra, run_cli
 from ascsw.runtime.contract import FORMATS, RESIZE_POLICIES
-from ascsw.runtime.sizes import parse_hw
+from ascsw.runtime.sizes import parse_network_size
 
 MAX_LISTED_PROBLEMS = 20  # --verify names the first ones and counts the rest (a damaged manifest can list thousands)
 EXPORT_BOUNDS = {"calib_frames": Bound(1, 1024, why="each frame is held in memory"),
@@ -122,9 +122,8 @@ def export_command(argv: Optional[List[str]]) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     check_bounds(args, EXPORT_BOUNDS)
-    from ascsw.runtime.limits import MAX_NETWORK_SIDE
 
-    input_size = parse_hw(args.input_size, "--input-size", MAX_NETWORK_SIDE) if args.input_size else None
+    input_size = parse_network_size(args.input_size) if args.input_size else None
     overrides = _overrides(args.tol)
     if args.verify:
         _refuse_export_options(parser, args)

@@ -22,6 +22,7 @@ from typing import List, Optional
 from ascsw.cli import _options as opt
 from ascsw.cli._common import Bound, check_bounds, report_stem, run_cli, seconds_bound, threads_bound, workers_bound
 from ascsw.runtime.contract import RESIZE_POLICIES
+from ascsw.runtime.sizes import parse_network_size
 
 DEFAULT_FRAMES = 75
 
@@ -77,7 +78,7 @@ def frontier_command(argv: Optional[List[str]]) -> int:
         import dataclasses
 
         objective = dataclasses.replace(objective, kind=args.objective)
-    sizes = [grid.parse_size(s, "--input-size") for s in args.input_size] if args.input_size else list(grid.DEFAULT_SIZES)
+    sizes = [parse_network_size(s, "--input-size") for s in args.input_size] if args.input_size else list(grid.DEFAULT_SIZES)
     if args.precision:
         grid.check_precisions(args.precision, profile)
     for path, option in ((args.data, "--data"), (args.val_data, "--val-data")):

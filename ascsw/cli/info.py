@@ -8,7 +8,7 @@ from typing import List, Optional
 
 from ascsw.cli import _options as opt
 from ascsw.cli._common import run_cli
-from ascsw.runtime.sizes import parse_hw
+from ascsw.runtime.sizes import parse_network_size
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -53,9 +53,8 @@ def describe_command(argv: Optional[List[str]]) -> int:
             print(f"{name:28s} bundled checkpoint: {checkpoint.bundled(name)}")
         return 0
     model, kind = load_any(args.model, args.arch)
-    from ascsw.runtime.limits import MAX_NETWORK_SIDE
 
-    size = parse_hw(args.input_size, "--input-size", MAX_NETWORK_SIDE) if args.input_size else \
+    size = parse_network_size(args.input_size) if args.input_size else \
         tuple(model.config.input_size)
     stride = model.backbone.output_stride
     if size[0] < stride or size[1] < stride:

@@ -5,7 +5,7 @@ import argparse
 from typing import List, Optional
 
 from ascsw.cli._common import Bound, check_bounds, run_cli, threads_bound
-from ascsw.runtime.sizes import parse_hw
+from ascsw.runtime.sizes import parse_network_size
 
 TRAIN_BOUNDS = {"steps": Bound(1, 10 ** 7), "threads": threads_bound(),
                 "batch": Bound(2, 1024, why="samples a step: BatchNorm in training needs two"),
@@ -40,11 +40,10 @@ def build_parser() -> argparse.ArgumentParser:
 def train_command(argv: Optional[List[str]]) -> int:
     from ascsw.cli._common import require_export_extra
     from ascsw.fsutil import check_writable
-    from ascsw.runtime.limits import MAX_NETWORK_SIDE
 
     args = build_parser().parse_args(argv)
     check_bounds(args, TRAIN_BOUNDS)
-    size = parse_hw(args.input_size, "--input-size", MAX_NETWORK_SIDE)
+    size = parse_network_size(args.input_size)  # what the checkpoint it writes must hold
     require_export_extra("training")
     from ascsw.models import default_options
     from ascsw.training.loop import TrainOptions, default_state_path, train

@@ -11,7 +11,7 @@ from typing import List, Sequence, Tuple
 
 from ascsw.errors import AscswError
 from ascsw.profiles.profile import Profile
-from ascsw.runtime.contract import ENCODER_STRIDE, PRECISIONS, RESIZE_POLICIES
+from ascsw.runtime.contract import PRECISIONS, RESIZE_POLICIES
 
 DEFAULT_SIZES = ((224, 224), (240, 320), (288, 384), (352, 480), (480, 640))
 PAPER_SIZE = (224, 224)
@@ -38,21 +38,6 @@ class Variant:
     @property
     def key(self) -> str:
         return f"{self.input_size[0]}x{self.input_size[1]}-{self.resize}"
-
-
-def parse_size(text: str, option: str = "--input-size") -> Tuple[int, int]:
-    from ascsw.runtime.limits import MAX_NETWORK_SIDE
-    from ascsw.runtime.sizes import parse_hw
-
-    h, w = parse_hw(text, option, MAX_NETWORK_SIDE)
-    if h % ENCODER_STRIDE or w % ENCODER_STRIDE:
-        raise AscswError(f"{option} {text}: both sides must be multiples of {ENCODER_STRIDE} (the encoder's output "
-                         f"stride); the nearest are {_nearest(h)}x{_nearest(w)}")
-    return h, w
-
-
-def _nearest(side: int) -> int:
-    return round(side / ENCODER_STRIDE) * ENCODER_STRIDE or ENCODER_STRIDE
 
 
 def variants(sizes: Sequence[Tuple[int, int]], resizes: Sequence[str], camera_hw: Tuple[int, int]) -> List[Variant]:

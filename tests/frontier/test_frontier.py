@@ -100,12 +100,13 @@ def test_letterbox_points_only_where_they_differ_from_stretch():
 
 def test_bad_sizes_and_precisions_are_named():
     from ascsw.profiles import load_profile
+    from ascsw.runtime.sizes import parse_network_size
 
-    assert grid.parse_size("240x320") == (240, 320)
+    assert parse_network_size("240x320") == (240, 320)
     with pytest.raises(AscswError, match=r"multiples of 16 \(the encoder.s output stride\); the nearest are 240x320"):
-        grid.parse_size("241x322")
+        parse_network_size("241x322")
     with pytest.raises(AscswError, match="not a size"):
-        grid.parse_size("big")
+        parse_network_size("big")
     with pytest.raises(AscswError, match="profile tx1 cannot run it"):
         grid.check_precisions(["int8"], load_profile("tx1"))
     assert grid.check_precisions(["fp16", "int8"], load_profile("orin")) == ["fp16", "int8"]

@@ -51,6 +51,10 @@ def test_cli_rejects_unknown_model_before_work(tiny_data, tmp_path, capsys):
     (tmp_path / "empty").mkdir()
     assert train_cli.main([str(tmp_path / "empty"), "-o", str(tmp_path / "x.safetensors")]) == 1
     assert "images/ and masks/" in capsys.readouterr().err
+    # a checkpoint trained at 225x225 could be written but not loaded by anything (its metadata is refused)
+    assert train_cli.main([str(tiny_data), "--input-size", "225x225", "-o", str(tmp_path / "x.safetensors")]) == 1
+    assert "multiples of 16 (the encoder's output stride); the nearest are 224x224" in capsys.readouterr().err
+    assert not (tmp_path / "x.safetensors").exists()
 
 
 def test_init_fine_tunes_from_a_checkpoint_and_keeps_its_provenance(tiny_data, tmp_path, monkeypatch):
