@@ -81,6 +81,8 @@ def _overrides(items: List[str]) -> dict:
         if out[key] < 0:  # a negative minimum is a typo for 0, which accepts anything; a maximum below 0 is no bound
             why = "a minimum of 0 already accepts any value" if measure.endswith("_min") else "a maximum is a bound >= 0"
             raise AscswError(f"--tol {item!r}: a tolerance is at least 0 ({why})")
+        if measure.endswith("_min") and out[key] > 1:  # agreement and IoU are fractions
+            raise AscswError(f"--tol {item!r}: {measure} is a fraction from 0 to 1; above 1 no artifact can pass")
     return out
 
 
@@ -136,6 +138,10 @@ def export_command(argv: Optional[List[str]]) -> int:
 
     if not args.out:
         raise AscswError("-o/--out DIR is required: the bundle folder to write")
+    int8_only = [o for o, given in (("--calib", args.calib), ("--keep-fp32", args.keep_fp32),
+                                    ("--calib-method", args.calib_method != "minmax")) if given]
+    if args.precision and "int8" not in args.precision and int8_only:  # they would be silently ignored
+        raise AscswError(f"{int8_only[0]} is read only when int8 is exported: add int8 to --precision, or drop it")
     opts = ExportOptions(
         checkpoint=args.checkpoint, out=args.out, profile=args.profile, formats=args.formats,
         precisions=args.precision, opset=args.opset,
