@@ -92,6 +92,8 @@ def evaluate_command(argv: Optional[List[str]]) -> int:
         raise AscswError("--ray goes with --corpus SPEC ... or --sweep")
     if sweep_only and not args.sweep:  # they had been ignored without a word
         raise AscswError(f"{', '.join(sweep_only)} shape the SW sweep: add --sweep, or drop them")
+    if args.recording_timeout is not None:  # ignored outside a corpus
+        raise AscswError("--recording-timeout bounds each recording of a --corpus run: add --corpus SPEC, or drop it")
     if args.out:
         check_writable(args.out, args.force, inputs=[args.data, *args.bundle, *args.checkpoint])
     _check_sweep_size(args)

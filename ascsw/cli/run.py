@@ -78,9 +78,18 @@ def replay_command(argv: Optional[List[str]]) -> int:
         raise AscswError("--constant-z is a base-frame height: give --height (and --pitch) too")
     if args.pitch and args.height is None:  # it would be ignored: points in the optical frame
         raise AscswError("--pitch is the camera's pitch above the floor: give --height too")
+    if args.recording_timeout is not None:  # ignored outside a corpus
+        raise AscswError("--recording-timeout bounds each recording of a --corpus run: add --corpus SPEC, or drop it")
+    if not args.output_frame.strip():
+        raise AscswError("--output-frame '': a ROS frame_id names a frame; give one, e.g. base_link")
     check_writable(args.out, args.force, inputs=[args.input, args.bundle])  # before any work
+    is_bag = input_kind(args.input) == "bag"
+    topics = [o for o, v in (("--colour-topic", args.colour_topic), ("--depth-topic", args.depth_topic),
+                             ("--info-topic", args.info_topic)) if v]
+    if topics and not is_bag:  # they had been ignored without a word
+        raise AscswError(f"{topics[0]} names a topic of a bag; {args.input} is not one: drop it")
     bag_options = dict(colour_topic=args.colour_topic, depth_topic=args.depth_topic, info_topic=args.info_topic,
-                       pair_tolerance=args.pair_tolerance) if input_kind(args.input) == "bag" else {}
+                       pair_tolerance=args.pair_tolerance) if is_bag else {}
     with open_source(args.input, **bag_options) as source:
         notes, camera_info = [], None
         if not source.has_depth:

@@ -320,3 +320,8 @@ def test_sequences_without_depth_keep_their_iou_and_say_why(tiny_bundle, data, m
     choice = report["sweep_choice"]["ascnet"]
     assert "chosen by the surest mIoU gain instead of the robot objective" in choice["objective_unavailable"]
     assert "obstacles" not in report["sw_effect"][0]
+
+
+def test_a_recording_timeout_without_a_corpus_is_refused_not_ignored(tiny_bundle, data, capsys):
+    code, out = run_eval(capsys, "--bundle", str(tiny_bundle), "--data", str(data), "--recording-timeout", "5", "-q")
+    assert code == 1 and "--recording-timeout bounds each recording of a --corpus run" in out.err, out.err

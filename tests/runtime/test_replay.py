@@ -174,3 +174,20 @@ def test_the_network_one_frame_ahead_writes_what_frame_by_frame_writes(tmp_path,
         np.testing.assert_array_equal(a[3], b[3])
     for a, b in zip(clouds_a, clouds_b):
         np.testing.assert_array_equal(a[2], b[2])
+
+
+@pytest.mark.parametrize("extra, words", [
+    (["--depth-topic", "/camera/depth"], "--depth-topic names a topic of a bag; "),
+    (["--recording-timeout", "5"], "--recording-timeout bounds each recording of a --corpus run"),
+    (["--output-frame", " "], "--output-frame '': a ROS frame_id names a frame"),
+])
+def test_options_a_folder_replay_would_ignore_are_refused(tmp_path, tiny_bundle, extra, words, capsys):
+    """Each had been accepted and ignored (exit 0) on a folder of frames."""
+    from ascsw.data.io import write_oblique
+
+    write_oblique(tmp_path / "seqs", 1, 2, seed=3, width=160, height=120)
+    folder = next((tmp_path / "seqs").iterdir())
+    assert run_cli.main([str(folder), "--bundle", str(tiny_bundle), "-o", str(tmp_path / "o"), "-q", *extra]) == 1
+    err = capsys.readouterr().err
+    assert words in err and len(err.strip().splitlines()) == 1, err
+    assert not (tmp_path / "o").exists()
