@@ -33,6 +33,9 @@ def eval_mean_ious(eval_json: str) -> Dict[tuple, float]:
     except (ValueError, KeyError, TypeError, AttributeError) as exc:
         raise AscswError(f"--eval-json {eval_json} is not an ascsw-eval JSON report ({exc}); "
                          "make one with ascsw-eval --format json -o FILE") from None
+    if not mean_iou:  # any JSON object without rows had been taken, and the column left empty
+        raise AscswError(f"--eval-json {eval_json} is not an ascsw-eval JSON report (it holds no evaluated rows); "
+                         "make one with ascsw-eval --format json -o FILE")
     return mean_iou
 
 

@@ -282,7 +282,9 @@ def test_cached_default_export_is_stale_once_the_bundled_checkpoint_changes(tiny
     assert _current(b) is False
 
 
-@pytest.mark.parametrize("document", ['[1, 2]', '{"rows": 5}', '{"rows": [{"model": "ascnet"}]}'])
+# the last two had been taken, and Table I's Mean IoU column left empty
+@pytest.mark.parametrize("document", ['[1, 2]', '{"rows": 5}', '{"rows": [{"model": "ascnet"}]}', '{"rows": []}',
+                                      '{"architecture": "ascnet"}'])
 def test_an_eval_json_of_another_shape_fails_before_the_measurement(tiny_bundle, tmp_path, capsys, monkeypatch,
                                                                     document):
     from ascsw.bench import measure
