@@ -29,6 +29,8 @@ def read_onnx_metadata(model: bytes, name: str = "the ONNX model", precision: Op
     from ascsw.runtime.documents import MAX_METADATA_BYTES, load_json
     from ascsw.runtime.onnx_proto import metadata_props
 
+    if not model:  # an empty protobuf parses as a model without metadata, which would be the message
+        raise AscswError(f"{name} is empty (0 bytes): the file was truncated; re-export it or copy it again")
     custom = metadata_props(model, name)
     if "ascsw" not in custom:
         raise AscswError(f"{name} carries no ascsw metadata (input size, mean/std, colour order); "

@@ -374,3 +374,12 @@ def test_a_manifest_listing_more_files_than_a_bundle_holds_is_refused_before_any
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "manifest.json" in err[0] and str(MAX_BUNDLE_FILES) in err[0] and not read, err[:3]
     assert str(MAX_BUNDLE_FILES + len(json.loads((tiny_bundle / "manifest.json").read_text())["files"])) in err[0]
+
+
+def test_an_emptied_model_file_is_named_as_truncated(tiny_bundle, tmp_path):
+    """An empty protobuf parses as a model without metadata: it had been reported as 'carries no ascsw metadata'."""
+    b = copy(tiny_bundle, tmp_path)
+    (b / "model.onnx").write_bytes(b"")
+    rehash(b, "model.onnx")
+    with pytest.raises(AscswError, match="model.onnx is empty \\(0 bytes\\): the file was truncated"):
+        Segmenter(b, precision="fp32", backend="onnxruntime")
