@@ -19,9 +19,11 @@ from typing import Any, Callable, Dict, List, Optional, Tuple
 
 from ascsw.errors import AscswError
 from ascsw.runtime.contract import AUTO, BACKEND_CHOICES, PRECISION_CHOICES
+from ascsw.runtime.limits import max_threads
 
-# the bound on every number that creates resources (threads)
-MAX_THREADS = 256
+# the bound on every number that creates resources (threads): the runtime's own (4 per core of the machine the node
+# runs on, at least 16), which Pipeline.from_bundle would apply after the parameters had passed a looser one
+MAX_THREADS = max_threads()
 _ROS_NAME = re.compile(r"^[~/]?[A-Za-z][A-Za-z0-9_]*(/[A-Za-z][A-Za-z0-9_]*)*$")
 _MISSING = object()
 
