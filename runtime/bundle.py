@@ -34,8 +34,8 @@ class Bundle:
     def __init__(self, path: Union[Path, str], expect_sha256: Optional[str] = None):
         if expect_sha256 is not None and not re.fullmatch(r"[0-9a-f]{64}", expect_sha256.strip().lower()):
             # a mistyped pin would be reported as a rewritten bundle
-            raise AscswError(f"the expected manifest sha256 (--expect-sha256) {expect_sha256!r} is not 64 hex digits; get it with "
-                             f"`sha256sum {Path(path) / MANIFEST}`")
+            raise AscswError(f"the expected manifest sha256 (--expect-sha256) {expect_sha256!r} is not 64 hex "
+                             f"digits; get it with `sha256sum {Path(path) / MANIFEST}`")
         self.path = Path(path)
         if not self.path.is_dir():
             raise AscswError(f"bundle {self.path} is not a folder; make one with `ascsw-export -o {self.path}`")

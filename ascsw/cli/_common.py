@@ -86,7 +86,8 @@ def threads_bound() -> Bound:
 def workers_bound() -> Bound:
     from ascsw.runtime.limits import cores, max_workers
 
-    return Bound(1, max_workers, why=f"processes, at most 2 per core, and never fewer than 8; this machine has {cores()} cores")
+    return Bound(1, max_workers,
+                 why=f"processes, at most 2 per core, and never fewer than 8; this machine has {cores()} cores")
 
 
 def seconds_bound(high: Optional[float] = None) -> Bound:

@@ -78,7 +78,7 @@ def frontier_command(argv: Optional[List[str]]) -> int:
         import dataclasses
 
         objective = dataclasses.replace(objective, kind=args.objective)
-    sizes = [parse_network_size(s, "--input-size") for s in args.input_size] if args.input_size else list(grid.DEFAULT_SIZES)
+    sizes = [parse_network_size(s) for s in args.input_size] if args.input_size else list(grid.DEFAULT_SIZES)
     if args.precision:
         grid.check_precisions(args.precision, profile)
     for path, option in ((args.data, "--data"), (args.val_data, "--val-data")):
