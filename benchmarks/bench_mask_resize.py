@@ -22,7 +22,8 @@ def main():
     from ascsw.runtime.preprocess import cable_score, mask_from_score
 
     ap = arguments(__doc__)
-    ap.add_argument("bundle", metavar="BUNDLE", help="an ascsw-export folder whose network input is smaller than 640x480")
+    ap.add_argument("bundle", metavar="BUNDLE",
+                    help="an ascsw-export folder whose network input is smaller than 640x480")
     bundle = str(checked_bundle(ap.parse_args().bundle, default=""))
     seg = Segmenter(bundle, precision="fp32", backend="onnxruntime", threads=2)
     h, w = seg.metadata.input_size

@@ -106,8 +106,9 @@ def load(fmt: str, data: bytes, name: str = "the artifact") -> Tuple[Any, Dict[s
             with _weights_only_unpickling():
                 module = torch.export.load(io.BytesIO(data), extra_files=extra).module()
         except pickle.UnpicklingError as exc:
+            first = str(exc).splitlines()[0]
             raise AscswError(f"{name}: refused: its example inputs hold Python objects that would run code when "
-                             f"unpickled ({str(exc).splitlines()[0]}); re-export the bundle with ascsw-export") from None
+                             f"unpickled ({first}); re-export the bundle with ascsw-export") from None
     from ascsw.runtime.documents import MAX_METADATA_BYTES, load_json
 
     return module, load_json(extra[META_FILE], f"the {fmt} artifact's embedded metadata", MAX_METADATA_BYTES,

@@ -78,9 +78,9 @@ def metadata_disagreements(bundle) -> List[str]:
         differ = [f for f in RUNTIME_FIELDS if got.get(f) != want.get(f)]
         if differ:
             f = differ[0]
+            more = f" (and {len(differ) - 1} more field(s) differ)" if len(differ) > 1 else ""
             out.append(f"{artifact.file}: its embedded metadata has {f} {got.get(f)!r} but manifest.json has "
-                       f"{want.get(f)!r}" + (f" (and {len(differ) - 1} more field(s) differ)" if len(differ) > 1 else "")
-                       + ": the manifest was edited after the export; re-export the bundle")
+                       f"{want.get(f)!r}{more}: the manifest was edited after the export; re-export the bundle")
     return out
 
 

@@ -72,7 +72,8 @@ def check_threads(threads: Optional[int], what: str = "threads") -> Optional[int
     """None (the backend's default) or a thread count in 1..max_threads()."""
     if threads is None:
         return None
-    return check_count(threads, what, 1, max_threads(), f"at most 4 per core, and never fewer than 16; this machine has {cores()} cores")
+    return check_count(threads, what, 1, max_threads(),
+                       f"at most 4 per core, and never fewer than 16; this machine has {cores()} cores")
 
 
 def check_number(value: Any, what: str, low: float, high: float, low_open: bool = False, unit: str = "",

@@ -180,8 +180,8 @@ def quick_env(b: Bench) -> Dict[str, str]:
 
 
 def run_script(name: str, args: List[str], b: Bench, python: str, extra_env=None) -> subprocess.CompletedProcess:
-    return subprocess.run([python, "-m", f"benchmarks.{name}", *args], cwd=REPO, env={**quick_env(b), **(extra_env or {})},
-                          capture_output=True, text=True, timeout=600)
+    return subprocess.run([python, "-m", f"benchmarks.{name}", *args], cwd=REPO,
+                          env={**quick_env(b), **(extra_env or {})}, capture_output=True, text=True, timeout=600)
 
 
 def assert_well_formed(path: Path) -> None:

@@ -131,8 +131,10 @@ def test_verify_catches_wrong_preprocessing_metadata(tiny_bundle, tmp_path, chan
     assert f"model.int8.onnx (int8): {measure}" in capsys.readouterr().err
 
 
-@pytest.mark.parametrize("field, value", [("input_size", [480, 640]), ("threshold", 0.9),
-                                          ("sw", {"kernel": [3, 3], "window": 9, "tolerance": 2, "match_distance": 5.0})])
+SW_EDITED = {"kernel": [3, 3], "window": 9, "tolerance": 2, "match_distance": 5.0}
+
+
+@pytest.mark.parametrize("field, value", [("input_size", [480, 640]), ("threshold", 0.9), ("sw", SW_EDITED)])
 def test_verify_refuses_a_manifest_whose_metadata_is_not_its_artifacts(tiny_bundle, tmp_path, field, value, capsys):
     """The runtime reads each artifact's own metadata, a reader of manifest.json (and the corpus jobs' SW) the
     manifest's: an edit of one passed every hash and parity check before."""
