@@ -147,7 +147,6 @@ def plot(payload, path):
 
 
 def main():
-
     from ascsw.data.oblique import render_sequence
 
     ap = arguments(__doc__, bundle="?")

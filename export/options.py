@@ -88,6 +88,11 @@ def resolve(opts: ExportOptions, profile: Profile) -> ExportOptions:
         raise AscswError(f"--calib-method {opts.calib_method} is not one of {', '.join(CALIB_METHODS)}")
     if opts.calib_frames < 1:
         raise AscswError("--calib-frames must be at least 1")
+    int8_only = [o for o, given in (("--calib", opts.calib), ("--keep-fp32", opts.keep_fp32),
+                                    ("--calib-method", opts.calib_method != "minmax")) if given]
+    if int8_only and "int8" not in precisions:  # they would be ignored without a word
+        raise AscswError(f"{int8_only[0]} is read only when int8 is exported, and profile {name} with these "
+                         "precisions exports none: add int8 to --precision, or drop it")
     if opts.parity_frames < 16:
         raise AscswError("--parity-frames must be at least 16: fewer frames say too little about masks")
     if opts.input_size is not None and (opts.input_size[0] % ENCODER_STRIDE or opts.input_size[1] % ENCODER_STRIDE):

@@ -55,9 +55,13 @@ def embedded_metadata(bundle, artifact) -> Dict[str, Any]:
         return read_onnx_metadata(data, name).to_dict()
     try:
         archive = zipfile.ZipFile(io.BytesIO(data))
-        entry = next((n for n in archive.namelist() if n.endswith("extra/ascsw.json")), None)
-        raw = archive.read(entry) if entry else None
-    except (zipfile.BadZipFile, OSError, EOFError) as exc:
+        names = archive.namelist()
+        roots = {n.split("/")[0] for n in names}
+        if len(roots) != 1 or len(names) != len(set(names)):  # which copy the loader reads would be a guess
+            raise AscswError(f"{name}: its entries are duplicated or under {len(roots)} roots; re-export the bundle")
+        entry = f"{roots.pop()}/extra/ascsw.json"  # where torch.jit.save and torch.export.save put extra files
+        raw = archive.read(entry) if entry in names else None
+    except (zipfile.BadZipFile, OSError, EOFError, RuntimeError, NotImplementedError) as exc:
         raise AscswError(f"{name}: not a readable {artifact.format} archive ({exc}); re-export the bundle") from None
     if raw is None:
         raise AscswError(f"{name} carries no ascsw metadata (extra/ascsw.json); re-export the bundle")

@@ -73,7 +73,7 @@ def check_threads(threads: Optional[int], what: str = "threads") -> Optional[int
     if threads is None:
         return None
     return check_count(threads, what, 1, max_threads(),
-                       f"at most 4 per core, and never fewer than 16; this machine has {cores()} cores")
+                       f"4 per core, but never below 16; this machine has {cores()} cores")
 
 
 def check_number(value: Any, what: str, low: float, high: float, low_open: bool = False, unit: str = "",

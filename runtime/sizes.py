@@ -12,13 +12,14 @@ MIN_RENDERED_SIDE = 16
 # a 2-core Zen 3 machine on 2026-12-17): a 4K UHD frame is the most a rendered frame may have; the 33.5 Mpx image cap
 # would have asked for 30 GB and been killed for memory
 MAX_RENDERED_PIXELS = 3840 * 2160
+RENDERED_PIXELS_WHY = "3840x2160 (rendering takes about 0.9 GB of memory a megapixel)"
 
 
 def parse_hw(text: str, option: str, max_side: Optional[int] = None, min_side: int = 1,
-             max_pixels: Optional[int] = None) -> Tuple[int, int]:
+             max_pixels: Optional[int] = None, why: str = "") -> Tuple[int, int]:
     """Parse ``HxW`` (or a single number for a square) into (height, width); sides from ``min_side`` up to
     ``max_side`` (default: a camera frame's limit) and at most ``max_pixels`` (default: the image pixel cap,
-    ascsw.runtime.limits)."""
+    ascsw.runtime.limits); ``why`` follows the limits in the message."""
     from ascsw.runtime.limits import MAX_IMAGE_PIXELS, MAX_IMAGE_SIDE
 
     parts = text.lower().replace("*", "x").split("x")
@@ -33,8 +34,7 @@ def parse_hw(text: str, option: str, max_side: Optional[int] = None, min_side: i
     side, pixels = max_side or MAX_IMAGE_SIDE, max_pixels or MAX_IMAGE_PIXELS
     if max(dims) > side or dims[0] * dims[1] > pixels:
         raise AscswError(f"{option} {text!r} is too large: sides up to {side} and at most {pixels:,} pixels"
-                         + (", 3840x2160 (rendering takes about 0.9 GB of memory a megapixel)"
-                            if pixels == MAX_RENDERED_PIXELS else ""))
+                         + (f", {why}" if why else ""))
     if min(dims) < min_side:
         raise AscswError(f"{option} {text!r} is too small: sides of at least {min_side} pixels")
     return dims
@@ -49,6 +49,6 @@ def parse_network_size(text: str, option: str = "--input-size") -> Tuple[int, in
     h, w = parse_hw(text, option, MAX_NETWORK_SIDE)
     if h % ENCODER_STRIDE or w % ENCODER_STRIDE:
         nearest = [round(side / ENCODER_STRIDE) * ENCODER_STRIDE or ENCODER_STRIDE for side in (h, w)]
-        raise AscswError(f"{option} {text}: both sides must be multiples of {ENCODER_STRIDE} (the encoder's output "
+        raise AscswError(f"{option} {text!r}: both sides must be multiples of {ENCODER_STRIDE} (the encoder's output "
                          f"stride); the nearest are {nearest[0]}x{nearest[1]}")
     return h, w

@@ -41,7 +41,8 @@ def run_cli(prog: str, body: Callable[[Optional[List[str]]], int], argv: Optiona
 
 def _kept(stop: BaseException) -> str:
     """What an interrupted command leaves: nothing (its staging is removed on the way out), unless the command
-    keeps finished work for a resume and said so on the way out (``stop.kept``, set by the corpus driver)."""
+    keeps finished work for a resume and said so on the way out (``stop.kept``, set by the corpus driver and by
+    training)."""
     return getattr(stop, "kept", None) or "nothing was written"
 
 
@@ -80,14 +81,14 @@ def check_bounds(args: Any, bounds: Dict[str, Bound]) -> None:
 def threads_bound() -> Bound:
     from ascsw.runtime.limits import cores, max_threads
 
-    return Bound(1, max_threads, why=f"at most 4 per core, and never fewer than 16; this machine has {cores()} cores")
+    return Bound(1, max_threads, why=f"4 per core, but never below 16; this machine has {cores()} cores")
 
 
 def workers_bound() -> Bound:
     from ascsw.runtime.limits import cores, max_workers
 
     return Bound(1, max_workers,
-                 why=f"processes, at most 2 per core, and never fewer than 8; this machine has {cores()} cores")
+                 why=f"processes, 2 per core, but never below 8; this machine has {cores()} cores")
 
 
 def seconds_bound(high: Optional[float] = None) -> Bound:

@@ -12,7 +12,7 @@ from typing import List, Optional
 
 from ascsw.cli import _options as opt
 from ascsw.cli._common import check_bounds, report_stem, run_cli, seconds_bound, threads_bound
-from ascsw.runtime.sizes import MAX_RENDERED_PIXELS, MIN_RENDERED_SIDE, parse_hw
+from ascsw.runtime.sizes import MAX_RENDERED_PIXELS, MIN_RENDERED_SIDE, RENDERED_PIXELS_WHY, parse_hw
 
 MAX_DURATION_S = 3600.0  # per configuration; the protocol's default is a few seconds
 
@@ -56,7 +56,7 @@ def benchmark_command(argv: Optional[List[str]]) -> int:
         return 0
     load_profile(args.profile)  # a mistyped profile fails before any work
     hw = parse_hw(args.frame_size, "--frame-size", min_side=MIN_RENDERED_SIDE,
-                  max_pixels=MAX_RENDERED_PIXELS)  # its frames are rendered
+                  max_pixels=MAX_RENDERED_PIXELS, why=RENDERED_PIXELS_WHY)  # its frames are rendered
     sw_modes = sorted(opt.sw_modes(args), reverse=True)  # with SW first, as the paper's table
     stem = report_stem(args.out, "bench-results", args.profile, (".md", ".json", ".csv"))
     outputs = {"md": stem.with_suffix(".md"), "json": stem.with_suffix(".json"), "csv": stem.with_suffix(".csv"),

@@ -7,7 +7,7 @@ from typing import List, Optional
 
 from ascsw.cli import _options as opt
 from ascsw.cli._common import Bound, check_bounds, run_cli, workers_bound
-from ascsw.runtime.sizes import MAX_RENDERED_PIXELS, MIN_RENDERED_SIDE, parse_hw
+from ascsw.runtime.sizes import MAX_RENDERED_PIXELS, MIN_RENDERED_SIDE, RENDERED_PIXELS_WHY, parse_hw
 
 DATA_BOUNDS = {"count": Bound(1, 10 ** 6), "sequences": Bound(1, 10 ** 4),
                "frames": Bound(1, 10 ** 5), "workers": workers_bound(), "seed": Bound(0, 2 ** 32 - 1),
@@ -51,7 +51,8 @@ def generate_command(argv: Optional[List[str]]) -> int:
         with atomic_dir(args.out, args.force) as tmp, progress_bar(args.count, "top-down images", args.quiet) as bar:
             write_topdown(tmp, args.count, args.seed, side, args.hard_negatives, progress=bar.update)
     else:
-        h, w = parse_hw(args.frame_size, "--frame-size", RENDER_MAX_SIDE, MIN_RENDERED_SIDE, MAX_RENDERED_PIXELS)
+        h, w = parse_hw(args.frame_size, "--frame-size", RENDER_MAX_SIDE, MIN_RENDERED_SIDE, MAX_RENDERED_PIXELS,
+                        RENDERED_PIXELS_WHY)
         total = args.sequences * args.frames
         with atomic_dir(args.out, args.force) as tmp, progress_bar(total, "oblique frames", args.quiet) as bar:
             write_oblique(tmp, args.sequences, args.frames, args.seed, width=w, height=h, progress=bar.update,

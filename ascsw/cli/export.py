@@ -138,10 +138,6 @@ def export_command(argv: Optional[List[str]]) -> int:
 
     if not args.out:
         raise AscswError("-o/--out DIR is required: the bundle folder to write")
-    int8_only = [o for o, given in (("--calib", args.calib), ("--keep-fp32", args.keep_fp32),
-                                    ("--calib-method", args.calib_method != "minmax")) if given]
-    if args.precision and "int8" not in args.precision and int8_only:  # they would be silently ignored
-        raise AscswError(f"{int8_only[0]} is read only when int8 is exported: add int8 to --precision, or drop it")
     opts = ExportOptions(
         checkpoint=args.checkpoint, out=args.out, profile=args.profile, formats=args.formats,
         precisions=args.precision, opset=args.opset,

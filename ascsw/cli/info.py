@@ -42,7 +42,6 @@ def describe_command(argv: Optional[List[str]]) -> int:
     args = build_parser().parse_args(argv)
     require_export_extra("ascsw-info (it builds the networks)")
     from ascsw import checkpoint
-    from ascsw.errors import AscswError
     from ascsw.models import describe, list_models
     from ascsw.models.complexity import summarize
 
@@ -53,12 +52,8 @@ def describe_command(argv: Optional[List[str]]) -> int:
             print(f"{name:28s} bundled checkpoint: {checkpoint.bundled(name)}")
         return 0
     model, kind = load_any(args.model, args.arch)
-
-    size = parse_network_size(args.input_size) if args.input_size else \
-        tuple(model.config.input_size)
-    stride = model.backbone.output_stride
-    if size[0] < stride or size[1] < stride:
-        raise AscswError(f"--input-size {size[0]}x{size[1]} is smaller than the output stride {stride}")
+    # multiples of 16, the larger output stride: never smaller than the model's stride
+    size = parse_network_size(args.input_size) if args.input_size else tuple(model.config.input_size)
     s = summarize(model, size)
     if args.format == "json":
         print(json.dumps({"model": model.config.architecture, "source": kind, **s}, indent=2))

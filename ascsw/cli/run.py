@@ -81,7 +81,8 @@ def replay_command(argv: Optional[List[str]]) -> int:
     if args.recording_timeout is not None:  # ignored outside a corpus
         raise AscswError("--recording-timeout bounds each recording of a --corpus run: add --corpus SPEC, or drop it")
     if not args.output_frame.strip():
-        raise AscswError("--output-frame '': a ROS frame_id names a frame; give one, e.g. base_link")
+        raise AscswError(f"--output-frame {args.output_frame!r}: a ROS frame_id names a frame; give one, "
+                         "e.g. base_link")
     check_writable(args.out, args.force, inputs=[args.input, args.bundle])  # before any work
     is_bag = input_kind(args.input) == "bag"
     topics = [o for o, v in (("--colour-topic", args.colour_topic), ("--depth-topic", args.depth_topic),

@@ -70,7 +70,11 @@ def check_corpus_output(out: Path, recordings: Sequence[Path], bundle: Optional[
     if out.exists() and not out.is_dir():
         raise AscswError(f"{option} {out} is a file; a corpus writes a folder (recordings/, report.json, ...): "
                          "choose a new or empty folder")
-    check_not_input(out, list(recordings) + [s for s in specs if Path(s).is_dir()] + [bundle], option)
+    check_not_input(out, list(recordings) + [bundle], option)
+    for folder in (Path(s) for s in specs if Path(s).is_dir()):
+        if out.resolve() == folder.resolve() or folder.resolve() in out.resolve().parents:
+            raise AscswError(f"{option} {out} lies inside the corpus folder {folder}: the next run over it would "
+                             "meet the results as a recording it cannot read; choose an output outside it")
     if out.is_dir():
         entries = [e.name for e in out.iterdir()]
         if entries and not any(e in CORPUS_MARKS for e in entries):
@@ -97,10 +101,13 @@ def run_corpus(specs: Sequence[str], job: Job, out: str, workers: int = 1, ray_a
 
 
 def _remove_if_empty(*folders: Path) -> None:
+    """Each folder in turn, inner first, while they are empty (rmdir removes nothing else)."""
     for folder in folders:
         try:
             folder.rmdir()
-        except OSError:  # not empty (or already gone): kept
+        except FileNotFoundError:  # never made (a bundle failing its hashes stops the run before recordings/)
+            continue
+        except OSError:  # not empty: kept, and so is every folder around it
             return
 
 

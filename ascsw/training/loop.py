@@ -172,20 +172,20 @@ def train(opts: TrainOptions, progress: bool = True) -> Dict[str, object]:
                                             "model": model.state_dict(), "optim": optim.state_dict(),
                                             "sched": sched.state_dict()})
                     saved = step
+        provenance = {
+            "data": str(opts.data), "data_info": data_info, "seed": opts.seed, "steps": opts.steps,
+            "batch": opts.batch, "lr": opts.lr, "optimizer": "Adam + one-cycle", "input_size": list(opts.size),
+            "train_time_s": round(time.time() - t_start, 1), "threads": opts.threads, "torch": torch.__version__,
+            "backbone_weights": opts.backbone_weights, "init": init_info, "zoom_out": opts.zoom_out, "history": history,
+        }
+        model.eval()
+        checkpoint.save(model, opts.out, half=opts.half, input_size=tuple(opts.size), provenance=provenance,
+                        metrics={"val_cable_iou": val_iou})
     except BaseException as stop:  # an interrupt or SIGTERM: say what is kept (ascsw.cli._common reports it)
         if saved is not None and state_path.is_file():
             stop.kept = (f"the state at step {saved} of {opts.steps} is kept in {state_path}: the same command "
                          "resumes from it (delete it to start afresh)")
         raise
-    provenance = {
-        "data": str(opts.data), "data_info": data_info, "seed": opts.seed, "steps": opts.steps,
-        "batch": opts.batch, "lr": opts.lr, "optimizer": "Adam + one-cycle", "input_size": list(opts.size),
-        "train_time_s": round(time.time() - t_start, 1), "threads": opts.threads, "torch": torch.__version__,
-        "backbone_weights": opts.backbone_weights, "init": init_info, "zoom_out": opts.zoom_out, "history": history,
-    }
-    model.eval()
-    checkpoint.save(model, opts.out, half=opts.half, input_size=tuple(opts.size), provenance=provenance,
-                    metrics={"val_cable_iou": val_iou})
     state_path.unlink(missing_ok=True)
     return provenance
 

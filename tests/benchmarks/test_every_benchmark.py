@@ -234,13 +234,17 @@ def test_every_script_answers_help_before_any_work(name, tmp_path):
     assert not written, f"{name} --help wrote {written}"
 
 
+# scripts not run here whose bundle check is cheap to reach
+NOT_RUN_BUNDLE_ARGUMENTS: Dict[str, Callable[[Bench], List[str]]] = {"eval_robot": lambda b: ["--bundle", str(b.bundle)]}
+
+
 def not_a_bundle_arguments() -> List[str]:
     """The scripts RUNS gives a bundle's path, or that take it from ``$ASCSW_BENCH_BUNDLE`` alone (bench_corpus);
     reestimate_bench's arguments are made from the bundle, and its own test checks it refuses the wrong one."""
     probe = Bench(Path("/nonexistent/bundle"), Path("/nonexistent/checkpoint"), Path("/nonexistent/results"),
                   Path("/nonexistent"))
-    return sorted(n for n in RUNS if n == "bench_corpus" or (n != "reestimate_bench" and any(
-        str(probe.bundle) in arg for arg in RUNS[n].commands(probe)[0])))
+    return sorted([n for n in RUNS if n == "bench_corpus" or (n != "reestimate_bench" and any(
+        str(probe.bundle) in arg for arg in RUNS[n].commands(probe)[0]))] + list(NOT_RUN_BUNDLE_ARGUMENTS))
 
 
 @pytest.mark.parametrize("name", not_a_bundle_arguments())
@@ -250,8 +254,9 @@ def test_a_bundle_that_is_not_one_ends_a_script_in_one_line(name, tmp_path):
     interpreter for every script: ros_live checks its bundle before it needs ROS 1."""
     b = Bench(tmp_path / "not-a-bundle", tmp_path / "no-checkpoint", tmp_path / "results", tmp_path)
     b.bundle.mkdir()  # a folder, but no manifest.json in it
-    done = subprocess.run([sys.executable, "-m", f"benchmarks.{name}", *RUNS[name].commands(b)[0]], cwd=REPO,
-                          env=quick_env(b), capture_output=True, text=True, timeout=300)
+    args = NOT_RUN_BUNDLE_ARGUMENTS[name](b) if name in NOT_RUN_BUNDLE_ARGUMENTS else RUNS[name].commands(b)[0]
+    done = subprocess.run([sys.executable, "-m", f"benchmarks.{name}", *args], cwd=REPO, env=quick_env(b),
+                          capture_output=True, text=True, timeout=300)
     lines = done.stderr.strip().splitlines()
     assert done.returncode == 1 and len(lines) == 1 and str(b.bundle) in lines[0], (done.stdout + done.stderr)[-TAIL:]
     written = sorted(p.name for p in b.results.iterdir()) if b.results.exists() else []

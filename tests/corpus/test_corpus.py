@@ -111,6 +111,15 @@ def test_bad_ray_address_and_empty_corpus_are_one_message(corpus, tiny_bundle, t
                         "--ray", f"127.0.0.1:{port}", "-q"], capsys)
     assert rc == 1 and "cannot reach a Ray cluster there" in out.err and time.time() - t0 < 30
     assert not (tmp_path / "o").exists()  # the failed run made -o and its recordings/, and had left them
+    tampered = tmp_path / "tampered"
+    shutil.copytree(tiny_bundle, tampered)
+    data = bytearray((tampered / "model.onnx").read_bytes())
+    data[len(data) // 2] ^= 1
+    (tampered / "model.onnx").write_bytes(bytes(data))
+    rc, out = run_eval(["--corpus", f"{corpus}/seq_*", "--bundle", str(tampered), "-o", str(tmp_path / "o"), "-q",
+                        "--backend", "onnxruntime"], capsys)
+    assert rc == 1 and "sha256" in out.err, out.err
+    assert not (tmp_path / "o").exists()  # stopped before recordings/ was made: the -o it made had stayed
     rc, out = run_eval(["--corpus", str(tmp_path / "nothing*"), "--bundle", str(tiny_bundle), "-o", str(tmp_path / "o"),
                         "-q"], capsys)
     assert rc == 1 and "holds no recording" in out.err

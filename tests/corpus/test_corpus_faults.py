@@ -53,7 +53,8 @@ def test_corpus_output_inside_the_folder_given_as_the_corpus_is_refused(corpus, 
     before = sorted(str(p) for p in corpus.rglob("*"))
     rc, text = cli(tool, ["--corpus", str(corpus), "--bundle", str(tiny_bundle), "-o", str(corpus / "results"), "-q",
                           "--backend", "onnxruntime"], capsys)
-    assert rc == 1 and "would destroy it" in text.err and len(text.err.strip().splitlines()) == 1, text.err
+    lines = text.err.strip().splitlines()
+    assert rc == 1 and "lies inside the corpus folder" in text.err and len(lines) == 1, text.err
     assert sorted(str(p) for p in corpus.rglob("*")) == before
 
 

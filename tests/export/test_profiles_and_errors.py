@@ -47,7 +47,8 @@ def test_tx1_gives_opset_13_fp16_and_torchscript(session_checkpoint, tmp_path, c
     (["--tol", "int8.mask_iou_min=2"], "mask_iou_min is a fraction from 0 to 1"),
     # options only int8 reads had been ignored without a word
     (["--precision", "fp32", "--calib", "nosuch"], "--calib is read only when int8 is exported"),
-    (["--precision", "fp32", "fp16", "--keep-fp32", "node_conv2d"], "--keep-fp32 is read only when int8 is exported"),
+    (["--precision", "fp32", "--keep-fp32", "node_conv2d"], "--keep-fp32 is read only when int8 is exported"),
+    (["--profile", "tx1", "--calib", "nosuch"], "--calib is read only when int8 is exported, and profile tx1"),
 ])
 def test_bad_options_fail_before_work_and_leave_nothing(session_checkpoint, tmp_path, args, message, capsys):
     out = tmp_path / "never"

@@ -179,7 +179,7 @@ def test_the_network_one_frame_ahead_writes_what_frame_by_frame_writes(tmp_path,
 @pytest.mark.parametrize("extra, words", [
     (["--depth-topic", "/camera/depth"], "--depth-topic names a topic of a bag; "),
     (["--recording-timeout", "5"], "--recording-timeout bounds each recording of a --corpus run"),
-    (["--output-frame", " "], "--output-frame '': a ROS frame_id names a frame"),
+    (["--output-frame", " "], "--output-frame ' ': a ROS frame_id names a frame"),
 ])
 def test_options_a_folder_replay_would_ignore_are_refused(tmp_path, tiny_bundle, extra, words, capsys):
     """Each had been accepted and ignored (exit 0) on a folder of frames."""
