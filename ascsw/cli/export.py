@@ -81,8 +81,6 @@ def _overrides(items: List[str]) -> dict:
         if out[key] < 0:  # a negative minimum is a typo for 0, which accepts anything; a maximum below 0 is no bound
             why = "a minimum of 0 already accepts any value" if measure.endswith("_min") else "a maximum is a bound >= 0"
             raise AscswError(f"--tol {item!r}: a tolerance is at least 0 ({why})")
-        if measure.endswith("_min") and out[key] > 1:  # agreement and IoU are fractions
-            raise AscswError(f"--tol {item!r}: {measure} is a fraction from 0 to 1; above 1 no artifact can pass")
     return out
 
 

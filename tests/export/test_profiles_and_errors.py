@@ -43,8 +43,6 @@ def test_tx1_gives_opset_13_fp16_and_torchscript(session_checkpoint, tmp_path, c
     (["--tol", "int8.speed=3"], "--tol 'int8.speed=3'"),
     (["--tol", "int8.mask_iou_min=-0.5"], "a tolerance is at least 0 (a minimum of 0 already accepts any value)"),
     (["--tol", "int8.cable_iou_drop_max=-0.5"], "a tolerance is at least 0 (a maximum is a bound >= 0)"),
-    # the export had run and then failed every int8 artifact against a minimum no fraction meets
-    (["--tol", "int8.mask_iou_min=2"], "mask_iou_min is a fraction from 0 to 1"),
     # options only int8 reads had been ignored without a word
     (["--precision", "fp32", "--calib", "nosuch"], "--calib is read only when int8 is exported"),
     (["--precision", "fp32", "--keep-fp32", "node_conv2d"], "--keep-fp32 is read only when int8 is exported"),
