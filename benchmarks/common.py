@@ -72,15 +72,6 @@ def bundle_of(given: Optional[str]) -> Path:
     return checked_bundle(given) if given else default_bundle()
 
 
-def load_record(path: Path, named: str) -> Any:
-    """A recorded JSON result given as option ``named``, or one line saying why it cannot be read."""
-    try:
-        return json.loads(Path(path).read_text())
-    except (OSError, UnicodeDecodeError, ValueError) as exc:
-        raise AscswError(f"{named} {path}: not a readable JSON record ({exc.__class__.__name__}: {exc}); give a "
-                         "result a benchmark wrote") from None
-
-
 def arguments(doc: Optional[str], bundle: str = "") -> argparse.ArgumentParser:
     """A script's argument parser: ``--help`` prints the script's docstring ``doc`` (what it measures, how to run
     it, what it writes) and exits before any work. ``bundle="?"`` adds an optional BUNDLE positional (``"*"``:

@@ -18,7 +18,8 @@ from pathlib import Path
 from ascsw.bench import estimate
 from ascsw.frontier.recommend import PREVIOUS_RULE, RULE, previous_rule, recommend, upper_edge
 from ascsw.profiles import load_profile
-from benchmarks.common import RESULTS, command, load_record, quick, results_dir
+from ascsw.runtime.documents import read_json
+from benchmarks.common import RESULTS, command, quick, results_dir
 
 
 def ascnet_nodes(size):
@@ -34,11 +35,11 @@ def main(argv=None):
     p.add_argument("--recorded", type=Path, default=RESULTS / "frontier_orin-nano.json")
     p.add_argument("--with", dest="run", type=Path, help="a later frontier JSON whose rows carry sequence counts")
     args = p.parse_args(argv)
-    recorded = load_record(args.recorded, "--recorded")
+    recorded = read_json(args.recorded, fix="give a frontier JSON a run wrote", what="--recorded frontier JSON")
     est = estimate.calibrated(load_profile(recorded["profile"]))
     counts = {}
     if args.run:
-        run = load_record(args.run, "--with")
+        run = read_json(args.run, fix="give a frontier JSON a run wrote", what="--with frontier JSON")
         counts = {r["label"]: r["validation"].get("sequence_counts") for r in run["rows"]}
     graphs, rows = {}, []
     measured = recorded["rows"]
