@@ -9,35 +9,16 @@ import contextlib
 import io
 import json
 import pickle
-import re
 import warnings
-import zipfile
 from pathlib import Path
 from typing import Any, Dict, Iterator, Tuple
 
 import torch
 
 from ascsw.errors import AscswError
+from ascsw.export.archive_audit import check_pt2_archive, check_torchscript_archive
 
 META_FILE = "ascsw.json"
-# What torch.export.save writes for a plain nn.Module like ours: raw tensor bytes with their configs, the graph as
-# JSON, the example inputs, the extra files and the archive's version marks. torch.export.load would also unpickle
-# with plain pickle (weights and constants marked use_pickle, opaque objects, a legacy whole state dict) and load
-# AOTInductor's shared libraries (torch/export/pt2_archive/_package.py, torch 2.13): code that runs on loading. An
-# archive with any other entry is refused before torch opens it.
-PT2_ENTRIES = re.compile(r"[^/]+/(data/weights/(weight_\d+|model_weights_config\.json)"
-                         r"|data/constants/(tensor_\d+|model_constants_config\.json)|models/model\.json"
-                         r"|data/sample_inputs/model\.pt|extra/[^/]+|archive_format|archive_version|byteorder"
-                         r"|\.data/version|\.data/serialization_id)")
-PT2_CONFIGS = re.compile(r"[^/]+/data/(weights|constants)/model_(weights|constants)_config\.json")
-PT2_GRAPH = re.compile(r"[^/]+/models/model\.json")
-# The graph JSON is code too: torch.export.load hands every symbolic size's expr_str to sympy.sympify (an eval;
-# torch/_export/serde/serialize.py), resolves a node's target by attribute from the torch module (any function
-# reachable from it, os.system through torch.serialization.os, runs on the forward pass) and execs guards_code
-# (torch/export/_unlift.py). Our exports have static shapes, no guards and only ATen operators: nothing else passes.
-ATEN_TARGET = re.compile(r"torch\.ops\.aten\.[A-Za-z0-9_]+\.[A-Za-z0-9_]+")
-SYMBOLIC_KEYS = ("as_expr", "expr_str", "as_custom_obj")
-MAX_GRAPH_BYTES = 64 << 20  # the default model's graph is 0.35 MB
 
 
 def save_torchscript(model, path: Path, input_size: Tuple[int, int], meta: Dict[str, Any]) -> Dict[str, Any]:
@@ -60,63 +41,6 @@ def save_torch_export(model, path: Path, input_size: Tuple[int, int], meta: Dict
     return {"exporter": "torch.export.export"}
 
 
-def check_pt2_archive(data: bytes, name: str) -> None:
-    """Refuse a .pt2 whose loading would run code (see PT2_ENTRIES): a bundle whose manifest was rewritten with the
-    file passes the hash check, and ``ascsw-export --verify`` must not be what runs it."""
-    from ascsw.runtime.documents import MAX_METADATA_BYTES, load_json
-
-    fix = "re-export the bundle with ascsw-export"
-    try:
-        archive = zipfile.ZipFile(io.BytesIO(data))
-        entries = archive.namelist()
-        roots = {e.split("/")[0] for e in entries}
-        if len(entries) != len(set(entries)) or len(roots) != 1:  # which copy torch's own reader takes is not ours
-            raise AscswError(f"{name}: refused: its entries are duplicated or under {len(roots)} roots, which an "
-                             f"ascsw export never writes; {fix}")
-        for entry in entries:
-            if not PT2_ENTRIES.fullmatch(entry):
-                raise AscswError(f"{name}: refused: it holds {entry!r}, which an ascsw export never writes and "
-                                 f"torch.export.load could unpickle or load as code; {fix}")
-            if PT2_GRAPH.fullmatch(entry):
-                _check_graph(load_json(archive.read(entry), f"{name}: {entry}", MAX_GRAPH_BYTES, fix), name, fix)
-            if PT2_CONFIGS.fullmatch(entry):
-                config = load_json(archive.read(entry), f"{name}: {entry}", MAX_METADATA_BYTES, fix)
-                payloads = config.get("config") if isinstance(config, dict) else None
-                if not isinstance(payloads, dict) or not all(isinstance(p, dict) for p in payloads.values()):
-                    raise AscswError(f"{name}: {entry} is not a torch.export payload config; {fix}")
-                pickled = sorted(k for k, p in payloads.items() if p.get("use_pickle") is not False)
-                if pickled:
-                    raise AscswError(f"{name}: refused: {entry} has {pickled[0]} stored as a pickle, which would run "
-                                     f"code when loaded (an ascsw export stores raw tensors); {fix}")
-    except (zipfile.BadZipFile, OSError, EOFError, RuntimeError, NotImplementedError) as exc:  # damaged, encrypted
-        raise AscswError(f"{name}: not a readable torch.export archive ({exc}); {fix}") from None
-
-
-def _check_graph(program: Any, name: str, fix: str) -> None:
-    """The exported program's JSON holds nothing torch would evaluate (see ATEN_TARGET's comment)."""
-    if not isinstance(program, dict) or not isinstance(program.get("graph_module"), dict):
-        raise AscswError(f"{name}: models/model.json is not an exported program; {fix}")
-    if program.get("range_constraints") or program.get("guards_code"):
-        raise AscswError(f"{name}: refused: its graph has symbolic shapes or guards, which torch evaluates as code "
-                         f"when loading (an ascsw export has static shapes); {fix}")
-    stack = [program]
-    while stack:
-        item = stack.pop()
-        if isinstance(item, list):
-            stack.extend(item)
-        elif isinstance(item, dict):
-            symbolic = next((k for k in SYMBOLIC_KEYS if k in item), None)
-            if symbolic:
-                raise AscswError(f"{name}: refused: its graph has symbolic values ({symbolic}), which torch evaluates "
-                                 "as code when loading (an ascsw export has static shapes and no custom objects); "
-                                 f"{fix}")
-            target = item.get("target") if "inputs" in item and "outputs" in item else None  # a graph node
-            if target is not None and not (isinstance(target, str) and ATEN_TARGET.fullmatch(target)):
-                raise AscswError(f"{name}: refused: its graph calls {str(target)[:80]!r}, not an ATen operator; "
-                                 f"torch would resolve and run it (an ascsw export calls only torch.ops.aten); {fix}")
-            stack.extend(item.values())
-
-
 @contextlib.contextmanager
 def _weights_only_unpickling() -> Iterator[None]:
     """torch.load made weights-only while torch.export.load runs: it reads the example inputs with
@@ -136,10 +60,11 @@ def _weights_only_unpickling() -> Iterator[None]:
 
 
 def load(fmt: str, data: bytes, name: str = "the artifact") -> Tuple[Any, Dict[str, Any]]:
-    """(module, metadata) of a TorchScript or torch.export artifact from its bytes (already hash-checked).
-    TorchScript's loader has its own unpickler, which builds only TorchScript types and tensors."""
+    """(module, metadata) of a TorchScript or torch.export artifact from its bytes (already hash-checked), once the
+    archive holds nothing but what an ascsw export writes (export/archive_audit.py)."""
     extra = {META_FILE: ""}
     if fmt == "torchscript":
+        check_torchscript_archive(data, name)
         module = torch.jit.load(io.BytesIO(data), map_location="cpu", _extra_files=extra)
     else:
         check_pt2_archive(data, name)

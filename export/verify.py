@@ -42,9 +42,7 @@ RUNTIME_FIELDS = ("architecture", "options", "layout", "input_name", "output_nam
 def embedded_metadata(bundle, artifact) -> Dict[str, Any]:
     """The metadata an artifact carries: an ONNX file's metadata_props, a TorchScript or torch.export archive's
     extra/ascsw.json (read as a zip: no torch needed, nothing unpickled)."""
-    import io
-    import zipfile
-
+    from ascsw.export.archive_audit import open_archive, read_entry
     from ascsw.runtime.contract import ModelMetadata
     from ascsw.runtime.documents import MAX_METADATA_BYTES, load_json
     from ascsw.runtime.segmenter import read_onnx_metadata
@@ -53,18 +51,11 @@ def embedded_metadata(bundle, artifact) -> Dict[str, Any]:
     data, _ = bundle.read_artifact(artifact)
     if artifact.format == "onnx":
         return read_onnx_metadata(data, name).to_dict()
-    try:
-        archive = zipfile.ZipFile(io.BytesIO(data))
-        names = archive.namelist()
-        roots = {n.split("/")[0] for n in names}
-        if len(roots) != 1 or len(names) != len(set(names)):  # which copy the loader reads would be a guess
-            raise AscswError(f"{name}: its entries are duplicated or under {len(roots)} roots; re-export the bundle")
-        entry = f"{roots.pop()}/extra/ascsw.json"  # where torch.jit.save and torch.export.save put extra files
-        raw = archive.read(entry) if entry in names else None
-    except (zipfile.BadZipFile, OSError, EOFError, RuntimeError, NotImplementedError) as exc:
-        raise AscswError(f"{name}: not a readable {artifact.format} archive ({exc}); re-export the bundle") from None
-    if raw is None:
+    archive, entries, root = open_archive(data, name, artifact.format)
+    entry = f"{root}/extra/ascsw.json"  # where torch.jit.save and torch.export.save put extra files
+    if entry not in entries:
         raise AscswError(f"{name} carries no ascsw metadata (extra/ascsw.json); re-export the bundle")
+    raw = read_entry(archive, entry, name, artifact.format, MAX_METADATA_BYTES)
     meta = load_json(raw, f"{name}: its ascsw metadata", MAX_METADATA_BYTES, "re-export the bundle")
     return ModelMetadata.from_dict(meta, f"{name} (embedded metadata)").to_dict()
 

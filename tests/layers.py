@@ -35,8 +35,8 @@ TORCH_SIDE = ("torch", "torchvision", "onnx", "onnxscript", "onnxslim", "safeten
 ROBOT_SIDE = ("ascsw.runtime", "ascsw.profiles", "ascsw.errors", "ascsw.fsutil", "ascsw.progress", "ascsw.data",
               "ascsw.bench", "ascsw.corpus", "ascsw.evaluation", "ascsw.bundles", "ascsw.cluster", "ascsw.cli._common",
               "ascsw.cli._options", "ascsw.cli._corpus", "ascsw.cli.bench", "ascsw.cli.run", "ascsw.cli.eval",
-              "ascsw.cli.export",
-              "ascsw.cli.info", "ascsw.cli.node", "ascsw.export.verify", "ascsw.export.parity", "ascsw.export.runners")
+              "ascsw.cli.export", "ascsw.cli.info", "ascsw.cli.node", "ascsw.export.verify",
+              "ascsw.export.archive_audit", "ascsw.export.parity", "ascsw.export.runners")
 ROBOT_SIDE_EXACT = ("ascsw", "ascsw.cli")  # ascsw/__init__.py and ascsw/cli/__init__.py themselves
 
 

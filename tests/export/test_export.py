@@ -167,3 +167,22 @@ def test_fold_batchnorm_is_numerically_exact(tiny_model):
     fused = fold_batchnorm(tiny_model)
     assert count_batchnorm(fused) == 0 and count_batchnorm(tiny_model) > 50
     assert check_folding(tiny_model, fused, torch.randn(2, 3, 96, 96)) < 1e-4
+
+
+@pytest.mark.parametrize("artifact", ["model.ts", "model.pt2"])
+def test_verify_refuses_a_torch_artifact_whose_metadata_is_not_the_manifests(tiny_bundle, tmp_path, artifact, capsys):
+    """The check reads a TorchScript or torch.export archive's own extra/ascsw.json as well as ONNX metadata."""
+    from tests.export.crafted import rewritten
+
+    def change(records):
+        meta = json.loads(records["extra/ascsw.json"])
+        assert meta["threshold"] != 0.9
+        meta["threshold"] = 0.9
+        records["extra/ascsw.json"] = json.dumps(meta).encode()
+
+    b = copy_bundle(tiny_bundle, tmp_path)
+    (b / artifact).write_bytes(rewritten((b / artifact).read_bytes(), change, tmp_path / artifact))
+    rehash(b, artifact)
+    assert export_cli.main(["--verify", str(b)]) == 1
+    err = capsys.readouterr().err
+    assert f"{artifact}: its embedded metadata has threshold 0.9 but manifest.json has" in err, err

@@ -15,31 +15,7 @@ torch = pytest.importorskip("torch")
 
 from ascsw.errors import AscswError  # noqa: E402
 from ascsw.export.torch_artifacts import load  # noqa: E402
-
-
-class Touch:
-    """A pickle whose loading creates ``path``: a harmless stand-in for any code."""
-
-    def __init__(self, path: Path):
-        self.path = path
-
-    def __reduce__(self):
-        return (Path.touch, (self.path,))
-
-
-def rewritten(archive: bytes, change, scratch: Path) -> bytes:
-    """The archive with ``change(records)`` applied to its {name under the root: bytes}, written by torch's own
-    archive writer (its reader needs that writer's alignment) through ``scratch``."""
-    old = zipfile.ZipFile(io.BytesIO(archive))
-    root = old.namelist()[0].split("/")[0]
-    records = {n[len(root) + 1:]: old.read(n) for n in old.namelist()}
-    change(records)
-    writer = torch._C.PyTorchFileWriter(str(scratch))
-    for name, data in records.items():
-        writer.write_record(name, data, len(data))
-    writer.write_end_of_file()
-    del writer
-    return scratch.read_bytes()
+from tests.export.crafted import Touch, rewritten  # noqa: E402
 
 
 def pickled_weight(marker: Path):
@@ -114,7 +90,7 @@ def test_a_pt2_with_entries_an_export_never_writes_is_refused(tiny_bundle, tmp_p
 @pytest.mark.parametrize("edit, says", [
     # resolved by attribute from the torch module and called on the forward pass
     (lambda p: p["graph_module"]["graph"]["nodes"][0].update(target="torch.serialization.os.system"),
-     "its graph calls 'torch.serialization.os.system', not an ATen operator"),
+     "its program calls 'torch.serialization.os.system', which is not one of the tensor operators"),
     (lambda p: p.update(guards_code=["__import__('os')"]), "symbolic shapes or guards"),
 ])
 def test_a_pt2_whose_graph_torch_would_evaluate_is_refused(tiny_bundle, tmp_path, edit, says):

@@ -1,0 +1,253 @@
+"""What a TorchScript or torch.export archive may hold before torch opens it.
+
+A bundle's hashes say only that its files are the ones its manifest lists: a manifest rewritten with the file passes
+them. Loading and running an artifact (``ascsw-export --verify`` does both) must then not be where a crafted file runs
+code or writes files. Each archive is read here as a zip, without torch and without unpickling anything, and refused
+unless it holds only what an ascsw export writes: the entries torch writes for our modules, and a program made of the
+tensor operators our networks use.
+"""
+from __future__ import annotations
+
+import ast
+import collections
+import io
+import pickletools
+import re
+import zipfile
+from typing import Any, List, Tuple
+
+from ascsw.errors import AscswError
+
+FIX = "re-export the bundle with ascsw-export"
+# The ATen operators that every architecture in ascsw.models exports to, as TorchScript (traced, frozen) and as
+# torch.export (tests/export/test_archive_audit.py exports each one and keeps this set true). Each computes on its
+# tensor inputs through checked shapes. ATen also has operators that reach outside the tensors: from_file maps a file
+# named in the program (shared, writes to the tensor write the file; the tests show it overwriting one), as_strided
+# and set_ address raw storage. So this is a list of what is allowed, not of what is refused: torch adds operators
+# with every release.
+TENSOR_OPERATORS = frozenset({
+    "_convolution", "conv2d", "batch_norm", "relu", "relu_", "hardtanh_", "sigmoid", "add", "mul", "cat",
+    "adaptive_avg_pool2d", "avg_pool2d", "upsample_bilinear2d", "dropout", "size"})
+
+# What torch.export.save writes for a plain nn.Module like ours: raw tensor bytes with their configs, the graph as
+# JSON, the example inputs, the extra files and the archive's version marks. torch.export.load would also unpickle
+# with plain pickle (weights and constants marked use_pickle, opaque objects, a legacy whole state dict) and load
+# AOTInductor's shared libraries (torch/export/pt2_archive/_package.py, torch 2.13): code that runs on loading.
+PT2_ENTRIES = re.compile(r"[^/]+/(data/weights/(weight_\d+|model_weights_config\.json)"
+                         r"|data/constants/(tensor_\d+|model_constants_config\.json)|models/model\.json"
+                         r"|data/sample_inputs/model\.pt|extra/[^/]+|archive_format|archive_version|byteorder"
+                         r"|\.data/version|\.data/serialization_id)")
+PT2_CONFIGS = re.compile(r"[^/]+/data/(weights|constants)/model_(weights|constants)_config\.json")
+PT2_GRAPH = re.compile(r"[^/]+/models/model\.json")
+# The graph JSON is code too: torch.export.load hands every symbolic size's expr_str to sympy.sympify (an eval;
+# torch/_export/serde/serialize.py), resolves a node's target by attribute from the torch module (any function
+# reachable from it, os.system through torch.serialization.os, runs on the forward pass) and execs guards_code
+# (torch/export/_unlift.py). Our exports have static shapes, no guards and only TENSOR_OPERATORS.
+PT2_TARGET = re.compile(r"torch\.ops\.aten\.([A-Za-z0-9_]+)\.[A-Za-z0-9_]+")
+SYMBOLIC_KEYS = ("as_expr", "expr_str", "as_custom_obj")
+MAX_GRAPH_BYTES = 64 << 20  # the default model's graph is 0.35 MB
+
+# What torch.jit.save writes for a traced, frozen module: the module's pickles, tensor bytes, the code with its debug
+# source ranges, extra files and version marks.
+TS_ENTRIES = re.compile(r"[^/]+/(data\.pkl|constants\.pkl|constants/\d+|data/\d+|extra/[^/]+|version|byteorder"
+                        r"|\.data/version|\.data/serialization_id|code/__torch__/[A-Za-z0-9_/]+\.py(\.debug_pkl)?)")
+TS_CODE = re.compile(r"[^/]+/code/(__torch__/[A-Za-z0-9_/]+)\.py")
+TS_PICKLE = re.compile(r"[^/]+/(data\.pkl|constants\.pkl|code/.+\.debug_pkl)")
+# The code is compiled by torch.jit.load and runs: a method named __setstate__ even while loading. A frozen trace is
+# one class whose one method, forward, is a straight line of assignments, each a call of an ATen operator as
+# torch.NAME on local values, CONSTANTS.cN and literals. Only that syntax is accepted.
+TS_SYNTAX = (ast.Module, ast.ClassDef, ast.FunctionDef, ast.arguments, ast.arg, ast.Assign, ast.Return, ast.Call,
+             ast.keyword, ast.Attribute, ast.Name, ast.Constant, ast.List, ast.Tuple, ast.UnaryOp, ast.USub,
+             ast.Load, ast.Store)
+TS_CLASS_FIELDS = ("__parameters__", "__buffers__")
+TS_CONSTANT = re.compile(r"c\d+")
+# The pickles are read by TorchScript's own unpickler, which builds TorchScript classes and tensors; the globals they
+# name are checked all the same (pickletools only parses; nothing is built): the tensor rebuilders, the storages,
+# TorchScript's list builders and the classes that the archive's own code defines.
+TS_GLOBALS = re.compile(r"torch\._utils _rebuild_tensor_v2|collections OrderedDict|torch [A-Za-z0-9]+Storage"
+                        r"|torch\.jit\._pickle build_[a-z]+list")
+MAX_CODE_BYTES = 16 << 20  # the default model's code is 0.03 MB
+
+
+def open_archive(data: bytes, name: str, kind: str) -> Tuple[zipfile.ZipFile, List[str], str]:
+    """(archive, its entries, their one root). Duplicated entries or several roots are refused: which copy torch's
+    own reader would take need not be the one checked here."""
+    try:
+        archive = zipfile.ZipFile(io.BytesIO(data))
+        entries = archive.namelist()
+    except (zipfile.BadZipFile, OSError, EOFError, RuntimeError, NotImplementedError) as exc:  # damaged, encrypted
+        raise AscswError(f"{name}: not a readable {kind} archive ({exc}); {FIX}") from None
+    roots = {e.split("/")[0] for e in entries}
+    if len(entries) != len(set(entries)) or len(roots) != 1:
+        raise AscswError(f"{name}: refused: its entries are duplicated or under {len(roots)} roots, which an ascsw "
+                         f"export never writes; {FIX}")
+    return archive, entries, roots.pop()
+
+
+def read_entry(archive: zipfile.ZipFile, entry: str, name: str, kind: str, limit: int) -> bytes:
+    """An entry's bytes, at most ``limit`` of them (its header's size is the file's word, so the read is capped)."""
+    try:
+        with archive.open(entry) as stream:
+            data = stream.read(limit + 1)
+    except (zipfile.BadZipFile, OSError, EOFError, RuntimeError, NotImplementedError) as exc:
+        raise AscswError(f"{name}: not a readable {kind} archive ({exc}); {FIX}") from None
+    if len(data) > limit:
+        raise AscswError(f"{name}: {entry} is over {limit >> 20} MB, far more than an ascsw export writes; {FIX}")
+    return data
+
+
+def check_pt2_archive(data: bytes, name: str) -> None:
+    """Refuse a .pt2 whose loading or running would do more than compute on tensors (see PT2_ENTRIES)."""
+    from ascsw.runtime.documents import MAX_METADATA_BYTES, load_json
+
+    kind = "torch.export"
+    archive, entries, _ = open_archive(data, name, kind)
+    for entry in entries:
+        if not PT2_ENTRIES.fullmatch(entry):
+            raise AscswError(f"{name}: refused: it holds {entry!r}, which an ascsw export never writes and "
+                             f"torch.export.load could unpickle or load as code; {FIX}")
+        if PT2_GRAPH.fullmatch(entry):
+            raw = read_entry(archive, entry, name, kind, MAX_GRAPH_BYTES)
+            _check_pt2_graph(load_json(raw, f"{name}: {entry}", MAX_GRAPH_BYTES, FIX), name)
+        if PT2_CONFIGS.fullmatch(entry):
+            raw = read_entry(archive, entry, name, kind, MAX_METADATA_BYTES)
+            config = load_json(raw, f"{name}: {entry}", MAX_METADATA_BYTES, FIX)
+            payloads = config.get("config") if isinstance(config, dict) else None
+            if not isinstance(payloads, dict) or not all(isinstance(p, dict) for p in payloads.values()):
+                raise AscswError(f"{name}: {entry} is not a torch.export payload config; {FIX}")
+            pickled = sorted(k for k, p in payloads.items() if p.get("use_pickle") is not False)
+            if pickled:
+                raise AscswError(f"{name}: refused: {entry} has {pickled[0]} stored as a pickle, which would run "
+                                 f"code when loaded (an ascsw export stores raw tensors); {FIX}")
+
+
+def _check_pt2_graph(program: Any, name: str) -> None:
+    if not isinstance(program, dict) or not isinstance(program.get("graph_module"), dict):
+        raise AscswError(f"{name}: models/model.json is not an exported program; {FIX}")
+    if program.get("range_constraints") or program.get("guards_code"):
+        raise AscswError(f"{name}: refused: its graph has symbolic shapes or guards, which torch evaluates as code "
+                         f"when loading (an ascsw export has static shapes); {FIX}")
+    queue = collections.deque([program])  # in order, so that the message names a crafted graph's first wrong node
+    while queue:
+        item = queue.popleft()
+        if isinstance(item, list):
+            queue.extend(item)
+        elif isinstance(item, dict):
+            symbolic = next((k for k in SYMBOLIC_KEYS if k in item), None)
+            if symbolic:
+                raise AscswError(f"{name}: refused: its graph has symbolic values ({symbolic}), which torch evaluates "
+                                 f"as code when loading (an ascsw export has static shapes and no custom objects); "
+                                 f"{FIX}")
+            target = item.get("target") if "inputs" in item and "outputs" in item else None  # a graph node
+            if target is not None:
+                match = PT2_TARGET.fullmatch(target) if isinstance(target, str) else None
+                if not match or match.group(1) not in TENSOR_OPERATORS:
+                    _refuse_operator(name, str(target))
+            queue.extend(item.values())
+
+
+def _refuse_operator(name: str, operator: str) -> None:
+    raise AscswError(f"{name}: refused: its program calls {operator[:80]!r}, which is not one of the tensor operators "
+                     f"an ascsw network is made of (torch would run it, and some operators read or write files); "
+                     f"{FIX}")
+
+
+def check_torchscript_archive(data: bytes, name: str) -> None:
+    """Refuse a TorchScript archive with entries, code or pickled globals that the traced, frozen module of an ascsw
+    export never has (see TS_SYNTAX and TS_GLOBALS)."""
+    kind = "TorchScript"
+    archive, entries, _ = open_archive(data, name, kind)
+    for entry in entries:
+        if not TS_ENTRIES.fullmatch(entry):
+            raise AscswError(f"{name}: refused: it holds {entry!r}, which an ascsw export never writes; {FIX}")
+    classes = set()
+    for entry in entries:
+        code = TS_CODE.fullmatch(entry)
+        if code:
+            source = read_entry(archive, entry, name, kind, MAX_CODE_BYTES)
+            try:
+                tree = ast.parse(source.decode("utf-8"), entry)
+            except (SyntaxError, ValueError) as exc:  # ValueError: undecodable, or NUL bytes
+                raise AscswError(f"{name}: {entry} is not TorchScript code ({exc}); {FIX}") from None
+            classes.add(code.group(1).replace("/", ".") + " " + _check_torchscript_code(tree, name, entry))
+    for entry in entries:
+        if TS_PICKLE.fullmatch(entry):
+            _check_pickle_globals(read_entry(archive, entry, name, kind, MAX_CODE_BYTES), classes, name, entry)
+
+
+def _check_pickle_globals(data: bytes, classes: set, name: str, entry: str) -> None:
+    try:
+        ops = [(op.name, arg) for op, arg, _ in pickletools.genops(data)]
+    except (ValueError, EOFError, UnicodeDecodeError) as exc:  # genops parses: a damaged pickle raises, none runs
+        raise AscswError(f"{name}: {entry} is not a readable pickle ({exc}); {FIX}") from None
+    for op, arg in ops:
+        if op in ("STACK_GLOBAL", "INST", "OBJ") or (op == "GLOBAL" and not (arg in classes
+                                                                              or TS_GLOBALS.fullmatch(arg))):
+            what = f"the global {arg!r}" if op == "GLOBAL" else f"a {op} opcode"
+            raise AscswError(f"{name}: refused: {entry} names {what}, which an ascsw export never pickles and "
+                             f"torch.jit.load would build; {FIX}")
+
+
+def _check_torchscript_code(tree: ast.Module, name: str, entry: str) -> str:
+    """The name of the one class the code defines, once its every line is of the shape a frozen trace writes."""
+    def refuse(what: str) -> None:
+        raise AscswError(f"{name}: refused: {entry} has {what}, which the frozen trace of an ascsw export never has "
+                         f"(torch would compile and run it); {FIX}")
+
+    for node in ast.walk(tree):  # calls first, so that the message names the operator a crafted file calls
+        if isinstance(node, ast.Call):
+            called = _dotted(node.func)
+            if called.startswith("torch.") and called.count(".") == 1:
+                if called[len("torch."):] not in TENSOR_OPERATORS:
+                    _refuse_operator(name, called)
+            else:
+                refuse(f"a call of {called}")
+    for node in ast.walk(tree):
+        if not isinstance(node, TS_SYNTAX):
+            refuse(f"{type(node).__name__} syntax")
+    if len(tree.body) != 1 or not isinstance(tree.body[0], ast.ClassDef) or tree.body[0].decorator_list:
+        refuse("something other than one class")
+    cls = tree.body[0]
+    for item in cls.body:
+        if isinstance(item, ast.FunctionDef):
+            if item.name != "forward" or item.decorator_list:
+                refuse(f"a method {item.name!r}")
+            _check_forward(item, refuse)
+        elif not (isinstance(item, ast.Assign) and len(item.targets) == 1 and isinstance(item.targets[0], ast.Name)
+                  and item.targets[0].id in TS_CLASS_FIELDS and isinstance(item.value, ast.List)
+                  and all(isinstance(v, ast.Constant) and isinstance(v.value, str) for v in item.value.elts)):
+            refuse("a class body other than its parameter and buffer lists")
+    return cls.name
+
+
+def _check_forward(forward: ast.FunctionDef, refuse) -> None:
+    """A straight line over its arguments, the values it assigns, torch.OPERATOR, CONSTANTS.cN and literals."""
+    args = forward.args
+    if args.vararg or args.kwarg or args.kwonlyargs or args.defaults or getattr(args, "posonlyargs", None):
+        refuse("a forward with default, keyword-only or variadic arguments")
+    local = {a.arg for a in args.args}
+    for statement in forward.body:
+        if not isinstance(statement, (ast.Assign, ast.Return)):
+            refuse(f"a {type(statement).__name__} statement in forward")
+        for node in ast.walk(statement):
+            if isinstance(node, ast.Attribute):
+                attribute = _dotted(node)
+                root, _, rest = attribute.partition(".")
+                if not ((root == "torch" and rest in TENSOR_OPERATORS)
+                        or (root == "CONSTANTS" and TS_CONSTANT.fullmatch(rest))):
+                    refuse(f"the attribute {attribute}")
+            elif isinstance(node, ast.Name) and isinstance(node.ctx, ast.Load):
+                if node.id not in local and node.id not in ("torch", "CONSTANTS"):
+                    refuse(f"a name {node.id!r} it does not define")
+        if isinstance(statement, ast.Assign):
+            local.update(n.id for t in statement.targets for n in ast.walk(t) if isinstance(n, ast.Name))
+
+
+def _dotted(node: ast.AST) -> str:
+    """``a.b.c`` for a chain of attributes on a name; anything else as ``<expression>`` (ast.unparse is 3.9+)."""
+    parts = []
+    while isinstance(node, ast.Attribute):
+        parts.append(node.attr)
+        node = node.value
+    parts.append(node.id if isinstance(node, ast.Name) else "<expression>")
+    return ".".join(reversed(parts))

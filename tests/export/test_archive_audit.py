@@ -1,0 +1,155 @@
+"""TorchScript and torch.export archives are refused unless they hold what an ascsw export writes
+(export/archive_audit.py). The two attacks through ATen's from_file are first shown to overwrite a file when the
+archive is loaded and run unguarded, so that the refusal is of a real attack."""
+import io
+import json
+import re
+
+import pytest
+
+torch = pytest.importorskip("torch")
+
+from ascsw.errors import AscswError  # noqa: E402
+from ascsw.export.archive_audit import TENSOR_OPERATORS, check_pt2_archive, check_torchscript_archive  # noqa: E402
+from ascsw.export.torch_artifacts import load, save_torch_export, save_torchscript  # noqa: E402
+from ascsw.models import create_model, list_models  # noqa: E402
+from tests.conftest import TINY  # noqa: E402
+from tests.export.crafted import rewritten  # noqa: E402
+
+ORIGINAL = b"a file the model must not touch\n"
+
+
+def operators_in(archive: bytes) -> set:
+    """The ATen operators an archive's program calls, read without the checker: TorchScript code's torch.NAME
+    calls, the exported graph's node targets."""
+    import zipfile
+
+    z = zipfile.ZipFile(io.BytesIO(archive))
+    found = set()
+    for entry in z.namelist():
+        if entry.endswith(".py"):
+            found |= set(re.findall(r"\btorch\.(\w+)\(", z.read(entry).decode()))
+        if entry.endswith("models/model.json"):
+            nodes = json.loads(z.read(entry))["graph_module"]["graph"]["nodes"]
+            found |= {n["target"].split(".")[3] for n in nodes}
+    return found
+
+
+def test_every_architecture_passes_and_uses_every_allowed_operator(tmp_path):
+    """TENSOR_OPERATORS is what the networks are made of: each architecture's two archives pass, and each allowed
+    operator is used by one of them, so none is kept for nothing."""
+    used = set()
+    for name in list_models():
+        torch.manual_seed(0)
+        model = create_model(name, **TINY)
+        ts, pt2 = tmp_path / f"{name}.ts", tmp_path / f"{name}.pt2"
+        save_torchscript(model, ts, (64, 96), {})
+        save_torch_export(model, pt2, (64, 96), {})
+        check_torchscript_archive(ts.read_bytes(), str(ts))
+        check_pt2_archive(pt2.read_bytes(), str(pt2))
+        used |= operators_in(ts.read_bytes()) | operators_in(pt2.read_bytes())
+    assert used == TENSOR_OPERATORS
+
+
+def code_edit(edit):
+    """A change to the TorchScript archive's code, its stale debug source ranges dropped (they are optional)."""
+    def change(records):
+        code = next(k for k in records if k.endswith(".py"))
+        records[code] = edit(records[code].decode()).encode()
+        del records[code + ".debug_pkl"]
+    return change
+
+
+def before_return(lines):
+    """Statements added to forward just before it returns, and the returned value given to ``returned``."""
+    def edit(source):
+        m = re.search(r"\n( +)return (\w+)\n", source)
+        indent, out = m.groups()
+        body = "".join(f"\n{indent}{line}" for line in lines(out))
+        return source[:m.start()] + body + "\n" + source[m.end():]
+    return edit
+
+
+def writes_through_from_file(victim):
+    """from_file maps the victim shared; filling the tensor writes the file, and the output depends on it so that
+    nothing is optimised away."""
+    return code_edit(before_return(lambda out: [
+        f"_v = torch.from_file({str(victim)!r}, True, 8, dtype=0)", "_w = torch.fill_(_v, 67)",
+        f"return torch.add({out}, torch.sum(_w))"]))
+
+
+def test_a_torchscript_that_writes_a_file_through_from_file_is_refused(tiny_bundle, tmp_path):
+    victim = tmp_path / "victim"
+    victim.write_bytes(ORIGINAL)
+    data = rewritten((tiny_bundle / "model.ts").read_bytes(), writes_through_from_file(victim), tmp_path / "m.ts")
+    torch.jit.load(io.BytesIO(data))(torch.zeros(1, 3, 224, 224))  # unguarded
+    assert victim.read_bytes() != ORIGINAL, "the crafted archive is not an attack: the test proves nothing"
+    victim.write_bytes(ORIGINAL)
+    with pytest.raises(AscswError, match=re.escape("its program calls 'torch.from_file'")):
+        load("torchscript", data, "model.ts")
+    assert victim.read_bytes() == ORIGINAL
+
+
+def test_a_pt2_that_writes_a_file_through_from_file_is_refused(tmp_path):
+    victim, path = tmp_path / "victim", tmp_path / "m.pt2"
+    victim.write_bytes(ORIGINAL)
+
+    class Writes(torch.nn.Module):
+        def forward(self, x):
+            t = torch.from_file(str(victim), shared=True, size=8, dtype=torch.uint8)
+            t.fill_(66)
+            return x + t.sum()
+
+    def meta(filename, shared=None, size=0, *, dtype=None, layout=None, device=None, pin_memory=None):
+        return torch.empty(size, dtype=dtype, device="meta")
+
+    tamperer = torch.library.Library("aten", "IMPL")  # a Meta kernel, so that torch.export can trace from_file
+    try:
+        tamperer.impl("from_file", meta, "Meta")
+        torch.export.save(torch.export.export(Writes(), (torch.zeros(1),)), str(path))
+    finally:
+        tamperer._destroy()
+    assert victim.read_bytes() == ORIGINAL  # tracing ran on meta tensors
+    torch.export.load(str(path)).module()(torch.zeros(1))  # unguarded
+    assert victim.read_bytes() != ORIGINAL, "the crafted archive is not an attack: the test proves nothing"
+    victim.write_bytes(ORIGINAL)
+    with pytest.raises(AscswError, match=re.escape("its program calls 'torch.ops.aten.from_file.default'")):
+        load("torch_export", path.read_bytes(), "model.pt2")
+    assert victim.read_bytes() == ORIGINAL
+
+
+def replace_global(records):
+    records["data.pkl"] = re.sub(rb"c__torch__[^\n]*\n[^\n]*\n", b"cos\nsystem\n", records["data.pkl"], count=1)
+
+
+@pytest.mark.parametrize("change, says", [
+    # a method on a tensor rather than an operator: as_strided and set_ address raw storage
+    (code_edit(before_return(lambda out: [f"_v = {out}.as_strided([1], [1])", f"return {out}"])),
+     re.compile(r"a call of \w+\.as_strided")),
+    # TorchScript runs __setstate__ while loading
+    (code_edit(lambda s: s + "  def __setstate__(self, state):\n    return None\n"), "a method '__setstate__'"),
+    (code_edit(lambda s: "import os\n" + s), "Import syntax"),
+    (code_edit(before_return(lambda out: ["_v = print", f"return {out}"])), "a name 'print' it does not define"),
+    (code_edit(before_return(lambda out: ["_v = torch.ops", f"return {out}"])), "the attribute torch.ops"),
+    (replace_global, "data.pkl names the global 'os system'"),
+    (lambda records: records.update({"data/libpayload.so": b"\x7fELF"}), "it holds"),
+])
+def test_a_torchscript_with_what_a_frozen_trace_never_has_is_refused(tiny_bundle, tmp_path, change, says):
+    data = rewritten((tiny_bundle / "model.ts").read_bytes(), change, tmp_path / "m.ts")
+    with pytest.raises(AscswError, match=says if isinstance(says, re.Pattern) else re.escape(says)):
+        load("torchscript", data, "model.ts")
+
+
+def test_the_code_edits_keep_an_otherwise_untouched_archive_loadable(tiny_bundle, tmp_path):
+    """The crafted archives differ from the export's only in what each test adds."""
+    original = (tiny_bundle / "model.ts").read_bytes()
+    data = rewritten(original, code_edit(before_return(lambda out: [f"return {out}"])), tmp_path / "m.ts")
+    x = torch.randn(1, 3, 224, 224)
+    with torch.no_grad():
+        torch.testing.assert_close(load("torchscript", data)[0](x), load("torchscript", original)[0](x),
+                                   rtol=0, atol=0)
+
+
+def test_a_damaged_torchscript_is_one_message(tiny_bundle):
+    with pytest.raises(AscswError, match="not a readable TorchScript archive"):
+        load("torchscript", (tiny_bundle / "model.ts").read_bytes()[:1000], "model.ts")
