@@ -8,7 +8,7 @@ from __future__ import annotations
 import dataclasses
 import struct
 from pathlib import Path
-from typing import Any, Dict, List, Tuple
+from typing import Any, Dict, List, Optional, Tuple
 
 from ascsw.errors import AscswError
 from ascsw.runtime.documents import MAX_METADATA_BYTES, load_json
@@ -138,6 +138,22 @@ def _read_torch(path: Path) -> Any:
                          "the file is truncated or corrupt") from None
 
 
+def _exported_model_format(path: Path) -> Optional[str]:
+    """"TorchScript" or "torch.export" for such an archive (torch.load's own refusals of them read as corruption)."""
+    import zipfile
+
+    try:
+        with zipfile.ZipFile(path) as archive:
+            entries = archive.namelist()
+    except (zipfile.BadZipFile, OSError, EOFError, RuntimeError, NotImplementedError):
+        return None  # torch.load says what is wrong with it
+    if any(e.split("/")[1:2] == ["code"] for e in entries):
+        return "TorchScript"
+    if any(e.split("/", 1)[1:] == ["models/model.json"] for e in entries):
+        return "torch.export"
+    return None
+
+
 def read_state_dict(path: Path | str, bundled_names: Tuple[str, ...] = ()) -> Tuple[Dict[str, Any], Dict[str, Any]]:
     """(tensors, ascsw metadata or {}) from a safetensors or PyTorch file, never unpickling code."""
     from ascsw.runtime.documents import check_input_file
@@ -158,6 +174,11 @@ def read_state_dict(path: Path | str, bundled_names: Tuple[str, ...] = ()) -> Tu
                              "damaged or not an ascsw checkpoint")
         return tensors, info
     if magic[:2] == b"PK" or magic[:1] == b"\x80":
+        exported = _exported_model_format(path) if magic[:2] == b"PK" else None
+        if exported:
+            raise AscswError(f"{path}: a {exported} model (like a bundle's model.ts or model.pt2), not a checkpoint; "
+                             "give the .safetensors or .pt checkpoint it was exported from (a bundle's manifest.json "
+                             "names it under source_checkpoint)")
         obj = _read_torch(path)
     else:
         raise AscswError(f"{path}: neither a safetensors nor a PyTorch checkpoint (starts with {magic[:4]!r})")

@@ -110,6 +110,16 @@ def test_bad_files_get_one_clear_message(tiny_checkpoint, tmp_path, damage, mess
     assert message in err and str(bad) in err and "Traceback" not in err
 
 
+@pytest.mark.parametrize("artifact, says", [("model.ts", "a TorchScript model"), ("model.pt2", "a torch.export model")])
+def test_an_exported_model_given_as_a_checkpoint_is_named_so(tiny_bundle, tmp_path, artifact, says, capsys):
+    """torch.load's own refusals of these read as a corrupt file."""
+    given = tmp_path / "model.pt"
+    given.write_bytes((tiny_bundle / artifact).read_bytes())
+    assert info_cli.main([str(given), "--arch", "ascnet"]) == 1
+    err = capsys.readouterr().err
+    assert f"{given}: {says}" in err and "not a checkpoint" in err and "corrupt" not in err, err
+
+
 def _torchvision_mobilenet_v2_state_dict(width_mult=1.0):
     """torchvision's mobilenet_v2 keys and shapes, written out independently of ascsw's module code."""
     def div8(v):
