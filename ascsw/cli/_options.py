@@ -163,6 +163,22 @@ def add_workers(p: argparse.ArgumentParser, what: str) -> None:
                    help=f"local processes for {what} (default: one per CPU core)")
 
 
+def add_corpus(p: argparse.ArgumentParser, corpus_help: str, ray_help: str) -> None:
+    """--corpus SPEC..., --recording-timeout and --ray (see ascsw/cli/_corpus.py)."""
+    p.add_argument("--corpus", nargs="+", metavar="SPEC", help=corpus_help)
+    p.add_argument("--recording-timeout", type=float, metavar="SECONDS",
+                   help="with --corpus: a recording taking longer is stopped and reported failed (default: none)")
+    p.add_argument("--ray", metavar="ADDRESS", help=ray_help)
+
+
+def refuse_corpus_only(args: argparse.Namespace) -> None:
+    """Outside a --corpus run, the options that only shape one are refused rather than ignored."""
+    if args.recording_timeout is not None:
+        from ascsw.errors import AscswError
+
+        raise AscswError("--recording-timeout bounds each recording of a --corpus run: add --corpus SPEC, or drop it")
+
+
 def add_threads(p: argparse.ArgumentParser, default_help: str) -> None:
     p.add_argument("--threads", type=int, help=f"inference threads (default: {default_help})")
 

@@ -50,13 +50,10 @@ def build_parser() -> argparse.ArgumentParser:
                    "sequences (with --corpus: the recordings) have depth and intrinsics (default on; off: pixel IoU "
                    "only)")
     opt.add_workers(p, "the sweep and the corpus")
-    p.add_argument("--corpus", nargs="+", metavar="SPEC", help="evaluate a corpus: folders, globs or list files of bags "
-                   "and labelled sequence folders (needs --bundle and -o OUTDIR; resumable)")
-    p.add_argument("--recording-timeout", type=float, metavar="SECONDS",
-                   help="with --corpus: a recording taking longer is stopped and reported failed (default: none)")
-    p.add_argument("--ray", metavar="ADDRESS", help="with --corpus: run each recording as a Ray task on the cluster at "
-                   "HOST:PORT ('auto': the one this machine joined); with --sweep: the sweep's points, in chunks; "
-                   "needs the [cluster] extra")
+    opt.add_corpus(p, "evaluate a corpus: folders, globs or list files of bags and labelled sequence folders (needs "
+                   "--bundle and -o OUTDIR; resumable)", "with --corpus: run each recording as a Ray task on the "
+                   "cluster at HOST:PORT ('auto': the one this machine joined); with --sweep: the sweep's points, in "
+                   "chunks; needs the [cluster] extra")
     opt.add_format(p)
     p.add_argument("-o", "--out", help="write the report here (the sweep plot goes beside it)")
     p.add_argument("--force", action="store_true")
@@ -92,8 +89,7 @@ def evaluate_command(argv: Optional[List[str]]) -> int:
         raise AscswError("--ray goes with --corpus SPEC ... or --sweep")
     if sweep_only and not args.sweep:  # they had been ignored without a word
         raise AscswError(f"{', '.join(sweep_only)} shape the SW sweep: add --sweep, or drop them")
-    if args.recording_timeout is not None:  # ignored outside a corpus
-        raise AscswError("--recording-timeout bounds each recording of a --corpus run: add --corpus SPEC, or drop it")
+    opt.refuse_corpus_only(args)
     if args.out:
         check_writable(args.out, args.force, inputs=[args.data, *args.bundle, *args.checkpoint])
     _check_sweep_size(args)

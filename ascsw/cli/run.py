@@ -25,12 +25,9 @@ RUN_BOUNDS = {"threads": threads_bound(), "workers": workers_bound(), "recording
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="ascsw-run", description=__doc__)
     p.add_argument("input", nargs="?", help="ROS 1 .bag, ROS 2 bag (folder, .mcap or .db3), image folder, or video file")
-    p.add_argument("--corpus", nargs="+", metavar="SPEC", help="replay a corpus (folders, globs or list files of "
-                   "recordings) into -o OUTDIR/bags/NAME, resumable")
+    opt.add_corpus(p, "replay a corpus (folders, globs or list files of recordings) into -o OUTDIR/bags/NAME, "
+                   "resumable", "with --corpus: Ray tasks on the cluster at HOST:PORT or 'auto'")
     opt.add_workers(p, "--corpus")
-    p.add_argument("--recording-timeout", type=float, metavar="SECONDS",
-                   help="with --corpus: a recording taking longer is stopped and reported failed (default: none)")
-    p.add_argument("--ray", metavar="ADDRESS", help="with --corpus: Ray tasks on the cluster at HOST:PORT or 'auto'")
     p.add_argument("--bundle", required=True, help="bundle folder from ascsw-export")
     p.add_argument("-o", "--out", required=True, help="output ROS 2 bag folder (mcap)")
     p.add_argument("--colour-topic", "--color-topic", dest="colour_topic")
@@ -78,8 +75,7 @@ def replay_command(argv: Optional[List[str]]) -> int:
         raise AscswError("--constant-z is a base-frame height: give --height (and --pitch) too")
     if args.pitch and args.height is None:  # it would be ignored: points in the optical frame
         raise AscswError("--pitch is the camera's pitch above the floor: give --height too")
-    if args.recording_timeout is not None:  # ignored outside a corpus
-        raise AscswError("--recording-timeout bounds each recording of a --corpus run: add --corpus SPEC, or drop it")
+    opt.refuse_corpus_only(args)
     if not args.output_frame.strip():
         raise AscswError(f"--output-frame {args.output_frame!r}: a ROS frame_id names a frame; give one, "
                          "e.g. base_link")
