@@ -1,4 +1,6 @@
-"""The one CLI dialect: every option that more than one command takes is defined here, once.
+"""The one CLI dialect: every option that more than one command takes in one sense is defined here, once.
+(Options that name a command's own inputs and outputs, such as --bundle, --data, -o or --profile, and those whose
+effect differs by command, such as --objective or --duration, are defined by the command, with its own help.)
 
 - ``--precision`` and ``--backend`` take their choices from the contract (``auto`` lets the runtime choose);
   commands that compare several points (export, bench, frontier) take several values, space or comma separated,
@@ -177,6 +179,20 @@ def refuse_corpus_only(args: argparse.Namespace) -> None:
         from ascsw.errors import AscswError
 
         raise AscswError("--recording-timeout bounds each recording of a --corpus run: add --corpus SPEC, or drop it")
+
+
+def add_force_quiet(p: argparse.ArgumentParser, replaced: str) -> None:
+    """--force (outputs are written atomically and replace existing ones only with it) and -q."""
+    p.add_argument("--force", action="store_true", help=f"replace {replaced}")
+    p.add_argument("-q", "--quiet", action="store_true", help="no progress bars or progress lines")
+
+
+def add_expect_sha256(p: argparse.ArgumentParser, help_text: str) -> None:
+    p.add_argument("--expect-sha256", metavar="SHA256", help=help_text)
+
+
+def add_colour_topic(p: argparse.ArgumentParser, help_text: Optional[str] = None) -> None:
+    p.add_argument("--colour-topic", "--color-topic", dest="colour_topic", help=help_text)
 
 
 def add_threads(p: argparse.ArgumentParser, default_help: str) -> None:

@@ -33,8 +33,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--eval-json", help="ascsw-eval JSON whose mIoU fills Table I's Mean IoU column")
     opt.add_format(p, ("md", "csv", "json"))
     p.add_argument("-o", "--out", help="report file (.md/.csv/.json); JSON and SVG plot are written beside it")
-    p.add_argument("--force", action="store_true", help="replace existing report files")
-    p.add_argument("-q", "--quiet", action="store_true")
+    opt.add_force_quiet(p, "existing report files")
     return p
 
 

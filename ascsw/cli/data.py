@@ -34,8 +34,7 @@ def build_parser() -> argparse.ArgumentParser:
     opt.add_workers(ob, "rendering sequences in parallel")
     for s in (td, ob):
         s.add_argument("--seed", type=int, default=2026)
-        s.add_argument("--force", action="store_true", help="replace an existing output folder")
-        s.add_argument("-q", "--quiet", action="store_true")
+        opt.add_force_quiet(s, "an existing output folder")
     return p
 
 

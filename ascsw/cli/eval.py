@@ -31,7 +31,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--label-topic", metavar="TOPIC", help="for a bag: the topic holding the label masks (nonzero = "
                    "cable)")
     opt.deprecated(p, "--mask-topic", "label_topic", "--label-topic TOPIC")
-    p.add_argument("--colour-topic", help="for a bag: the colour topic (default: found by RealSense naming)")
+    opt.add_colour_topic(p, "for a bag: the colour topic (default: found by RealSense naming)")
     opt.add_sw(p, both=True, match_distance=True)
     p.add_argument("--paper-sw", action="store_true", help="use the paper's SW settings (55, 10, (1, 1))")
     p.add_argument("--sweep", action="store_true", help="also sweep SW window x tolerance x kernel, with a plot")
@@ -56,8 +56,7 @@ def build_parser() -> argparse.ArgumentParser:
                    "chunks; needs the [cluster] extra")
     opt.add_format(p)
     p.add_argument("-o", "--out", help="write the report here (the sweep plot goes beside it)")
-    p.add_argument("--force", action="store_true")
-    p.add_argument("-q", "--quiet", action="store_true")
+    opt.add_force_quiet(p, "an existing output")
     return p
 
 

@@ -29,8 +29,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("checkpoint", nargs="?", help="checkpoint file or bundled name (default: bundled ascnet)")
     p.add_argument("-o", "--out", help="bundle folder to write")
     p.add_argument("--verify", metavar="BUNDLE", help="verify an existing bundle instead of exporting")
-    p.add_argument("--expect-sha256", metavar="SHA256", help="with --verify: the manifest.json sha256 the bundle must "
-                   "have (what your robot's config pins); anything else fails")
+    opt.add_expect_sha256(p, "with --verify: the manifest.json sha256 the bundle must have (what your robot's "
+                          "config pins); anything else fails")
     p.add_argument("--profile", default="host", help="device profile (host, orin-nano, orin-nano-4gb, tx1) or .toml")
     p.add_argument("--formats", nargs="+", action=opt.Several, allowed=FORMATS, noun="format", metavar="FORMAT",
                    help=f"{', '.join(FORMATS)}, space or comma separated (default: the profile's)")
@@ -54,8 +54,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--tol", nargs="+", default=[], metavar="PRECISION.MEASURE=VALUE",
                    help="override a parity tolerance, e.g. int8.mask_iou_min=0.9 (export and --verify)")
     p.add_argument("--archive", action="store_true", help="also write DIR.tar.gz")
-    p.add_argument("--force", action="store_true", help="replace an existing output")
-    p.add_argument("-q", "--quiet", action="store_true")
+    opt.add_force_quiet(p, "an existing output")
     return p
 
 

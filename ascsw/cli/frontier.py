@@ -53,8 +53,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--record", action="store_true", help="record the recommendation beside the checkpoint for "
                    "`ascsw-export --profile P`")
     p.add_argument("-o", "--out", help="report stem (default frontier-results/PROFILE-DATE)")
-    p.add_argument("--force", action="store_true", help="replace existing reports")
-    p.add_argument("-q", "--quiet", action="store_true")
+    opt.add_force_quiet(p, "existing reports")
     return p
 
 

@@ -30,7 +30,7 @@ def build_parser() -> argparse.ArgumentParser:
     opt.add_workers(p, "--corpus")
     p.add_argument("--bundle", required=True, help="bundle folder from ascsw-export")
     p.add_argument("-o", "--out", required=True, help="output ROS 2 bag folder (mcap)")
-    p.add_argument("--colour-topic", "--color-topic", dest="colour_topic")
+    opt.add_colour_topic(p)
     p.add_argument("--depth-topic")
     p.add_argument("--info-topic")
     p.add_argument("--pair-tolerance", type=float, default=0.02,
@@ -39,7 +39,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--intrinsics", nargs=4, type=float, metavar=("FX", "FY", "CX", "CY"))
     opt.add_precision(p, several=False, default_help="the bundle's best for this machine")
     opt.add_backend(p, several=False, default_help="OpenVINO on a CPU when installed, else onnxruntime")
-    p.add_argument("--expect-sha256", metavar="SHA256", help="the bundle's manifest.json sha256; anything else is refused")
+    opt.add_expect_sha256(p, "the bundle's manifest.json sha256; anything else is refused")
     opt.add_threads(p, "the backend's")
     opt.add_sw(p, both=False, match_distance=True)
     p.add_argument("--voxel", type=float, default=0.02, help="voxel leaf in metres (0: off)")
@@ -50,8 +50,7 @@ def build_parser() -> argparse.ArgumentParser:
     opt.deprecated(p, "--base-frame", "output_frame", "--output-frame FRAME")
     p.add_argument("--save-masks", action="store_true")
     p.add_argument("--save-overlays", action="store_true")
-    p.add_argument("--force", action="store_true", help="replace an existing output")
-    p.add_argument("-q", "--quiet", action="store_true")
+    opt.add_force_quiet(p, "an existing output")
     return p
 
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 import argparse
 from typing import List, Optional
 
+from ascsw.cli import _options as opt
 from ascsw.cli._common import Bound, check_bounds, run_cli, threads_bound
 from ascsw.runtime.sizes import parse_network_size
 
@@ -32,8 +33,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="also show half the samples zoomed out up to F times (thinner cables, as a mobile camera "
                         "sees them); 1 = off")
     p.add_argument("--half", action="store_true", help="store the checkpoint's weights in fp16")
-    p.add_argument("--force", action="store_true", help="replace an existing checkpoint")
-    p.add_argument("-q", "--quiet", action="store_true")
+    opt.add_force_quiet(p, "an existing checkpoint")
     return p
 
 
