@@ -3,6 +3,7 @@ every number that creates resources (threads, processes, seconds, frames, pixels
 from __future__ import annotations
 
 import dataclasses
+import os
 import sys
 from pathlib import Path
 from typing import Any, Callable, Dict, List, Optional, Sequence
@@ -19,6 +20,9 @@ def run_cli(prog: str, body: Callable[[Optional[List[str]]], int], argv: Optiona
     from ascsw.fsutil import Terminated, exit_cleanly_on_sigterm, is_write_failure, write_failure_message
 
     exit_cleanly_on_sigterm()
+    # FFmpeg's own error lines ("moov atom not found" for an empty .mp4) came before the command's one message; it
+    # reads the level once, at OpenCV's first video, and a user's own setting is kept
+    os.environ.setdefault("OPENCV_FFMPEG_LOGLEVEL", "8")  # AV_LOG_FATAL
     try:
         return int(body(argv) or 0)
     except AscswError as exc:

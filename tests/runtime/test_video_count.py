@@ -45,3 +45,19 @@ def test_a_video_in_a_container_still_reads(tmp_path):
     writer.release()
     source = VideoSource(video)
     assert source.count == 3 and len(list(source.frames())) == 3
+
+
+@pytest.mark.parametrize("content", [b"", b"not a video" * 500])
+def test_a_video_that_does_not_open_is_one_line_without_ffmpegs_own(tmp_path, tiny_bundle, content):
+    """FFmpeg writes its error (moov atom not found) to fd 2 from native code, and reads its log level once per
+    process: so a process of its own."""
+    import subprocess
+    import sys
+
+    video = tmp_path / "empty.mp4"
+    video.write_bytes(content)
+    done = subprocess.run([sys.executable, "-m", "ascsw.cli.run", str(video), "--bundle", str(tiny_bundle), "-o",
+                           str(tmp_path / "out"), "-q"], capture_output=True, text=True, timeout=120)
+    assert done.returncode == 1
+    assert done.stderr.strip().splitlines() == [f"ascsw-run: error: cannot open video {video}: unreadable or an "
+                                                "unsupported codec"], done.stderr
