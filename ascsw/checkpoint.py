@@ -52,6 +52,7 @@ def load(path: Path | str, architecture: Optional[str] = None, strict: bool = Tr
     only for bare state_dicts, which carry no description of themselves.
     """
     from ascsw.models import ModelConfig, create_model
+    from ascsw.runtime.contract import BundleFormatError, with_fix
 
     if not Path(path).exists() and str(path) in list_bundled():
         path = bundled(str(path))
@@ -67,7 +68,11 @@ def load(path: Path | str, architecture: Optional[str] = None, strict: bool = Tr
         if info.get("format") != FORMAT or version > FORMAT_VERSION:
             raise AscswError(f"{path}: checkpoint format {info.get('format')} v{info.get('format_version')} "
                              f"is newer than this ascsw reads (v{FORMAT_VERSION}); upgrade ascsw")
-        config = ModelConfig.from_dict(info["config"])
+        try:
+            config = ModelConfig.from_dict(info["config"], f"{path}: its config")
+        except BundleFormatError as exc:
+            raise with_fix(exc, "the file was edited or damaged: use the checkpoint as ascsw-train or "
+                                "ascsw.checkpoint.save wrote it") from None
         if architecture and architecture != config.architecture:
             raise AscswError(f"{path} is a {config.architecture!r} checkpoint, not {architecture!r}")
         model = create_model(config.architecture, **config.options)
@@ -105,7 +110,7 @@ def operating_points_path(checkpoint_path: Path | str) -> Path:
 def operating_points(checkpoint_path: Path | str) -> Dict[str, Dict[str, Any]]:
     """Per device profile, the operating point ascsw-frontier chose for a checkpoint (input size, resize, SW and
     how it was chosen), which ``ascsw-export --profile P`` uses unless ``--input-size`` is given."""
-    from ascsw.runtime.contract import RESIZE_POLICIES, SWSettings, check_preprocessing
+    from ascsw.runtime.contract import RESIZE_POLICIES, BundleFormatError, SWSettings, check_preprocessing, with_fix
 
     path = operating_points_path(checkpoint_path)
     if not path.is_file():
@@ -121,12 +126,15 @@ def operating_points(checkpoint_path: Path | str) -> Dict[str, Dict[str, Any]]:
         where = f"{path}: profiles.{profile}"
         if not isinstance(p, dict) or not isinstance(p.get("provenance"), dict):
             raise AscswError(f"{where} needs `input_size`, `sw` and a `provenance` object")
-        size = check_preprocessing({"input_size": p.get("input_size"), "classes": ["background", "cable"],
-                                    "mean": [0, 0, 0], "std": [1, 1, 1]}, where)["input_size"]
+        try:
+            size = check_preprocessing({"input_size": p.get("input_size"), "classes": ["background", "cable"],
+                                        "mean": [0, 0, 0], "std": [1, 1, 1]}, where)["input_size"]
+            sw = None if p.get("sw") is None else SWSettings.from_dict(p["sw"], f"{where}.sw").to_dict()
+        except BundleFormatError as exc:
+            raise with_fix(exc, "re-run ascsw-frontier --record or remove it") from None
         resize = p.get("resize", "stretch")
         if resize not in RESIZE_POLICIES:
             raise AscswError(f"{where}: resize {resize!r} is not one of {', '.join(RESIZE_POLICIES)}")
-        sw = None if p.get("sw") is None else SWSettings.from_dict(p["sw"], f"{where}.sw").to_dict()
         out[profile] = {"input_size": list(size), "resize": resize, "sw": sw, "provenance": p["provenance"],
                         **{k: p[k] for k in ("precision", "backend") if isinstance(p.get(k), str)}}
     return out

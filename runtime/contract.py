@@ -77,9 +77,18 @@ def parse_version(value: Any, where: str) -> Tuple[int, int]:
 
 # ---- field checks: each names the field and what it must be --------------------------------------------------
 
+BUNDLE_FIX = "re-export the bundle or fix the file"
+
+
 def _fail(where: str, key: str, want: str, got: Any) -> BundleFormatError:
     shown = repr(got)
-    return BundleFormatError(f"{where}: `{key}` must be {want}, got {shown[:80]}; re-export the bundle or fix the file")
+    return BundleFormatError(f"{where}: `{key}` must be {want}, got {shown[:80]}; {BUNDLE_FIX}")
+
+
+def with_fix(exc: BundleFormatError, fix: str) -> AscswError:
+    """The same message with another fix, for the documents these checks also serve that are not a bundle's (a
+    checkpoint's config, a recorded operating point): "re-export the bundle" would send a user the wrong way."""
+    return AscswError(str(exc).replace(BUNDLE_FIX, fix))
 
 
 def _mapping(d: Any, where: str) -> Dict[str, Any]:
@@ -92,7 +101,7 @@ def _get(d: Dict[str, Any], key: str, where: str, default: Any = dataclasses.MIS
     if key in d:
         return d[key]
     if default is dataclasses.MISSING:
-        raise BundleFormatError(f"{where}: `{key}` is missing; re-export the bundle or fix the file")
+        raise BundleFormatError(f"{where}: `{key}` is missing; {BUNDLE_FIX}")
     return default
 
 

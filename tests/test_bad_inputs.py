@@ -22,6 +22,13 @@ def write_safetensors(path, ascsw_meta):
     # an adversarial pass: int() of these had been a ValueError / TypeError traceback in every command
     (json.dumps({"format": "ascsw-checkpoint", "format_version": "abc", "config": {}}), "'abc', not an integer"),
     (json.dumps({"format": "ascsw-checkpoint", "format_version": [1], "config": {}}), r"\[1\], not an integer"),
+    # checked like a bundle's metadata, but named as the checkpoint's, with a checkpoint's fix
+    (json.dumps({"format": "ascsw-checkpoint", "format_version": 1, "config": {"architecture": "ascnet", "mean": "x"}}),
+     r"c\.safetensors: its config: `mean` must be 3 finite numbers, got 'x'; the file was edited or damaged: use the "
+     r"checkpoint as ascsw-train"),
+    (json.dumps({"format": "ascsw-checkpoint", "format_version": 1,
+                 "config": {"architecture": "ascnet", "sw": {"kernel": [3, 3], "window": 0, "tolerance": 2}}}),
+     r"its config\.sw: `window` must be .*; the file was edited or damaged"),
 ])
 def test_checkpoint_metadata_that_is_not_usable(tmp_path, meta, words):
     pytest.importorskip("safetensors")
@@ -29,8 +36,9 @@ def test_checkpoint_metadata_that_is_not_usable(tmp_path, meta, words):
 
     path = tmp_path / "c.safetensors"
     write_safetensors(path, meta)
-    with pytest.raises(AscswError, match=words):
+    with pytest.raises(AscswError, match=words) as refused:
         checkpoint.load(path)
+    assert "re-export the bundle" not in str(refused.value)
 
 
 @pytest.mark.parametrize("change, words", [
@@ -156,3 +164,17 @@ def test_a_folder_named_like_an_image_is_one_message_not_a_traceback(tmp_path):
     (tmp_path / "x.png").mkdir()
     with pytest.raises(AscswError, match="x.png is not a regular file"):
         read_image_file(tmp_path / "x.png")
+
+
+@pytest.mark.parametrize("point, words", [
+    ({"input_size": [7, 7], "sw": None}, r"profiles\.orin-nano: `input_size` must be"),
+    ({"input_size": [224, 224], "sw": {"kernel": [3, 3], "window": 0, "tolerance": 2}},
+     r"profiles\.orin-nano\.sw: `window`"),
+])
+def test_a_recorded_operating_point_that_is_not_usable_says_to_record_it_again(tmp_path, point, words):
+    from ascsw.checkpoint import operating_points
+
+    (tmp_path / "c.operating_points.json").write_text(json.dumps(
+        {"profiles": {"orin-nano": {**point, "provenance": {}}}}))
+    with pytest.raises(AscswError, match=words + ".*; re-run ascsw-frontier --record or remove it$"):
+        operating_points(tmp_path / "c.safetensors")
