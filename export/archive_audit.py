@@ -11,10 +11,11 @@ from __future__ import annotations
 import ast
 import collections
 import io
+import pickle
 import pickletools
 import re
 import zipfile
-from typing import Any, List, Tuple
+from typing import Any, Dict, List, Tuple
 
 from ascsw.errors import AscswError
 
@@ -39,12 +40,17 @@ PT2_ENTRIES = re.compile(r"[^/]+/(data/weights/(weight_\d+|model_weights_config\
                          r"|\.data/version|\.data/serialization_id)")
 PT2_CONFIGS = re.compile(r"[^/]+/data/(weights|constants)/model_(weights|constants)_config\.json")
 PT2_GRAPH = re.compile(r"[^/]+/models/model\.json")
+PT2_PAYLOAD = re.compile(r"(weight|tensor)_\d+")
 # The graph JSON is code too: torch.export.load hands every symbolic size's expr_str to sympy.sympify (an eval;
 # torch/_export/serde/serialize.py), resolves a node's target by attribute from the torch module (any function
 # reachable from it, os.system through torch.serialization.os, runs on the forward pass) and execs guards_code
 # (torch/export/_unlift.py). Our exports have static shapes, no guards and only TENSOR_OPERATORS.
-PT2_TARGET = re.compile(r"torch\.ops\.aten\.([A-Za-z0-9_]+)\.[A-Za-z0-9_]+")
+PT2_TARGET = re.compile(r"torch\.ops\.aten\.([A-Za-z0-9_]+)\.[A-Za-z][A-Za-z0-9_]*")  # an overload: no __dunder__
 SYMBOLIC_KEYS = ("as_expr", "expr_str", "as_custom_obj")
+# the kinds of argument a node of ours passes (values, not operators, graphs or objects)
+PT2_ARGUMENTS = frozenset({"as_none", "as_bool", "as_bools", "as_int", "as_ints", "as_float", "as_floats",
+                           "as_string", "as_strings", "as_tensor", "as_tensors", "as_optional_tensors",
+                           "as_scalar_type", "as_memory_format", "as_layout", "as_device"})
 MAX_GRAPH_BYTES = 64 << 20  # the default model's graph is 0.35 MB
 
 # What torch.jit.save writes for a traced, frozen module: the module's pickles, tensor bytes, the code with its debug
@@ -64,9 +70,19 @@ TS_CONSTANT = re.compile(r"c\d+")
 # The pickles are read by TorchScript's own unpickler, which builds TorchScript classes and tensors; the globals they
 # name are checked all the same (pickletools only parses; nothing is built): the tensor rebuilders, the storages,
 # TorchScript's list builders and the classes that the archive's own code defines.
-TS_GLOBALS = re.compile(r"torch\._utils _rebuild_tensor_v2|collections OrderedDict|torch [A-Za-z0-9]+Storage"
-                        r"|torch\.jit\._pickle build_[a-z]+list")
+STORAGE_BYTES = {"FloatStorage": 4, "DoubleStorage": 8, "HalfStorage": 2, "BFloat16Storage": 2, "LongStorage": 8,
+                 "IntStorage": 4, "ShortStorage": 2, "CharStorage": 1, "ByteStorage": 1, "BoolStorage": 1}
+TS_GLOBALS = re.compile(r"torch\._utils _rebuild_tensor_v2|collections OrderedDict|torch\.jit\._pickle build_[a-z]+list"
+                        r"|torch (" + "|".join(STORAGE_BYTES) + ")")
+REBUILD_TENSOR = "torch._utils _rebuild_tensor_v2"
+# TorchScript's importer maps each storage the pickles declare over its record without comparing their sizes (a
+# record shorter than its storage is read, and written, out of bounds): each is compared here. Its debug source
+# ranges are read without bounds checks too, when a forward fails; they serve only error messages, so the loader
+# leaves them out of what torch opens.
+TS_STORAGE_DIRS = {"data.pkl": "data", "constants.pkl": "constants"}
+TS_DEBUG = re.compile(r"code/.+\.debug_pkl")
 MAX_CODE_BYTES = 16 << 20  # the default model's code is 0.03 MB
+MAX_ENTRY_BYTES = 1 << 30  # the default model's largest tensor is 1.3 MB
 
 
 def open_archive(data: bytes, name: str, kind: str) -> Tuple[zipfile.ZipFile, List[str], str]:
@@ -81,7 +97,16 @@ def open_archive(data: bytes, name: str, kind: str) -> Tuple[zipfile.ZipFile, Li
     if len(entries) != len(set(entries)) or len(roots) != 1:
         raise AscswError(f"{name}: refused: its entries are duplicated or under {len(roots)} roots, which an ascsw "
                          f"export never writes; {FIX}")
+    first = min(info.header_offset for info in archive.infolist())
+    if first:  # zipfile reads past bytes put in front of an archive, torch's reader does not: two archives in one
+        raise AscswError(f"{name}: refused: {first} bytes come before its first entry, which torch's archive reader "
+                         f"and this check would read differently; {FIX}")
     return archive, entries, roots.pop()
+
+
+def records_of(archive: zipfile.ZipFile, entries: List[str], root: str, name: str, kind: str) -> Dict[str, bytes]:
+    """Every entry's bytes by its name under the root: what was checked, and what the loader gives torch."""
+    return {e[len(root) + 1:]: read_entry(archive, e, name, kind, MAX_ENTRY_BYTES) for e in entries}
 
 
 def read_entry(archive: zipfile.ZipFile, entry: str, name: str, kind: str, limit: int) -> bytes:
@@ -96,12 +121,13 @@ def read_entry(archive: zipfile.ZipFile, entry: str, name: str, kind: str, limit
     return data
 
 
-def check_pt2_archive(data: bytes, name: str) -> None:
-    """Refuse a .pt2 whose loading or running would do more than compute on tensors (see PT2_ENTRIES)."""
+def check_pt2_archive(data: bytes, name: str) -> Dict[str, bytes]:
+    """The records of a .pt2 whose loading and running only compute on tensors (see PT2_ENTRIES); any other is
+    refused."""
     from ascsw.runtime.documents import MAX_METADATA_BYTES, load_json
 
     kind = "torch.export"
-    archive, entries, _ = open_archive(data, name, kind)
+    archive, entries, root = open_archive(data, name, kind)
     for entry in entries:
         if not PT2_ENTRIES.fullmatch(entry):
             raise AscswError(f"{name}: refused: it holds {entry!r}, which an ascsw export never writes and "
@@ -115,10 +141,12 @@ def check_pt2_archive(data: bytes, name: str) -> None:
             payloads = config.get("config") if isinstance(config, dict) else None
             if not isinstance(payloads, dict) or not all(isinstance(p, dict) for p in payloads.values()):
                 raise AscswError(f"{name}: {entry} is not a torch.export payload config; {FIX}")
-            pickled = sorted(k for k, p in payloads.items() if p.get("use_pickle") is not False)
-            if pickled:
-                raise AscswError(f"{name}: refused: {entry} has {pickled[0]} stored as a pickle, which would run "
-                                 f"code when loaded (an ascsw export stores raw tensors); {FIX}")
+            pickled = sorted(k for k, p in payloads.items() if p.get("use_pickle") is not False
+                             or not (isinstance(p.get("path_name"), str) and PT2_PAYLOAD.fullmatch(p["path_name"])))
+            if pickled:  # a path named opaque_obj_N or custom_obj_N is unpickled whatever use_pickle says
+                raise AscswError(f"{name}: refused: {entry} has {pickled[0]} stored as a pickle or an object, which "
+                                 f"would run code when loaded (an ascsw export stores raw tensors); {FIX}")
+    return records_of(archive, entries, root, name, kind)
 
 
 def _check_pt2_graph(program: Any, name: str) -> None:
@@ -138,6 +166,10 @@ def _check_pt2_graph(program: Any, name: str) -> None:
                 raise AscswError(f"{name}: refused: its graph has symbolic values ({symbolic}), which torch evaluates "
                                  f"as code when loading (an ascsw export has static shapes and no custom objects); "
                                  f"{FIX}")
+            kind = next((k for k in item if k.startswith("as_") and k not in PT2_ARGUMENTS), None)
+            if kind:
+                raise AscswError(f"{name}: refused: its graph passes an argument of kind {kind[:40]!r}, which a node "
+                                 f"of an ascsw export never does (only tensors and plain values); {FIX}")
             target = item.get("target") if "inputs" in item and "outputs" in item else None  # a graph node
             if target is not None:
                 match = PT2_TARGET.fullmatch(target) if isinstance(target, str) else None
@@ -152,40 +184,145 @@ def _refuse_operator(name: str, operator: str) -> None:
                      f"{FIX}")
 
 
-def check_torchscript_archive(data: bytes, name: str) -> None:
-    """Refuse a TorchScript archive with entries, code or pickled globals that the traced, frozen module of an ascsw
-    export never has (see TS_SYNTAX and TS_GLOBALS)."""
+def check_torchscript_archive(data: bytes, name: str) -> Dict[str, bytes]:
+    """The records of a TorchScript archive that holds what the traced, frozen module of an ascsw export holds (see
+    TS_SYNTAX, TS_GLOBALS and TS_STORAGE_DIRS); any other is refused."""
     kind = "TorchScript"
-    archive, entries, _ = open_archive(data, name, kind)
+    archive, entries, root = open_archive(data, name, kind)
     for entry in entries:
         if not TS_ENTRIES.fullmatch(entry):
             raise AscswError(f"{name}: refused: it holds {entry!r}, which an ascsw export never writes; {FIX}")
+    records = records_of(archive, entries, root, name, kind)
     classes = set()
-    for entry in entries:
-        code = TS_CODE.fullmatch(entry)
+    for entry, source in records.items():
+        code = TS_CODE.fullmatch(f"{root}/{entry}")
         if code:
-            source = read_entry(archive, entry, name, kind, MAX_CODE_BYTES)
+            if len(source) > MAX_CODE_BYTES:
+                raise AscswError(f"{name}: {entry} is over {MAX_CODE_BYTES >> 20} MB of code, far more than an ascsw "
+                                 f"export writes; {FIX}")
             try:
                 tree = ast.parse(source.decode("utf-8"), entry)
-            except (SyntaxError, ValueError) as exc:  # ValueError: undecodable, or NUL bytes
-                raise AscswError(f"{name}: {entry} is not TorchScript code ({exc}); {FIX}") from None
+            except (SyntaxError, ValueError, RecursionError, MemoryError) as exc:  # ValueError: undecodable, NUL
+                raise AscswError(f"{name}: {entry} is not TorchScript code ({type(exc).__name__}: "
+                                 f"{str(exc)[:80]}); {FIX}") from None
             classes.add(code.group(1).replace("/", ".") + " " + _check_torchscript_code(tree, name, entry))
-    for entry in entries:
-        if TS_PICKLE.fullmatch(entry):
-            _check_pickle_globals(read_entry(archive, entry, name, kind, MAX_CODE_BYTES), classes, name, entry)
+    for entry, pickled in records.items():
+        if TS_PICKLE.fullmatch(f"{root}/{entry}"):
+            _check_pickle_globals(pickled, classes, name, entry)
+        if entry in TS_STORAGE_DIRS:
+            _check_storages(pickled, classes, records, TS_STORAGE_DIRS[entry], name, entry)
+    return records
 
 
 def _check_pickle_globals(data: bytes, classes: set, name: str, entry: str) -> None:
     try:
         ops = [(op.name, arg) for op, arg, _ in pickletools.genops(data)]
-    except (ValueError, EOFError, UnicodeDecodeError) as exc:  # genops parses: a damaged pickle raises, none runs
-        raise AscswError(f"{name}: {entry} is not a readable pickle ({exc}); {FIX}") from None
+    except Exception as exc:  # noqa: BLE001 - genops only parses; whatever a damaged pickle raises, nothing runs
+        raise AscswError(f"{name}: {entry} is not a readable pickle ({type(exc).__name__}: {str(exc)[:80]}); "
+                         f"{FIX}") from None
     for op, arg in ops:
         if op in ("STACK_GLOBAL", "INST", "OBJ") or (op == "GLOBAL" and not (arg in classes
                                                                               or TS_GLOBALS.fullmatch(arg))):
             what = f"the global {arg!r}" if op == "GLOBAL" else f"a {op} opcode"
             raise AscswError(f"{name}: refused: {entry} names {what}, which an ascsw export never pickles and "
                              f"torch.jit.load would build; {FIX}")
+
+
+class _Record:
+    """What a checked pickle's global becomes here: its arguments, kept; nothing it names is imported or run."""
+    made: List[Any] = []
+    qualname = ""
+
+    def __new__(cls, *args: Any) -> "_Record":
+        record = super().__new__(cls)
+        record.args, record.items = _frozen(args), []
+        cls.made.append(record)
+        return record
+
+    def __init__(self, *args: Any) -> None:
+        pass
+
+    def __setstate__(self, state: Any) -> None:
+        pass
+
+    def __setitem__(self, key: Any, value: Any) -> None:
+        self.items.append(key)
+
+    def append(self, value: Any) -> None:
+        self.items.append(value)
+
+    def extend(self, values: Any) -> None:
+        self.items.extend(values)
+
+
+class _Storage:
+    __slots__ = ("kind", "key", "numel")  # no __dict__: a pickle's BUILD cannot change what was declared
+
+    def __init__(self, kind: str, key: str, numel: int):
+        self.kind, self.key, self.numel = kind, key, numel
+
+
+def _frozen(value: Any) -> Any:
+    """The value as it is now: torch's unpickler uses a call's arguments at once, before later opcodes could append
+    to a list among them."""
+    if isinstance(value, (list, tuple)):
+        return tuple(_frozen(v) for v in value)
+    return value
+
+
+class _StructureReader(pickle.Unpickler):
+    def __init__(self, data: bytes, classes: set):
+        super().__init__(io.BytesIO(data))
+        self.classes, self.storages, self.made = classes, [], []
+
+    def find_class(self, module: str, name: str) -> Any:
+        qualname = f"{module} {name}"
+        if qualname not in self.classes and not TS_GLOBALS.fullmatch(qualname):
+            raise pickle.UnpicklingError(f"the global {qualname!r}")
+        return type(name, (_Record,), {"qualname": qualname, "made": self.made})
+
+    def persistent_load(self, pid: Any) -> Any:
+        if not (isinstance(pid, tuple) and len(pid) == 5 and pid[0] == "storage" and isinstance(pid[1], type)
+                and issubclass(pid[1], _Record) and isinstance(pid[2], str) and isinstance(pid[4], int)):
+            raise pickle.UnpicklingError(f"a persistent id {str(pid)[:60]} that is not a storage")
+        storage = _Storage(pid[1].qualname.split(" ")[-1], pid[2], pid[4])
+        self.storages.append(storage)
+        return storage
+
+
+def _check_storages(data: bytes, classes: set, records: Dict[str, bytes], folder: str, name: str,
+                    entry: str) -> None:
+    """Each storage the pickle declares is exactly its record's size, and each tensor lies inside its storage."""
+    reader = _StructureReader(data, classes)
+    try:
+        reader.load()
+    except Exception as exc:  # noqa: BLE001 - nothing a hostile pickle names is run here (see _Record)
+        raise AscswError(f"{name}: {entry} is not a pickle an ascsw export writes ({type(exc).__name__}: "
+                         f"{str(exc)[:80]}); {FIX}") from None
+    for storage in reader.storages:
+        record = records.get(f"{folder}/{storage.key}")
+        want = storage.numel * STORAGE_BYTES.get(storage.kind, 0)
+        if record is None or storage.numel < 0 or len(record) != want:
+            got = "no record" if record is None else f"{len(record)} bytes"
+            raise AscswError(f"{name}: refused: {entry} declares a {storage.kind} of {storage.numel} elements in "
+                             f"{folder}/{storage.key}, which holds {got}: torch would read and write past it; {FIX}")
+    for call in reader.made:
+        if call.qualname == REBUILD_TENSOR and not _inside_storage(call.args):
+            raise AscswError(f"{name}: refused: {entry} places a tensor outside its storage "
+                             f"({str(call.args[1:4])[:80]}); {FIX}")
+
+
+def _inside_storage(args: tuple) -> bool:
+    if len(args) < 4 or not isinstance(args[0], _Storage):
+        return False
+    storage, offset, size, stride = args[:4]
+    if not (isinstance(size, tuple) and isinstance(stride, tuple) and len(size) == len(stride)):
+        return False
+    if not all(isinstance(n, int) and not isinstance(n, bool) and n >= 0 for n in (offset, *size, *stride)):
+        return False
+    if 0 in size:
+        return offset <= storage.numel
+    return offset + sum((n - 1) * step for n, step in zip(size, stride)) < storage.numel
 
 
 def _check_torchscript_code(tree: ast.Module, name: str, entry: str) -> str:

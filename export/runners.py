@@ -50,16 +50,25 @@ class EngineRunner:
 
 
 class TorchRunner:
-    def __init__(self, module, metadata: Dict[str, Any]):
-        self.module = module
+    def __init__(self, module, metadata: Dict[str, Any], name: str = "the artifact"):
+        self.module, self.name = module, name
         self.metadata = ModelMetadata.from_dict(metadata, "embedded metadata")
         self.backend, self.device, self.inference_precision = "torch", "CPU", "fp32"
 
     def infer(self, x: np.ndarray) -> np.ndarray:
         import torch
 
-        with torch.no_grad():
-            return self.module(torch.from_numpy(np.ascontiguousarray(x))).numpy()
+        try:
+            with torch.no_grad():
+                out = self.module(torch.from_numpy(np.ascontiguousarray(x)))
+        except Exception as exc:  # noqa: BLE001 - a damaged program fails in the interpreter; one message
+            first = (str(exc).strip().splitlines() or [""])[0][:200]
+            raise AscswError(f"{self.name}: its program fails on the parity frames ({type(exc).__name__}: {first}); "
+                             "re-export the bundle with ascsw-export") from None
+        if not isinstance(out, torch.Tensor):
+            raise AscswError(f"{self.name}: its program returns a {type(out).__name__}, not a tensor of logits; "
+                             "re-export the bundle with ascsw-export")
+        return out.numpy()
 
 
 def torch_available() -> bool:
@@ -83,5 +92,5 @@ def runner_for(artifact: ArtifactEntry, files, threads: int = 2, backend: str = 
                              "(pip install torch==2.13.0, then pip install 'ascsw[export]')")
         from ascsw.export.torch_artifacts import load
 
-        return TorchRunner(*load(artifact.format, model, name))
+        return TorchRunner(*load(artifact.format, model, name), name)
     raise AscswError(f"no runner for format {artifact.format}")

@@ -16,7 +16,7 @@ from typing import Any, Dict, Iterator, Tuple
 import torch
 
 from ascsw.errors import AscswError
-from ascsw.export.archive_audit import check_pt2_archive, check_torchscript_archive
+from ascsw.export.archive_audit import TS_DEBUG, check_pt2_archive, check_torchscript_archive
 
 META_FILE = "ascsw.json"
 
@@ -61,24 +61,43 @@ def _weights_only_unpickling() -> Iterator[None]:
 
 def load(fmt: str, data: bytes, name: str = "the artifact") -> Tuple[Any, Dict[str, Any]]:
     """(module, metadata) of a TorchScript or torch.export artifact from its bytes (already hash-checked), once the
-    archive holds nothing but what an ascsw export writes (export/archive_audit.py)."""
+    archive holds nothing but what an ascsw export writes (export/archive_audit.py). torch opens a copy written
+    from exactly the records that were checked, so that no reading of the file but the checked one is loaded."""
     extra = {META_FILE: ""}
-    if fmt == "torchscript":
-        check_torchscript_archive(data, name)
-        module = torch.jit.load(io.BytesIO(data), map_location="cpu", _extra_files=extra)
-    else:
-        check_pt2_archive(data, name)
-        try:
+    try:
+        if fmt == "torchscript":
+            records = check_torchscript_archive(data, name)
+            checked = _written({k: v for k, v in records.items() if not TS_DEBUG.fullmatch(k)})
+            module = torch.jit.load(io.BytesIO(checked), map_location="cpu", _extra_files=extra)
+        else:
+            checked = _written(check_pt2_archive(data, name))
             with _weights_only_unpickling():
-                module = torch.export.load(io.BytesIO(data), extra_files=extra).module()
-        except pickle.UnpicklingError as exc:
-            first = str(exc).splitlines()[0]
-            raise AscswError(f"{name}: refused: its example inputs hold Python objects that would run code when "
-                             f"unpickled ({first}); re-export the bundle with ascsw-export") from None
+                module = torch.export.load(io.BytesIO(checked), extra_files=extra).module()
+    except pickle.UnpicklingError as exc:
+        first = str(exc).splitlines()[0]
+        raise AscswError(f"{name}: refused: its example inputs hold Python objects that would run code when "
+                         f"unpickled ({first}); re-export the bundle with ascsw-export") from None
+    except AscswError:
+        raise
+    except Exception as exc:  # noqa: BLE001 - torch's loaders raise many types on a damaged file; each is one message
+        first = (str(exc).strip().splitlines() or [""])[0][:200]
+        raise AscswError(f"{name}: torch cannot load it ({type(exc).__name__}: {first}); re-export the bundle with "
+                         "ascsw-export") from None
     from ascsw.runtime.documents import MAX_METADATA_BYTES, load_json
 
     return module, load_json(extra[META_FILE], f"the {fmt} artifact's embedded metadata", MAX_METADATA_BYTES,
                              "re-export the bundle")
+
+
+def _written(records: Dict[str, bytes]) -> bytes:
+    """An archive of these records by torch's own writer (its readers need that writer's alignment)."""
+    out = io.BytesIO()
+    writer = torch._C.PyTorchFileWriter(out)
+    for entry, data in records.items():
+        writer.write_record(entry, data, len(data))
+    writer.write_end_of_file()
+    del writer  # the writer finishes the archive when it is destroyed
+    return out.getvalue()
 
 
 def load_torchscript(path: Path):

@@ -153,3 +153,76 @@ def test_the_code_edits_keep_an_otherwise_untouched_archive_loadable(tiny_bundle
 def test_a_damaged_torchscript_is_one_message(tiny_bundle):
     with pytest.raises(AscswError, match="not a readable TorchScript archive"):
         load("torchscript", (tiny_bundle / "model.ts").read_bytes()[:1000], "model.ts")
+
+
+def test_a_constant_record_shorter_than_its_storage_is_refused(tiny_bundle, tmp_path):
+    """TorchScript maps the storage constants.pkl declares over the record without comparing sizes: the weights
+    are then read (and can be written) past the record's end (a helper's adversarial pass read heap pointers
+    out of them, and crashed the process)."""
+    def cut(records):
+        records["constants/0"] = records["constants/0"][:4]
+
+    data = rewritten((tiny_bundle / "model.ts").read_bytes(), cut, tmp_path / "m.ts")
+    torch.jit.load(io.BytesIO(data))  # unguarded, torch loads it without a word (its forward is not run here)
+    with pytest.raises(AscswError, match=r"constants\.pkl declares a FloatStorage of \d+ elements in constants/0, "
+                                         r"which holds 4 bytes"):
+        load("torchscript", data, "model.ts")
+
+
+def test_torch_never_reads_the_debug_source_ranges(tiny_bundle, tmp_path):
+    """TorchScript reads them unchecked when a forward fails (a crafted index crashed the process); they serve only
+    error messages, so the loader leaves them out of what torch opens."""
+    import pickle
+
+    def change(records):
+        code = next(k for k in records if k.endswith(".py"))
+        records[code] = before_return(lambda out: [f"return torch.add({out}, torch.size(x, 9))"])(
+            records[code].decode()).encode()  # a forward that always fails
+        records[code + ".debug_pkl"] = pickle.dumps((0, ((1, 2), 3, 4)), protocol=2)  # not source ranges
+
+    data = rewritten((tiny_bundle / "model.ts").read_bytes(), change, tmp_path / "m.ts")
+    with pytest.raises(RuntimeError, match="INTERNAL ASSERT FAILED"):  # unguarded: torch read the ranges
+        torch.jit.load(io.BytesIO(data))(torch.zeros(1, 3, 224, 224))
+    module, _ = load("torchscript", data, "model.ts")
+    with pytest.raises(RuntimeError, match="Dimension out of range"):
+        module(torch.zeros(1, 3, 224, 224))
+
+
+def two_archives_in_one(front: bytes, back: bytes) -> bytes:
+    """``front``'s entries, then ``back``'s (the same layout) and back's end record only. Python's zipfile takes
+    the bytes before the entries its end record places as a prefix and reads ``back``; torch's reader does not
+    shift, and reads ``front``'s entries at the same offsets."""
+    assert len(front) == len(back)
+    end = back.rindex(b"PK\x05\x06")
+    return front[:end] + back[:end] + back[end:]
+
+
+def test_two_archives_in_one_file_are_refused(tiny_bundle, tmp_path):
+    """A helper's adversarial pass: zipfile checked a genuine archive while torch loaded another from the same
+    file. Here the one torch loads overwrites a file through from_file."""
+    import zipfile
+
+    victim = tmp_path / "victim"
+    victim.write_bytes(ORIGINAL)
+    original = (tiny_bundle / "model.ts").read_bytes()
+    (tmp_path / "a").mkdir()
+    (tmp_path / "b").mkdir()  # one archive name (the writer names the root after the file), so one layout
+    evil = rewritten(original, writes_through_from_file(victim), tmp_path / "a" / "m.ts")
+    size = len(zipfile.ZipFile(io.BytesIO(evil)).read(next(n for n in zipfile.ZipFile(io.BytesIO(evil)).namelist()
+                                                           if n.endswith(".py"))))
+
+    def padded(records):  # the genuine code, padded with a comment to the evil code's length
+        code = next(k for k in records if k.endswith(".py"))
+        records[code] += b"\n#" + b"x" * (size - len(records[code]) - 2)
+        del records[code + ".debug_pkl"]
+
+    genuine = rewritten(original, padded, tmp_path / "b" / "m.ts")
+    data = two_archives_in_one(evil, genuine)
+    seen = zipfile.ZipFile(io.BytesIO(data))
+    assert b"from_file" not in b"".join(seen.read(n) for n in seen.namelist() if n.endswith(".py"))
+    torch.jit.load(io.BytesIO(data))(torch.zeros(1, 3, 224, 224))  # unguarded: torch reads the other archive
+    assert victim.read_bytes() != ORIGINAL, "the crafted file is not an attack: the test proves nothing"
+    victim.write_bytes(ORIGINAL)
+    with pytest.raises(AscswError, match="bytes come before its first entry"):
+        load("torchscript", data, "model.ts")
+    assert victim.read_bytes() == ORIGINAL
