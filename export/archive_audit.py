@@ -2,9 +2,9 @@
 
 A bundle's hashes say only that its files are the ones its manifest lists: a manifest rewritten with the file passes
 them. Loading and running an artifact (``ascsw-export --verify`` does both) must then not be where a crafted file runs
-code or writes files. Each archive is read here as a zip, without torch and without unpickling anything, and refused
+code or writes files. Each archive is read here as a zip, without torch, nothing it names imported or run, and refused
 unless it holds only what an ascsw export writes: the entries torch writes for our modules, and a program made of the
-tensor operators our networks use.
+tensor operators our networks use. torch then opens a copy written from exactly the records checked here.
 """
 from __future__ import annotations
 
@@ -68,8 +68,8 @@ TS_SYNTAX = (ast.Module, ast.ClassDef, ast.FunctionDef, ast.arguments, ast.arg, 
 TS_CLASS_FIELDS = ("__parameters__", "__buffers__")
 TS_CONSTANT = re.compile(r"c\d+")
 # The pickles are read by TorchScript's own unpickler, which builds TorchScript classes and tensors; the globals they
-# name are checked all the same (pickletools only parses; nothing is built): the tensor rebuilders, the storages,
-# TorchScript's list builders and the classes that the archive's own code defines.
+# name are checked all the same: the tensor rebuilders, the storages, TorchScript's list builders and the classes
+# that the archive's own code defines. Here they are parsed (pickletools) and rebuilt as inert records (_Record).
 STORAGE_BYTES = {"FloatStorage": 4, "DoubleStorage": 8, "HalfStorage": 2, "BFloat16Storage": 2, "LongStorage": 8,
                  "IntStorage": 4, "ShortStorage": 2, "CharStorage": 1, "ByteStorage": 1, "BoolStorage": 1}
 TS_GLOBALS = re.compile(r"torch\._utils _rebuild_tensor_v2|collections OrderedDict|torch\.jit\._pickle build_[a-z]+list"
@@ -82,7 +82,8 @@ REBUILD_TENSOR = "torch._utils _rebuild_tensor_v2"
 TS_STORAGE_DIRS = {"data.pkl": "data", "constants.pkl": "constants"}
 TS_DEBUG = re.compile(r"code/.+\.debug_pkl")
 MAX_CODE_BYTES = 16 << 20  # the default model's code is 0.03 MB
-MAX_ENTRY_BYTES = 1 << 30  # the default model's largest tensor is 1.3 MB
+MAX_ENTRY_BYTES = 1 << 30  # the default model's largest tensor is 3.7 MB
+MAX_INFLATED_BYTES = 64 << 20  # torch compresses only TorchScript's code: the default model's is 0.06 MB
 
 
 def open_archive(data: bytes, name: str, kind: str) -> Tuple[zipfile.ZipFile, List[str], str]:
@@ -97,6 +98,10 @@ def open_archive(data: bytes, name: str, kind: str) -> Tuple[zipfile.ZipFile, Li
     if len(entries) != len(set(entries)) or len(roots) != 1:
         raise AscswError(f"{name}: refused: its entries are duplicated or under {len(roots)} roots, which an ascsw "
                          f"export never writes; {FIX}")
+    inflated = sum(i.file_size for i in archive.infolist() if i.compress_type != zipfile.ZIP_STORED)
+    if inflated > MAX_INFLATED_BYTES:  # what is stored is bounded by the file itself, what is compressed is not
+        raise AscswError(f"{name}: refused: its compressed entries would inflate to {inflated >> 20} MB, far more "
+                         f"than an ascsw export compresses; {FIX}")
     first = min(info.header_offset for info in archive.infolist())
     if first:  # zipfile reads past bytes put in front of an archive, torch's reader does not: two archives in one
         raise AscswError(f"{name}: refused: {first} bytes come before its first entry, which torch's archive reader "

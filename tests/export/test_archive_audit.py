@@ -226,3 +226,16 @@ def test_two_archives_in_one_file_are_refused(tiny_bundle, tmp_path):
     with pytest.raises(AscswError, match="bytes come before its first entry"):
         load("torchscript", data, "model.ts")
     assert victim.read_bytes() == ORIGINAL
+
+
+def test_an_archive_that_would_inflate_far_past_its_size_is_refused():
+    """Stored entries are bounded by the file; compressed ones (torch compresses only code) by a cap."""
+    import zipfile
+
+    out = io.BytesIO()
+    with zipfile.ZipFile(out, "w", zipfile.ZIP_DEFLATED) as archive:
+        archive.writestr("m/code/__torch__/m.py", b"#" * (100 << 20))
+    assert len(out.getvalue()) < 1 << 20
+    for check in (check_torchscript_archive, check_pt2_archive):
+        with pytest.raises(AscswError, match="would inflate to 100 MB"):
+            check(out.getvalue(), "model")
