@@ -175,8 +175,8 @@ def _check_pt2_graph(program: Any, name: str) -> None:
             if kind:
                 raise AscswError(f"{name}: refused: its graph passes an argument of kind {kind[:40]!r}, which a node "
                                  f"of an ascsw export never does (only tensors and plain values); {FIX}")
-            target = item.get("target") if "inputs" in item and "outputs" in item else None  # a graph node
-            if target is not None:
+            if "target" in item:  # a graph node (nothing else in an exported program has a target)
+                target = item["target"]
                 match = PT2_TARGET.fullmatch(target) if isinstance(target, str) else None
                 if not match or match.group(1) not in TENSOR_OPERATORS:
                     _refuse_operator(name, str(target))
