@@ -33,9 +33,10 @@ class EngineRunner:
     def __init__(self, model: bytes, name: str, threads: int = 2, external: Dict[str, bytes] = None,
                  backend: str = "onnxruntime", precision: str = "fp32", inference_precision: str = "auto"):
         from ascsw.runtime.engines import OnnxruntimeEngine, OpenVinoEngine
-        from ascsw.runtime.segmenter import FramePath, frame_processing, read_onnx_metadata
+        from ascsw.runtime.segmenter import FramePath, check_graph_interface, frame_processing, read_onnx_metadata
 
         self.metadata: ModelMetadata = read_onnx_metadata(model, name, precision)
+        check_graph_interface(model, self.metadata, name)
         if backend == "openvino":  # as the Segmenter makes it: the frame's processing folded in where it can be
             self.engine = OpenVinoEngine(model, name, threads, external, precision, inference_precision,
                                          frame_processing(self.metadata))
@@ -43,10 +44,12 @@ class EngineRunner:
             self.engine = OnnxruntimeEngine(model, name, ["CPUExecutionProvider"], threads, False, external, precision)
         self.backend, self.device = self.engine.backend, self.engine.device
         self.inference_precision = self.engine.inference_precision
-        self.frames = FramePath(self.engine, self.metadata)  # the runtime's own way from camera frame to mask
+        self.frames = FramePath(self.engine, self.metadata, name)  # the runtime's own way from camera frame to mask
 
     def infer(self, x: np.ndarray) -> np.ndarray:
-        return self.engine.infer(x)
+        from ascsw.runtime.segmenter import checked_logits
+
+        return checked_logits(self.engine.infer(x), self.metadata, self.frames.name)
 
 
 class TorchRunner:

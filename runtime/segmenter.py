@@ -51,6 +51,46 @@ def check_graph_matches(shape: List[Any], meta: ModelMetadata, name: str) -> Non
                          f"{meta.input_size[0]}x{meta.input_size[1]}; the artifact is inconsistent, re-export it")
 
 
+def check_graph_interface(model: bytes, meta: ModelMetadata, name: str) -> None:
+    """Before any engine sees it: the graph takes one float (1, 3, H, W) tensor at the metadata's size and gives
+    float (1, classes, h, w) logits, in a straight line of nodes. An adversarial pass loaded graphs that fail every
+    frame or the engine (a 1-channel input, an output of rank 3, of size 0, or declared 8 TiB) and graphs that load
+    for hours or never finish a frame (If nested 30 deep, a Loop's trip count): an ascsw export has none of them."""
+    from ascsw.runtime.limits import MAX_NETWORK_SIDE
+    from ascsw.runtime.onnx_proto import ONNX_FLOAT, graph_interface
+
+    graph = graph_interface(model, name)
+    fix = "the artifact is not what ascsw-export writes; re-export the bundle"
+    if graph.control_flow:
+        raise AscswError(f"{name}: refused: it has subgraphs (If, Loop, Scan) or model-local functions, which an "
+                         f"ascsw export never has (they can load for hours or never finish a frame); {fix}")
+    if len(graph.inputs) != 1 or not graph.outputs:
+        raise AscswError(f"{name}: the graph has {len(graph.inputs)} inputs and {len(graph.outputs)} outputs, not "
+                         f"one image in and logits out; {fix}")
+    (_, in_type, in_dims), (_, out_type, out_dims) = graph.inputs[0], graph.outputs[0]
+    if in_type != ONNX_FLOAT or out_type != ONNX_FLOAT:
+        raise AscswError(f"{name}: the graph's input and output are not float32 tensors (ONNX element types "
+                         f"{in_type} and {out_type}); {fix}")
+    if in_dims is not None:
+        check_graph_matches(in_dims, meta, name)  # rank and size, as the engine's view is checked again
+        if in_dims[0] not in (None, 1) or in_dims[1] not in (None, 3):
+            raise AscswError(f"{name}: the graph takes input {in_dims}, not one RGB frame (1, 3, h, w); {fix}")
+    sides_ok = out_dims is not None and all(d is None or 0 < d <= MAX_NETWORK_SIDE for d in out_dims[2:])
+    if out_dims is not None and (len(out_dims) != 4 or out_dims[0] not in (None, 1) or not sides_ok
+                                 or out_dims[1] not in (None, len(meta.classes))):
+        raise AscswError(f"{name}: the graph gives output {out_dims}, not (1, {len(meta.classes)}, h, w) logits of "
+                         f"its {len(meta.classes)} classes with sides up to {MAX_NETWORK_SIDE}; {fix}")
+
+
+def checked_logits(logits: np.ndarray, meta: ModelMetadata, name: str) -> np.ndarray:
+    """What a frame's inference gave is (1, classes, h, w): a graph whose shapes are symbolic can give anything."""
+    if logits.ndim != 4 or logits.shape[:2] != (1, len(meta.classes)) or 0 in logits.shape:
+        raise AscswError(f"{name}: the network gave an output of shape {tuple(logits.shape)}, not (1, "
+                         f"{len(meta.classes)}, h, w) logits; the artifact is not what ascsw-export writes, re-export "
+                         "the bundle")
+    return logits
+
+
 def provider_options(name: str, precision: str, cache_dir: Optional[str]) -> Dict[str, Any]:
     if name == "TensorrtExecutionProvider":
         opts: Dict[str, Any] = {"trt_fp16_enable": precision in ("fp32", "fp16")}
@@ -140,6 +180,7 @@ class Segmenter:
         model, external = self.bundle.read_artifact(artifact)
         name = f"{self.bundle.path}/{artifact.file}"
         self.metadata: ModelMetadata = read_onnx_metadata(model, name, artifact.precision)
+        check_graph_interface(model, self.metadata, name)
         self.engine_cache: Optional[str] = None
         trt_cache = None
         if self.backend == "openvino":
@@ -164,7 +205,7 @@ class Segmenter:
         self.inference_precision = self.engine.inference_precision
         check_graph_matches(self.engine.input_shape, self.metadata, name)
         self.model_file = artifact.file
-        self.frames = FramePath(self.engine, self.metadata)
+        self.frames = FramePath(self.engine, self.metadata, name)
         self.preprocess = self.frames.preprocess
         self.cable_channel = self.metadata.cable_channel
         self.threshold_score = self.frames.threshold_score
@@ -174,7 +215,7 @@ class Segmenter:
 
     def infer(self, x: np.ndarray) -> np.ndarray:
         """Logits of a normalised (1, 3, h, w) tensor (the network alone, as parity's model check runs it)."""
-        return self.engine.infer(x)
+        return checked_logits(self.engine.infer(x), self.metadata, self.frames.name)
 
     def score(self, rgb: np.ndarray) -> np.ndarray:
         """(h, w) cable score at the network's resolution (see preprocess.cable_score)."""
@@ -216,8 +257,8 @@ class FramePath:
     :class:`Preprocessor`. The mask is the network's own where the frame is the network's size; otherwise the
     score is resized bilinearly and thresholded (``Preprocessor.mask``), as before."""
 
-    def __init__(self, engine: Any, meta: ModelMetadata):
-        self.engine, self.meta = engine, meta
+    def __init__(self, engine: Any, meta: ModelMetadata, name: str = "the model"):
+        self.engine, self.meta, self.name = engine, meta, name
         self.preprocess = Preprocessor.from_metadata(meta)
         self.folded = getattr(engine, "frames", None) is not None
         self.threshold_score = score_threshold(meta.threshold)
@@ -239,8 +280,9 @@ class FramePath:
         if self.folded:
             if frame_hw is not None and getattr(self.engine, "mask_hw", None) == tuple(frame_hw):
                 return None, self.engine.infer_mask(feed)
-            return self.engine.infer_frame(feed)
-        return self.engine.infer(feed, copy=False), None
+            logits, mask = self.engine.infer_frame(feed)
+            return checked_logits(logits, self.meta, self.name), mask
+        return checked_logits(self.engine.infer(feed, copy=False), self.meta, self.name), None
 
     def mask(self, logits: Optional[np.ndarray], net_mask: Optional[np.ndarray],
              frame_hw: Tuple[int, int]) -> np.ndarray:
