@@ -139,13 +139,16 @@ def _read_torch(path: Path) -> Any:
 
 
 def _exported_model_format(path: Path) -> Optional[str]:
-    """"TorchScript" or "torch.export" for such an archive (torch.load's own refusals of them read as corruption)."""
+    """The format ("TorchScript" or "torch.export") of such an archive: torch.load's own refusals of them read as
+    corruption."""
     import zipfile
+
+    from ascsw.export.archive_audit import ZIP_ERRORS
 
     try:
         with zipfile.ZipFile(path) as archive:
             entries = archive.namelist()
-    except (zipfile.BadZipFile, OSError, EOFError, RuntimeError, NotImplementedError):
+    except ZIP_ERRORS:
         return None  # torch.load says what is wrong with it
     if any(e.split("/")[1:2] == ["code"] for e in entries):
         return "TorchScript"

@@ -15,11 +15,20 @@ import pickle
 import pickletools
 import re
 import zipfile
+import zlib
 from typing import Any, Dict, List, Tuple
 
 from ascsw.errors import AscswError
 
+try:
+    import lzma
+except ImportError:  # a Python built without it reads no lzma entry either
+    lzma = None  # type: ignore[assignment]
+
 FIX = "re-export the bundle with ascsw-export"
+# what reading a damaged zip raises: an undecodable name is a ValueError, a corrupt deflated entry a zlib.error
+ZIP_ERRORS: Tuple[type, ...] = (zipfile.BadZipFile, OSError, EOFError, RuntimeError, NotImplementedError, ValueError,
+                                zlib.error) + ((lzma.LZMAError,) if lzma is not None else ())
 # The ATen operators that every architecture in ascsw.models exports to, as TorchScript (traced, frozen) and as
 # torch.export (tests/export/test_archive_audit.py exports each one and keeps this set true). Each computes on its
 # tensor inputs through checked shapes. ATen also has operators that reach outside the tensors: from_file maps a file
@@ -92,16 +101,20 @@ def open_archive(data: bytes, name: str, kind: str) -> Tuple[zipfile.ZipFile, Li
     try:
         archive = zipfile.ZipFile(io.BytesIO(data))
         entries = archive.namelist()
-    except (zipfile.BadZipFile, OSError, EOFError, RuntimeError, NotImplementedError) as exc:  # damaged, encrypted
+    except ZIP_ERRORS as exc:  # damaged, encrypted
         raise AscswError(f"{name}: not a readable {kind} archive ({exc}); {FIX}") from None
     roots = {e.split("/")[0] for e in entries}
     if len(entries) != len(set(entries)) or len(roots) != 1:
         raise AscswError(f"{name}: refused: its entries are duplicated or under {len(roots)} roots, which an ascsw "
                          f"export never writes; {FIX}")
     inflated = sum(i.file_size for i in archive.infolist() if i.compress_type != zipfile.ZIP_STORED)
-    if inflated > MAX_INFLATED_BYTES:  # what is stored is bounded by the file itself, what is compressed is not
+    if inflated > MAX_INFLATED_BYTES:
         raise AscswError(f"{name}: refused: its compressed entries would inflate to {inflated >> 20} MB, far more "
                          f"than an ascsw export compresses; {FIX}")
+    stored = sum(i.file_size for i in archive.infolist() if i.compress_type == zipfile.ZIP_STORED)
+    if stored > len(data):  # entries that overlap (each holding the next) are read whole, again and again
+        raise AscswError(f"{name}: refused: its stored entries add up to {stored} bytes in a file of {len(data)}: "
+                         f"they overlap, which no archive writer does; {FIX}")
     first = min(info.header_offset for info in archive.infolist())
     if first:  # zipfile reads past bytes put in front of an archive, torch's reader does not: two archives in one
         raise AscswError(f"{name}: refused: {first} bytes come before its first entry, which torch's archive reader "
@@ -119,7 +132,7 @@ def read_entry(archive: zipfile.ZipFile, entry: str, name: str, kind: str, limit
     try:
         with archive.open(entry) as stream:
             data = stream.read(limit + 1)
-    except (zipfile.BadZipFile, OSError, EOFError, RuntimeError, NotImplementedError) as exc:
+    except ZIP_ERRORS as exc:
         raise AscswError(f"{name}: not a readable {kind} archive ({exc}); {FIX}") from None
     if len(data) > limit:
         raise AscswError(f"{name}: {entry} is over {limit >> 20} MB, far more than an ascsw export writes; {FIX}")
@@ -235,12 +248,16 @@ def _check_pickle_globals(data: bytes, classes: set, name: str, entry: str) -> N
 
 class _Record:
     """What a checked pickle's global becomes here: its arguments, kept; nothing it names is imported or run."""
-    made: List[Any] = []
+    made: List[Any]  # each subclass's own list (see _StructureReader.find_class)
     qualname = ""
 
     def __new__(cls, *args: Any) -> "_Record":
         record = super().__new__(cls)
-        record.args, record.items = _frozen(args), []
+        # the arguments as they are now (torch's unpickler uses them at once, before later opcodes could append to
+        # a list among them), one level deep: a pickle can share a list with itself, and a deeper copy doubled with
+        # each level of sharing
+        record.args = tuple(tuple(a) if isinstance(a, list) else a for a in args)
+        record.items = []
         cls.made.append(record)
         return record
 
@@ -261,18 +278,17 @@ class _Record:
 
 
 class _Storage:
-    __slots__ = ("kind", "key", "numel")  # no __dict__: a pickle's BUILD cannot change what was declared
+    """A storage as its persistent id declared it (kind, record key, elements); a pickle's BUILD on it fails."""
+    __slots__ = ("declared",)
 
-    def __init__(self, kind: str, key: str, numel: int):
-        self.kind, self.key, self.numel = kind, key, numel
+    def __init__(self, declared: Tuple[str, str, int]):
+        object.__setattr__(self, "declared", declared)
 
+    def __setattr__(self, key: str, value: Any) -> None:
+        raise pickle.UnpicklingError("a storage's state cannot be changed")
 
-def _frozen(value: Any) -> Any:
-    """The value as it is now: torch's unpickler uses a call's arguments at once, before later opcodes could append
-    to a list among them."""
-    if isinstance(value, (list, tuple)):
-        return tuple(_frozen(v) for v in value)
-    return value
+    def __setstate__(self, state: Any) -> None:
+        raise pickle.UnpicklingError("a storage's state cannot be changed")
 
 
 class _StructureReader(pickle.Unpickler):
@@ -287,12 +303,27 @@ class _StructureReader(pickle.Unpickler):
         return type(name, (_Record,), {"qualname": qualname, "made": self.made})
 
     def persistent_load(self, pid: Any) -> Any:
-        if not (isinstance(pid, tuple) and len(pid) == 5 and pid[0] == "storage" and isinstance(pid[1], type)
-                and issubclass(pid[1], _Record) and isinstance(pid[2], str) and isinstance(pid[4], int)):
-            raise pickle.UnpicklingError(f"a persistent id {str(pid)[:60]} that is not a storage")
-        storage = _Storage(pid[1].qualname.split(" ")[-1], pid[2], pid[4])
+        """('storage', torch KIND, key, location, elements): KIND must be a storage type (torch reads any global
+        there as an element type, so the archive's own class or OrderedDict would have sized the record as 0)."""
+        kind = pid[1].qualname if isinstance(pid, tuple) and len(pid) == 5 and isinstance(pid[1], type) \
+            and issubclass(pid[1], _Record) else ""
+        if not (kind.startswith("torch ") and kind[len("torch "):] in STORAGE_BYTES and pid[0] == "storage"
+                and isinstance(pid[2], str) and isinstance(pid[4], int) and not isinstance(pid[4], bool)):
+            raise pickle.UnpicklingError(f"a persistent id {_shown(pid)} that is not a storage")
+        storage = _Storage((kind[len("torch "):], pid[2], pid[4]))
         self.storages.append(storage)
         return storage
+
+
+def _shown(value: Any) -> str:
+    """A short text of a value from a hostile pickle (repr of a list shared with itself doubles per level)."""
+    if isinstance(value, tuple) and len(value) <= 8:
+        return "(" + ", ".join(_shown(v) if isinstance(v, tuple) else _scalar(v) for v in value) + ")"
+    return _scalar(value)
+
+
+def _scalar(value: Any) -> str:
+    return repr(value)[:40] if isinstance(value, (int, float, str, bytes, type(None))) else type(value).__name__
 
 
 def _check_storages(data: bytes, classes: set, records: Dict[str, bytes], folder: str, name: str,
@@ -305,29 +336,30 @@ def _check_storages(data: bytes, classes: set, records: Dict[str, bytes], folder
         raise AscswError(f"{name}: {entry} is not a pickle an ascsw export writes ({type(exc).__name__}: "
                          f"{str(exc)[:80]}); {FIX}") from None
     for storage in reader.storages:
-        record = records.get(f"{folder}/{storage.key}")
-        want = storage.numel * STORAGE_BYTES.get(storage.kind, 0)
-        if record is None or storage.numel < 0 or len(record) != want:
+        kind, key, numel = storage.declared
+        record = records.get(f"{folder}/{key}")
+        if record is None or numel < 0 or len(record) != numel * STORAGE_BYTES[kind]:
             got = "no record" if record is None else f"{len(record)} bytes"
-            raise AscswError(f"{name}: refused: {entry} declares a {storage.kind} of {storage.numel} elements in "
-                             f"{folder}/{storage.key}, which holds {got}: torch would read and write past it; {FIX}")
+            raise AscswError(f"{name}: refused: {entry} declares a {kind} of {numel} elements in {folder}/"
+                             f"{key[:40]}, which holds {got}: torch would read and write past it; {FIX}")
     for call in reader.made:
         if call.qualname == REBUILD_TENSOR and not _inside_storage(call.args):
             raise AscswError(f"{name}: refused: {entry} places a tensor outside its storage "
-                             f"({str(call.args[1:4])[:80]}); {FIX}")
+                             f"({_shown(call.args[1:4])}); {FIX}")
 
 
 def _inside_storage(args: tuple) -> bool:
     if len(args) < 4 or not isinstance(args[0], _Storage):
         return False
-    storage, offset, size, stride = args[:4]
+    numel = args[0].declared[2]
+    offset, size, stride = args[1:4]
     if not (isinstance(size, tuple) and isinstance(stride, tuple) and len(size) == len(stride)):
         return False
     if not all(isinstance(n, int) and not isinstance(n, bool) and n >= 0 for n in (offset, *size, *stride)):
         return False
     if 0 in size:
-        return offset <= storage.numel
-    return offset + sum((n - 1) * step for n, step in zip(size, stride)) < storage.numel
+        return offset <= numel
+    return offset + sum((n - 1) * step for n, step in zip(size, stride)) < numel
 
 
 def _check_torchscript_code(tree: ast.Module, name: str, entry: str) -> str:

@@ -71,7 +71,9 @@ class TorchRunner:
         if not isinstance(out, torch.Tensor):
             raise AscswError(f"{self.name}: its program returns a {type(out).__name__}, not a tensor of logits; "
                              "re-export the bundle with ascsw-export")
-        return out.numpy()
+        from ascsw.runtime.segmenter import checked_logits
+
+        return checked_logits(out.numpy(), self.metadata, self.name)
 
 
 def torch_available() -> bool:

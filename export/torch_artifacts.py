@@ -71,12 +71,13 @@ def load(fmt: str, data: bytes, name: str = "the artifact") -> Tuple[Any, Dict[s
             module = torch.jit.load(io.BytesIO(checked), map_location="cpu", _extra_files=extra)
         else:
             checked = _written(check_pt2_archive(data, name))
-            with _weights_only_unpickling():
-                module = torch.export.load(io.BytesIO(checked), extra_files=extra).module()
-    except pickle.UnpicklingError as exc:
-        first = str(exc).splitlines()[0]
-        raise AscswError(f"{name}: refused: its example inputs hold Python objects that would run code when "
-                         f"unpickled ({first}); re-export the bundle with ascsw-export") from None
+            try:
+                with _weights_only_unpickling():
+                    module = torch.export.load(io.BytesIO(checked), extra_files=extra).module()
+            except pickle.UnpicklingError as exc:  # the weights-only read of the example inputs
+                first = str(exc).splitlines()[0]
+                raise AscswError(f"{name}: refused: its example inputs hold Python objects that would run code "
+                                 f"when unpickled ({first}); re-export the bundle with ascsw-export") from None
     except AscswError:
         raise
     except Exception as exc:  # noqa: BLE001 - torch's loaders raise many types on a damaged file; each is one message

@@ -51,11 +51,12 @@ def embedded_metadata(bundle, artifact) -> Dict[str, Any]:
     data, _ = bundle.read_artifact(artifact)
     if artifact.format == "onnx":
         return read_onnx_metadata(data, name).to_dict()
-    archive, entries, root = open_archive(data, name, artifact.format)
+    kind = {"torchscript": "TorchScript", "torch_export": "torch.export"}.get(artifact.format, artifact.format)
+    archive, entries, root = open_archive(data, name, kind)
     entry = f"{root}/extra/ascsw.json"  # where torch.jit.save and torch.export.save put extra files
     if entry not in entries:
         raise AscswError(f"{name} carries no ascsw metadata (extra/ascsw.json); re-export the bundle")
-    raw = read_entry(archive, entry, name, artifact.format, MAX_METADATA_BYTES)
+    raw = read_entry(archive, entry, name, kind, MAX_METADATA_BYTES)
     meta = load_json(raw, f"{name}: its ascsw metadata", MAX_METADATA_BYTES, "re-export the bundle")
     return ModelMetadata.from_dict(meta, f"{name} (embedded metadata)").to_dict()
 

@@ -93,7 +93,7 @@ def with_fix(exc: BundleFormatError, fix: str) -> AscswError:
 
 def _mapping(d: Any, where: str) -> Dict[str, Any]:
     if not isinstance(d, dict):
-        raise BundleFormatError(f"{where}: must be a JSON object, got {type(d).__name__}; re-export the bundle")
+        raise BundleFormatError(f"{where}: must be a JSON object, got {type(d).__name__}; {BUNDLE_FIX}")
     return d
 
 

@@ -175,7 +175,9 @@ def metadata_props(model: bytes, name: str = "model") -> Dict[str, str]:
 
 # the graph's interface: GraphProto.input / output (ValueInfoProto: name, type -> tensor_type -> elem_type, shape)
 GRAPH_INPUT, GRAPH_OUTPUT, TENSOR_NAME = 11, 12, 8
-VALUE_NAME, VALUE_TYPE, TYPE_TENSOR, TENSOR_ELEM_TYPE, TENSOR_SHAPE, SHAPE_DIM, DIM_VALUE = 1, 2, 1, 1, 2, 1, 1
+VALUE_NAME, VALUE_TYPE, TYPE_TENSOR, TENSOR_ELEM_TYPE, TENSOR_SHAPE = 1, 2, 1, 1, 2
+SHAPE_DIM, DIM_VALUE, DIM_PARAM = 1, 1, 2
+TYPE_OTHERS = (4, 5, 7, 8, 9)  # TypeProto's sequence, map, opaque, sparse tensor and optional types
 ONNX_FLOAT = 1
 
 
@@ -217,25 +219,35 @@ def _text(buf, s, e) -> str:
 
 
 def _value_info(buf, s, e) -> Tuple[str, int, Optional[List[Optional[int]]]]:
+    """As protobuf reads it: a message given twice is merged (a shape's dims added up), and of a oneof the last
+    given wins (a TypeProto that is then a sequence, map, optional or sparse tensor is no tensor)."""
     value_name, elem_type, dims = "", 0, None
     for f, w, a, b in _fields(buf, s, e):
         if f == VALUE_NAME and w == 2:
             value_name = _text(buf, a, b)
         elif f == VALUE_TYPE and w == 2:
             for f2, w2, a2, b2 in _fields(buf, a, b):
-                if f2 != TYPE_TENSOR or w2 != 2:
-                    continue
-                for f3, w3, a3, b3 in _fields(buf, a2, b2):
-                    if f3 == TENSOR_ELEM_TYPE and w3 == 0:
-                        elem_type = a3
-                    elif f3 == TENSOR_SHAPE and w3 == 2:
-                        dims = [_dim(buf, a4, b4) for f4, w4, a4, b4 in _fields(buf, a3, b3)
-                                if f4 == SHAPE_DIM and w4 == 2]
+                if f2 in TYPE_OTHERS:
+                    elem_type, dims = 0, None
+                elif f2 == TYPE_TENSOR and w2 == 2:
+                    for f3, w3, a3, b3 in _fields(buf, a2, b2):
+                        if f3 == TENSOR_ELEM_TYPE and w3 == 0:
+                            elem_type = a3
+                        elif f3 == TENSOR_SHAPE and w3 == 2:
+                            dims = (dims or []) + [_dim(buf, a4, b4) for f4, w4, a4, b4 in _fields(buf, a3, b3)
+                                                   if f4 == SHAPE_DIM and w4 == 2]
     return value_name, elem_type, dims
 
 
 def _dim(buf, s, e) -> Optional[int]:
-    return next((a for f, w, a, _ in _fields(buf, s, e) if f == DIM_VALUE and w == 0), None)
+    """dim_value, or None where the last of the oneof is a dim_param (or neither is given)."""
+    value = None
+    for f, w, a, _ in _fields(buf, s, e):
+        if f == DIM_VALUE and w == 0:
+            value = a
+        elif f == DIM_PARAM and w == 2:
+            value = None
+    return value
 
 
 def _has_subgraph(buf, s, e) -> bool:

@@ -29,6 +29,8 @@ def write_safetensors(path, ascsw_meta):
     (json.dumps({"format": "ascsw-checkpoint", "format_version": 1,
                  "config": {"architecture": "ascnet", "sw": {"kernel": [3, 3], "window": 0, "tolerance": 2}}}),
      r"its config\.sw: `window` must be .*; the file was edited or damaged"),
+    (json.dumps({"format": "ascsw-checkpoint", "format_version": 1, "config": {"architecture": "ascnet", "sw": 5}}),
+     r"its config\.sw: must be a JSON object, got int; the file was edited or damaged"),
 ])
 def test_checkpoint_metadata_that_is_not_usable(tmp_path, meta, words):
     pytest.importorskip("safetensors")

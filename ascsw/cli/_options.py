@@ -175,7 +175,7 @@ def add_corpus(p: argparse.ArgumentParser, corpus_help: str, ray_help: str) -> N
 
 def refuse_corpus_only(args: argparse.Namespace) -> None:
     """Outside a --corpus run, the options that only shape one are refused rather than ignored."""
-    if args.recording_timeout is not None:
+    if not args.corpus and args.recording_timeout is not None:
         from ascsw.errors import AscswError
 
         raise AscswError("--recording-timeout bounds each recording of a --corpus run: add --corpus SPEC, or drop it")

@@ -239,3 +239,37 @@ def test_an_archive_that_would_inflate_far_past_its_size_is_refused():
     for check in (check_torchscript_archive, check_pt2_archive):
         with pytest.raises(AscswError, match="would inflate to 100 MB"):
             check(out.getvalue(), "model")
+
+
+class FloatStorage:
+    """An archive's own class named like a storage type (a review's second route around the size check)."""
+
+
+def storage_pickle(kind):
+    """A pickle of one storage whose persistent id names ``kind`` as its type: torch reads any global there as an
+    element type, so a non-storage global must not size the record as 0 bytes an element."""
+    import pickle
+
+    marker = object()
+
+    class Pickler(pickle.Pickler):
+        def persistent_id(self, obj):
+            return ("storage", kind, "0", "cpu", 1 << 20) if obj is marker else None
+
+    out = io.BytesIO()
+    Pickler(out, protocol=2).dump((marker,))
+    return out.getvalue()
+
+
+@pytest.mark.parametrize("kind, classes", [(__import__("collections").OrderedDict, set()),
+                                           (FloatStorage, {f"{__name__} FloatStorage"})])
+def test_a_storage_typed_by_another_global_is_refused(kind, classes):
+    from ascsw.export.archive_audit import _check_storages
+
+    with pytest.raises(AscswError, match="a persistent id .* that is not a storage"):
+        _check_storages(storage_pickle(kind), classes, {"constants/0": b""}, "constants", "model.ts", "constants.pkl")
+    # the control: a real storage type passes at its size, and is refused on an empty record
+    real = storage_pickle(torch.FloatStorage)
+    _check_storages(real, set(), {"constants/0": bytes(4 << 20)}, "constants", "model.ts", "constants.pkl")
+    with pytest.raises(AscswError, match="declares a FloatStorage of 1048576 elements in constants/0, which holds 0"):
+        _check_storages(real, set(), {"constants/0": b""}, "constants", "model.ts", "constants.pkl")
