@@ -315,15 +315,18 @@ class _StructureReader(pickle.Unpickler):
         return storage
 
 
-def _shown(value: Any) -> str:
-    """A short text of a value from a hostile pickle (repr of a list shared with itself doubles per level)."""
-    if isinstance(value, tuple) and len(value) <= 8:
-        return "(" + ", ".join(_shown(v) if isinstance(v, tuple) else _scalar(v) for v in value) + ")"
-    return _scalar(value)
-
-
-def _scalar(value: Any) -> str:
-    return repr(value)[:40] if isinstance(value, (int, float, str, bytes, type(None))) else type(value).__name__
+def _shown(value: Any, depth: int = 0) -> str:
+    """A short text of a value from a hostile pickle: two levels, eight items, 40 characters each (the repr of a
+    tuple shared with itself doubles per level, and that of an int of 5000 digits raises)."""
+    if isinstance(value, tuple):
+        if depth >= 2 or len(value) > 8:
+            return f"a tuple of {len(value)}"
+        return "(" + ", ".join(_shown(v, depth + 1) for v in value) + ")"
+    if isinstance(value, int) and not isinstance(value, bool) and value.bit_length() > 64:
+        return "an integer of more than 64 bits"
+    if isinstance(value, (int, float, str, bytes, type(None))):
+        return repr(value[:40] if isinstance(value, (str, bytes)) else value)
+    return type(value).__name__
 
 
 def _check_storages(data: bytes, classes: set, records: Dict[str, bytes], folder: str, name: str,
@@ -340,7 +343,7 @@ def _check_storages(data: bytes, classes: set, records: Dict[str, bytes], folder
         record = records.get(f"{folder}/{key}")
         if record is None or numel < 0 or len(record) != numel * STORAGE_BYTES[kind]:
             got = "no record" if record is None else f"{len(record)} bytes"
-            raise AscswError(f"{name}: refused: {entry} declares a {kind} of {numel} elements in {folder}/"
+            raise AscswError(f"{name}: refused: {entry} declares a {kind} of {_shown(numel)} elements in {folder}/"
                              f"{key[:40]}, which holds {got}: torch would read and write past it; {FIX}")
     for call in reader.made:
         if call.qualname == REBUILD_TENSOR and not _inside_storage(call.args):
