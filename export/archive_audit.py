@@ -150,11 +150,11 @@ def check_pt2_archive(data: bytes, name: str) -> Dict[str, bytes]:
         if not PT2_ENTRIES.fullmatch(entry):
             raise AscswError(f"{name}: refused: it holds {entry!r}, which an ascsw export never writes and "
                              f"torch.export.load could unpickle or load as code; {FIX}")
-        if PT2_GRAPH.fullmatch(entry):
-            raw = read_entry(archive, entry, name, kind, MAX_GRAPH_BYTES)
+    records = records_of(archive, entries, root, name, kind)
+    for entry, raw in records.items():  # load_json bounds each document's size
+        if PT2_GRAPH.fullmatch(f"{root}/{entry}"):
             _check_pt2_graph(load_json(raw, f"{name}: {entry}", MAX_GRAPH_BYTES, FIX), name)
-        if PT2_CONFIGS.fullmatch(entry):
-            raw = read_entry(archive, entry, name, kind, MAX_METADATA_BYTES)
+        if PT2_CONFIGS.fullmatch(f"{root}/{entry}"):
             config = load_json(raw, f"{name}: {entry}", MAX_METADATA_BYTES, FIX)
             payloads = config.get("config") if isinstance(config, dict) else None
             if not isinstance(payloads, dict) or not all(isinstance(p, dict) for p in payloads.values()):
@@ -164,7 +164,7 @@ def check_pt2_archive(data: bytes, name: str) -> Dict[str, bytes]:
             if pickled:  # a path named opaque_obj_N or custom_obj_N is unpickled whatever use_pickle says
                 raise AscswError(f"{name}: refused: {entry} has {pickled[0]} stored as a pickle or an object, which "
                                  f"would run code when loaded (an ascsw export stores raw tensors); {FIX}")
-    return records_of(archive, entries, root, name, kind)
+    return records
 
 
 def _check_pt2_graph(program: Any, name: str) -> None:
