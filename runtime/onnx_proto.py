@@ -68,6 +68,10 @@ def _fields(buf: memoryview, start: int, end: int) -> Iterator[Tuple[int, int, i
         raise ValueError("message runs past its end")
 
 
+def _text(buf, s, e) -> str:
+    return bytes(buf[s:e]).decode("utf-8", "replace")
+
+
 def _tensor(buf, s, e, out: List[str]) -> None:
     external, location = False, None
     for f, w, a, b in _fields(buf, s, e):
@@ -77,9 +81,9 @@ def _tensor(buf, s, e, out: List[str]) -> None:
             key = value = None
             for f2, w2, a2, b2 in _fields(buf, a, b):
                 if w2 == 2 and f2 == ENTRY_KEY:
-                    key = bytes(buf[a2:b2]).decode("utf-8", "replace")
+                    key = _text(buf, a2, b2)
                 elif w2 == 2 and f2 == ENTRY_VALUE:
-                    value = bytes(buf[a2:b2]).decode("utf-8", "replace")
+                    value = _text(buf, a2, b2)
             if key == "location":
                 location = value
     if external or location is not None:
@@ -164,9 +168,9 @@ def metadata_props(model: bytes, name: str = "model") -> Dict[str, str]:
                 key = value = ""
                 for f2, w2, a2, b2 in _fields(buf, a, b):
                     if w2 == 2 and f2 == ENTRY_KEY:
-                        key = bytes(buf[a2:b2]).decode("utf-8", "replace")
+                        key = _text(buf, a2, b2)
                     elif w2 == 2 and f2 == ENTRY_VALUE:
-                        value = bytes(buf[a2:b2]).decode("utf-8", "replace")
+                        value = _text(buf, a2, b2)
                 out[key] = value
     except (ValueError, IndexError) as exc:
         raise AscswError(f"{name} is not a readable ONNX model ({exc}); the file is damaged") from None
@@ -212,10 +216,6 @@ def graph_interface(model: bytes, name: str = "model") -> GraphInterface:
     except (ValueError, IndexError) as exc:
         raise AscswError(f"{name} is not a readable ONNX model ({exc}); the file is damaged") from None
     return GraphInterface([i for i in inputs if i[0] not in initializers], outputs, control)
-
-
-def _text(buf, s, e) -> str:
-    return bytes(buf[s:e]).decode("utf-8", "replace")
 
 
 def _value_info(buf, s, e) -> Tuple[str, int, Optional[List[Optional[int]]]]:
